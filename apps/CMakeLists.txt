@@ -1,0 +1,20 @@
+# Command-line tools. Each app is one file; its logic lives in the libraries.
+function(sphere_add_app name)
+  cmake_parse_arguments(APP "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${APP_SOURCES})
+  sphere_target_defaults(${name})
+  target_link_libraries(${name} PRIVATE ${APP_LIBS} CLI11::CLI11)
+endfunction()
+
+# sphere_tracker: track markers in a recorded video
+sphere_add_app(sphere_tracker SOURCES sphere_tracker.cpp LIBS sphere_core)
+
+# sphere_synth: render synthetic sequences
+
+# sphere_eval: score trajectories against ground truth
+
+# sphere_calibrate: learn a config from annotated frames
+
+# sphere_bench: the comparison suite
+
+install(TARGETS sphere_tracker RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
