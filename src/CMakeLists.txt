@@ -23,7 +23,7 @@ target_link_libraries(sphere_core PUBLIC
 set_target_properties(sphere_core PROPERTIES EXPORT_NAME core)
 
 # core types
-target_sources(sphere_core PRIVATE types.cpp frame_format.cpp)
+target_sources(sphere_core PRIVATE types.cpp frame_format.cpp assignment.cpp)
 
 # trajectory and ground-truth CSV I/O
 

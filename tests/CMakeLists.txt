@@ -33,6 +33,7 @@ endfunction()
 
 # core types
 sphere_add_test(types SOURCES types_test.cpp LIBS sphere_core)
+sphere_add_test(assignment SOURCES assignment_test.cpp LIBS sphere_core)
 
 # trajectory and ground-truth CSV I/O
 
