@@ -7,7 +7,7 @@ function(sphere_add_app name)
 endfunction()
 
 # sphere_tracker: track markers in a recorded video
-sphere_add_app(sphere_tracker SOURCES sphere_tracker.cpp LIBS sphere_core)
+sphere_add_app(sphere_tracker SOURCES sphere_tracker.cpp LIBS sphere_tools)
 
 # sphere_synth: render synthetic sequences
 

@@ -32,6 +32,7 @@ target_sources(sphere_core PRIVATE types.cpp frame_format.cpp assignment.cpp)
 # trackers and filter: Kalman + RTS, LK point tracker, KCF, combined tracker
 
 # engine and its config file
+target_sources(sphere_core PRIVATE engine.cpp engine_config.cpp)
 
 # streaming: frame queue, frame pool, streaming tracker
 
@@ -46,6 +47,13 @@ target_sources(sphere_core PRIVATE types.cpp frame_format.cpp assignment.cpp)
 # ---------------------------------------------------------------------------
 # sphere_calib: offline calibration with Ceres. Never linked by sphere_core.
 # ---------------------------------------------------------------------------
+
+# ---------------------------------------------------------------------------
+# sphere_tools: the work of the command-line tools, as functions tests can call.
+# ---------------------------------------------------------------------------
+add_library(sphere_tools STATIC tracker_app.cpp)
+sphere_target_defaults(sphere_tools)
+target_link_libraries(sphere_tools PUBLIC sphere_core)
 
 install(TARGETS sphere_core EXPORT SphereTrackerTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})

@@ -46,6 +46,9 @@ sphere_add_test(assignment SOURCES assignment_test.cpp LIBS sphere_core)
 # trackers and filter
 
 # engine
+sphere_add_test(engine SOURCES engine_test.cpp LIBS sphere_core sphere_synthetic sphere_evaluation)
+sphere_add_test(engine_presets SOURCES engine_presets_test.cpp
+                LIBS sphere_core sphere_synthetic sphere_evaluation LABELS regression TIMEOUT 900)
 
 # streaming: queue, pool, streaming tracker
 

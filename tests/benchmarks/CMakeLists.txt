@@ -16,6 +16,7 @@ endfunction()
 # trackers and filter
 
 # engine
+sphere_add_benchmark(engine_bench SOURCES engine_bench.cpp LIBS sphere_core sphere_synthetic)
 
 # queue and streaming
 

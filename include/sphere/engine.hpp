@@ -1,0 +1,99 @@
+// The engine: every marker on every frame, with identities (design.md, "Data flow").
+//
+// Per frame and marker, the thesis's loop:
+//   1. the Kalman filter predicts the marker to the frame's timestamp;
+//   2. the combined tracker (KCF + pyramidal LK) gives the estimated ROI;
+//   3. the detector (HSV and Hough, then sub-pixel refinement) searches that ROI;
+//   4. candidates of all markers are assigned to markers on a Mahalanobis cost (Hungarian), so
+//      that nearby markers never swap;
+//   5. an assigned marker is updated (`measured`) and its tracker re-seeded on the detected
+//      circle; an unassigned one coasts on the prediction (`predicted`) for a bounded time,
+//      then is `lost`; lost markers are re-acquired by a widening search, then full-frame
+//      searches, and keep their identity.
+//
+// Thread rules: an Engine is used from one thread at a time. Create it, Init or Acquire on the
+// first frame, then Process each following frame in time order.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "sphere/frame_result.hpp"
+#include "sphere/kalman_filter.hpp"
+#include "sphere/marker_detector.hpp"
+#include "sphere/marker_tracker.hpp"
+#include "sphere/types.hpp"
+
+namespace sphere {
+
+class Engine {
+ public:
+  struct Options {
+    MarkerDetector::Options detection;
+    MarkerTracker::Options tracking;
+    KalmanFilter::Options filter;
+
+    // Run the KCF + LK tracker to centre the search ROI (the thesis's estimated ROI). Off, the
+    // Kalman prediction alone centres it: faster, and enough when the motion is smooth.
+    bool use_tracker = true;
+    int max_markers = 6;               // markers acquired automatically, 1..64
+    double search_sigmas = 4.0;        // ROI half-size covers this many position sigmas, > 0
+    double search_radius_scale = 1.8;  // ROI half-size is at least this times the radius, >= 1
+    double max_search_half_px = 160;   // px, cap of the widening search of a coasting marker, > 0
+    double max_coast_s = 0.25;         // s, longest coast on the prediction before `lost`, >= 0
+    double min_detection_score = 0.3;  // 0..1, weakest candidate that may update a marker
+    double max_radius_change = 0.35;   // relative radius change a measurement may bring, > 0
+    double min_position_sigma_px = 0.15;  // px, floor of a measurement's position sigma, > 0
+    int full_frame_search_interval = 4;   // frames between full-frame searches while any marker
+                                          // is lost, >= 1
+    double min_separation_radii = 1.0;  // new markers must be this many radii apart, > 0
+    bool record_for_smoothing = false;  // keep per-frame filter states for SmoothedTrajectory()
+
+    void Validate() const;
+  };
+
+  // Throws std::invalid_argument naming the field when `options` is invalid.
+  static std::unique_ptr<Engine> Create(const Options& options);
+  ~Engine();
+  Engine(const Engine&) = delete;
+  Engine& operator=(const Engine&) = delete;
+
+  // Starts tracking the given circles on `frame` (ids 0..n-1, or `ids` when given). Throws
+  // std::invalid_argument when the frame is unusable, a circle is not inside the frame, or two
+  // circles overlap (duplicates).
+  // `first_frame_index` is the frame's index in the input, echoed in the results.
+  void Init(const cv::Mat& frame, double time_s, const std::vector<Circle>& circles,
+            const std::vector<int>& ids = {}, std::int64_t first_frame_index = 0);
+
+  // Automatic acquisition: detects up to `count` markers on the full frame, best first, and
+  // starts tracking them with ids 0..found-1. Returns how many were found; the first result of
+  // Process reports markers_requested and markers_found. Throws std::invalid_argument for an
+  // unusable frame or count outside 1..max_markers.
+  int Acquire(const cv::Mat& frame, double time_s, int count,
+              std::int64_t first_frame_index = 0);
+
+  // Processes the next frame. The result is valid until the next call. Never throws for a bad
+  // frame: a frame of another size or type than the first, or a timestamp not after the
+  // previous one, gives a result with `error` set and every marker `lost` for that frame.
+  // `frame_index` is the frame's index in the input (gaps allowed); -1 = previous + 1.
+  const FrameResult& Process(const cv::Mat& frame, double time_s, std::int64_t frame_index = -1);
+
+  // The result of Init/Acquire's frame, in the same form as Process's.
+  const FrameResult& InitialResult() const;
+
+  // With record_for_smoothing: the whole trajectory so far, Rauch-Tung-Striebel smoothed
+  // between losses (offline pass). Rows are in frame order, then id order.
+  std::vector<TrajectoryRow> SmoothedTrajectory() const;
+
+  int MarkerCount() const;
+
+ private:
+  explicit Engine(const Options& options);
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace sphere

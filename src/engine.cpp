@@ -1,0 +1,517 @@
+#include "sphere/engine.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <optional>
+#include <sstream>
+#include <stdexcept>
+
+#include <opencv2/imgproc.hpp>
+
+#include "sphere/assignment.hpp"
+#include "sphere/frame_format.hpp"
+#include "sphere/rts_smoother.hpp"
+
+namespace sphere {
+
+namespace {
+
+template <typename T>
+std::string Describe(const char* field, T value, const char* rule) {
+  std::ostringstream s;
+  s << "Engine::Options::" << field << " = " << value << " is invalid: it must be " << rule;
+  return s.str();
+}
+
+double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
+
+bool CircleInside(const Circle& c, const cv::Size& size) {
+  return std::isfinite(c.cx) && std::isfinite(c.cy) && std::isfinite(c.r) && c.r > 0 &&
+         c.cx >= 0 && c.cy >= 0 && c.cx <= size.width - 1 && c.cy <= size.height - 1;
+}
+
+// Square search window of half-size `half` around (cx, cy), clipped to the frame.
+cv::Rect SearchWindow(double cx, double cy, double half, const cv::Size& size) {
+  const int x0 = std::max(0, static_cast<int>(std::floor(cx - half)));
+  const int y0 = std::max(0, static_cast<int>(std::floor(cy - half)));
+  const int x1 = std::min(size.width, static_cast<int>(std::ceil(cx + half)) + 1);
+  const int y1 = std::min(size.height, static_cast<int>(std::ceil(cy + half)) + 1);
+  if (x1 <= x0 || y1 <= y0) return {};
+  return {x0, y0, x1 - x0, y1 - y0};
+}
+
+}  // namespace
+
+void Engine::Options::Validate() const {
+  detection.Validate();
+  filter.Validate();
+  if (max_markers < 1 || max_markers > 64)
+    throw std::invalid_argument(Describe("max_markers", max_markers, "in 1..64"));
+  if (!(search_sigmas > 0))
+    throw std::invalid_argument(Describe("search_sigmas", search_sigmas, "> 0"));
+  if (!(search_radius_scale >= 1))
+    throw std::invalid_argument(Describe("search_radius_scale", search_radius_scale, ">= 1"));
+  if (!(max_search_half_px > 0))
+    throw std::invalid_argument(Describe("max_search_half_px", max_search_half_px, "> 0"));
+  if (!(max_coast_s >= 0))
+    throw std::invalid_argument(Describe("max_coast_s", max_coast_s, ">= 0 s"));
+  if (!(min_detection_score >= 0 && min_detection_score <= 1))
+    throw std::invalid_argument(Describe("min_detection_score", min_detection_score, "in 0..1"));
+  if (!(max_radius_change > 0))
+    throw std::invalid_argument(Describe("max_radius_change", max_radius_change, "> 0"));
+  if (!(min_position_sigma_px > 0))
+    throw std::invalid_argument(
+        Describe("min_position_sigma_px", min_position_sigma_px, "> 0 px"));
+  if (full_frame_search_interval < 1)
+    throw std::invalid_argument(
+        Describe("full_frame_search_interval", full_frame_search_interval, ">= 1"));
+  if (!(min_separation_radii > 0))
+    throw std::invalid_argument(Describe("min_separation_radii", min_separation_radii, "> 0"));
+}
+
+struct Engine::Impl {
+  struct Track {
+    int id = 0;
+    KalmanFilter filter;
+    MarkerTracker tracker;
+    MarkerStatus status = MarkerStatus::kLost;
+    double quality = 0.0;
+    double last_measured_time_s = 0.0;
+    Circle last_measured;
+    Circle estimate;       // centre of this frame's search (tracker or prediction)
+    cv::Rect search;       // this frame's ROI
+    RtsSmoother smoother;  // with record_for_smoothing
+    std::vector<std::int64_t> recorded_frames;
+    std::vector<MarkerStatus> recorded_status;
+    std::vector<double> recorded_quality;
+    std::vector<std::size_t> recorded_step;  // smoother step holding each recorded frame's state
+
+    Track(int track_id, const Options& o) : id(track_id), filter(o.filter), tracker(o.tracking) {}
+  };
+
+  // A detection of this frame, owned by the marker whose ROI found it.
+  struct Candidate {
+    CircleCandidate detection;
+    int found_by = -1;
+  };
+
+  explicit Impl(const Options& o) : options(o), detector(o.detection) {}
+
+  Options options;
+  MarkerDetector detector;
+  std::vector<Track> tracks;
+  cv::Size frame_size;
+  int frame_type = -1;
+  std::int64_t frame_index = -1;
+  double last_time_s = 0.0;
+  std::int64_t frames_since_full_search = 0;
+  FrameResult result;
+  FrameResult initial_result;
+
+  // Per-frame scratch, kept so steady state does not allocate.
+  cv::Mat gray;
+  std::vector<CircleCandidate> roi_candidates;
+  std::vector<Candidate> candidates;
+  std::vector<double> cost;
+  std::vector<int> assignment;
+  std::vector<int> lost_tracks;
+  AssignmentSolver solver;
+
+  CircleMeasurement MeasurementOf(const CircleCandidate& c) const {
+    CircleMeasurement m;
+    m.circle = c.circle;
+    // A refined fit's residual says how well the edge agrees with a circle; unrefined
+    // candidates are trusted less.
+    const double residual = c.refined ? c.fit_residual_px : 0.1 * c.circle.r + 1.0;
+    m.position_sigma_px = std::max(options.min_position_sigma_px, residual);
+    m.radius_sigma_px = std::max(options.min_position_sigma_px, residual);
+    return m;
+  }
+
+  void StartTrack(Track* track, const cv::Mat& frame, const Circle& circle, double time_s,
+                  double quality) {
+    CircleMeasurement first;
+    first.circle = circle;
+    first.position_sigma_px = std::max(options.min_position_sigma_px, 0.5);
+    first.radius_sigma_px = first.position_sigma_px;
+    if (options.record_for_smoothing) track->filter.set_recorder(&track->smoother);
+    track->filter.Init(first, time_s);
+    if (options.use_tracker) track->tracker.Init(frame, circle);
+    track->status = MarkerStatus::kMeasured;
+    track->quality = quality;
+    track->last_measured = circle;
+    track->last_measured_time_s = time_s;
+  }
+
+  void FillResult(FrameResult* out, double time_s) const {
+    out->frame_index = frame_index;
+    out->time_s = time_s;
+    out->markers.resize(tracks.size());
+    out->markers_found = 0;
+    for (std::size_t i = 0; i < tracks.size(); ++i) {
+      const Track& t = tracks[i];
+      MarkerState& s = out->markers[i];
+      s.id = t.id;
+      s.status = t.status;
+      s.quality = t.status == MarkerStatus::kMeasured ? t.quality : 0.0;
+      if (t.status != MarkerStatus::kLost) ++out->markers_found;
+      if (t.status == MarkerStatus::kLost) {
+        s.circle = Circle{};
+        s.vx_px_s = s.vy_px_s = 0.0;
+      } else {
+        s.circle = t.filter.circle();
+        const Eigen::Vector2d v = t.filter.velocity_px_s();
+        s.vx_px_s = v.x();
+        s.vy_px_s = v.y();
+      }
+    }
+  }
+
+  void Record(Track* t) {
+    if (!options.record_for_smoothing) return;
+    t->recorded_frames.push_back(frame_index);
+    t->recorded_status.push_back(t->status);
+    t->recorded_quality.push_back(t->status == MarkerStatus::kMeasured ? t->quality : 0.0);
+    // A frame may hold two steps (predict, then a re-acquisition's Init); the last one is
+    // the frame's state.
+    t->recorded_step.push_back(t->smoother.size() - 1);
+  }
+
+  void CheckUsable(const cv::Mat& frame) const {
+    const std::string problem = DescribeFrameProblem(frame);
+    if (!problem.empty()) throw std::invalid_argument("Engine: " + problem);
+  }
+
+  void BeginSequence(const cv::Mat& frame, double time_s, std::int64_t first_frame_index) {
+    CheckUsable(frame);
+    if (!std::isfinite(time_s))
+      throw std::invalid_argument("Engine: the first timestamp is not finite");
+    frame_size = frame.size();
+    frame_type = frame.type();
+    frame_index = first_frame_index;
+    last_time_s = time_s;
+    tracks.clear();
+    tracks.reserve(static_cast<std::size_t>(options.max_markers));
+    candidates.reserve(static_cast<std::size_t>(options.max_markers) * 8 + 64);
+  }
+
+  // Adds the full-frame candidates that are far enough from every active marker to `out`.
+  void FullFrameCandidates(const cv::Mat& frame, int max_count) {
+    MarkerDetector::Options unused;
+    (void)unused;
+    roi_candidates.clear();
+    detector.Detect(frame, cv::Rect(0, 0, frame_size.width, frame_size.height), std::nullopt, 0.0,
+                    &roi_candidates);
+    int kept = 0;
+    for (const CircleCandidate& c : roi_candidates) {
+      if (kept >= max_count) break;
+      bool near_active = false;
+      for (const Track& t : tracks) {
+        if (t.status == MarkerStatus::kLost) continue;
+        const Circle tc = t.filter.circle();
+        if (Distance(tc, c.circle) < options.min_separation_radii * std::max(tc.r, c.circle.r)) {
+          near_active = true;
+          break;
+        }
+      }
+      bool duplicate = false;
+      for (const Candidate& other : candidates) {
+        if (Distance(other.detection.circle, c.circle) <
+            options.min_separation_radii * std::max(other.detection.circle.r, c.circle.r)) {
+          duplicate = true;
+          break;
+        }
+      }
+      if (near_active || duplicate) continue;
+      candidates.push_back({c, -1});
+      ++kept;
+    }
+  }
+
+  void Reacquire(const cv::Mat& frame, double time_s) {
+    lost_tracks.clear();
+    for (std::size_t i = 0; i < tracks.size(); ++i) {
+      if (tracks[i].status == MarkerStatus::kLost) lost_tracks.push_back(static_cast<int>(i));
+    }
+    if (lost_tracks.empty()) {
+      frames_since_full_search = 0;
+      return;
+    }
+    if (++frames_since_full_search < options.full_frame_search_interval) return;
+    frames_since_full_search = 0;
+
+    candidates.clear();
+    const int wanted = static_cast<int>(lost_tracks.size()) * 3;
+    FullFrameCandidates(frame, wanted);
+    const int rows = static_cast<int>(lost_tracks.size());
+    const int cols = static_cast<int>(candidates.size());
+    if (cols == 0) return;
+    // Cost: distance from where the marker was last seen, in units of how far it could have
+    // gone since, plus the radius change. Identity across a loss rests on this.
+    cost.assign(static_cast<std::size_t>(rows) * cols, kForbiddenCost);
+    for (int r = 0; r < rows; ++r) {
+      const Track& t = tracks[lost_tracks[r]];
+      for (int c = 0; c < cols; ++c) {
+        const CircleCandidate& d = candidates[c].detection;
+        if (d.score < options.min_detection_score) continue;
+        const double radius_ratio = d.circle.r / std::max(1.0, t.last_measured.r);
+        if (radius_ratio > 2.5 || radius_ratio < 0.4) continue;
+        const double reach_px = 4.0 * t.last_measured.r + 0.5 * options.max_search_half_px;
+        const double distance = Distance(d.circle, t.last_measured);
+        cost[r * cols + c] = distance / reach_px + std::abs(std::log(radius_ratio)) + (1 - d.score);
+      }
+    }
+    solver.Solve(cost, rows, cols, &assignment);
+    for (int r = 0; r < rows; ++r) {
+      if (assignment[r] < 0) continue;
+      const CircleCandidate& d = candidates[assignment[r]].detection;
+      StartTrack(&tracks[lost_tracks[r]], frame, d.circle, time_s, d.score);
+    }
+  }
+
+  void Step(const cv::Mat& frame, double time_s) {
+    ToGray8(frame, &gray);
+    const cv::Mat& track_frame = gray;
+    candidates.clear();
+
+    // 1-3: predict, track, detect in each active marker's window.
+    for (std::size_t i = 0; i < tracks.size(); ++i) {
+      Track& t = tracks[i];
+      t.filter.Predict(time_s);
+      if (t.status == MarkerStatus::kLost) continue;
+      const Circle predicted = t.filter.circle();
+      const double sigma_px = t.filter.PositionSigmaPx();
+      t.estimate = predicted;
+      if (options.use_tracker) {
+        const TrackResult tr = t.tracker.Update(track_frame, cv::Point2d(predicted.cx, predicted.cy));
+        if (tr.status == TrackStatus::kTracking &&
+            std::hypot(tr.estimate.cx - predicted.cx, tr.estimate.cy - predicted.cy) <=
+                options.search_sigmas * sigma_px + 0.5 * predicted.r) {
+          t.estimate.cx = tr.estimate.cx;
+          t.estimate.cy = tr.estimate.cy;
+          if (tr.estimate.r > 0) t.estimate.r = tr.estimate.r;
+        }
+      }
+      const double half = std::min(
+          options.max_search_half_px,
+          std::max(options.search_radius_scale * t.estimate.r,
+                   t.estimate.r + options.search_sigmas * sigma_px));
+      t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
+      if (t.search.area() == 0) continue;
+      roi_candidates.clear();
+      detector.Detect(frame, t.search, t.estimate, std::max(sigma_px, 0.5), &roi_candidates);
+      for (const CircleCandidate& c : roi_candidates) {
+        // The same circle seen from two overlapping windows is one candidate.
+        bool merged = false;
+        for (Candidate& other : candidates) {
+          if (Distance(other.detection.circle, c.circle) < 0.5 * c.circle.r) {
+            if (c.score > other.detection.score) other = {c, static_cast<int>(i)};
+            merged = true;
+            break;
+          }
+        }
+        if (!merged) candidates.push_back({c, static_cast<int>(i)});
+      }
+    }
+
+    // 4: assign candidates to active markers on the Mahalanobis cost.
+    const int rows = static_cast<int>(tracks.size());
+    const int cols = static_cast<int>(candidates.size());
+    cost.assign(static_cast<std::size_t>(rows) * cols, kForbiddenCost);
+    for (int r = 0; r < rows; ++r) {
+      const Track& t = tracks[r];
+      if (t.status == MarkerStatus::kLost) continue;
+      const double predicted_r = t.filter.circle().r;
+      for (int c = 0; c < cols; ++c) {
+        const CircleCandidate& d = candidates[c].detection;
+        if (d.score < options.min_detection_score) continue;
+        if (std::abs(d.circle.r - predicted_r) > options.max_radius_change * predicted_r + 1.0)
+          continue;
+        const CircleMeasurement m = MeasurementOf(d);
+        if (!t.filter.Gate(m)) continue;
+        cost[r * cols + c] = t.filter.MahalanobisSquared(m) - 2.0 * std::log(std::max(d.score, 1e-3));
+      }
+    }
+    solver.Solve(cost, rows, cols, &assignment);
+
+    // 5: update, coast or lose.
+    for (int r = 0; r < rows; ++r) {
+      Track& t = tracks[r];
+      if (t.status == MarkerStatus::kLost) continue;
+      if (assignment[r] >= 0) {
+        const CircleCandidate& d = candidates[assignment[r]].detection;
+        t.filter.Update(MeasurementOf(d));
+        t.status = MarkerStatus::kMeasured;
+        t.quality = d.score;
+        t.last_measured = d.circle;
+        t.last_measured_time_s = time_s;
+        if (options.use_tracker) t.tracker.Reseed(track_frame, d.circle);
+      } else if (time_s - t.last_measured_time_s <= options.max_coast_s) {
+        t.status = MarkerStatus::kPredicted;
+      } else {
+        t.status = MarkerStatus::kLost;
+      }
+    }
+
+    Reacquire(frame, time_s);
+  }
+};
+
+Engine::Engine(const Options& options) : impl_(std::make_unique<Impl>(options)) {}
+Engine::~Engine() = default;
+
+std::unique_ptr<Engine> Engine::Create(const Options& options) {
+  options.Validate();
+  return std::unique_ptr<Engine>(new Engine(options));
+}
+
+void Engine::Init(const cv::Mat& frame, double time_s, const std::vector<Circle>& circles,
+                  const std::vector<int>& ids, std::int64_t first_frame_index) {
+  Impl& m = *impl_;
+  m.BeginSequence(frame, time_s, first_frame_index);
+  if (!ids.empty() && ids.size() != circles.size()) {
+    throw std::invalid_argument("Engine::Init: " + std::to_string(ids.size()) + " ids for " +
+                                std::to_string(circles.size()) + " circles; give one id per circle");
+  }
+  if (circles.empty()) throw std::invalid_argument("Engine::Init: no circles to track");
+  if (static_cast<int>(circles.size()) > m.options.max_markers) {
+    throw std::invalid_argument("Engine::Init: " + std::to_string(circles.size()) +
+                                " circles exceed max_markers = " +
+                                std::to_string(m.options.max_markers));
+  }
+  for (std::size_t i = 0; i < circles.size(); ++i) {
+    const Circle& c = circles[i];
+    if (!CircleInside(c, m.frame_size)) {
+      std::ostringstream s;
+      s << "Engine::Init: circle " << i << " (x=" << c.cx << ", y=" << c.cy << ", r=" << c.r
+        << ") is not inside the " << m.frame_size.width << "x" << m.frame_size.height
+        << " frame; the centre must lie in the image and r must be > 0";
+      throw std::invalid_argument(s.str());
+    }
+    for (std::size_t j = 0; j < i; ++j) {
+      if (Distance(c, circles[j]) < 0.5 * std::min(c.r, circles[j].r)) {
+        std::ostringstream s;
+        s << "Engine::Init: circles " << j << " and " << i
+          << " overlap (centres closer than half a radius); each marker must be given once";
+        throw std::invalid_argument(s.str());
+      }
+    }
+    if (!ids.empty()) {
+      for (std::size_t j = 0; j < i; ++j) {
+        if (ids[j] == ids[i])
+          throw std::invalid_argument("Engine::Init: id " + std::to_string(ids[i]) +
+                                      " is given twice");
+      }
+    }
+  }
+  for (std::size_t i = 0; i < circles.size(); ++i) {
+    m.tracks.emplace_back(ids.empty() ? static_cast<int>(i) : ids[i], m.options);
+    m.StartTrack(&m.tracks.back(), frame, circles[i], time_s, 1.0);
+    m.Record(&m.tracks.back());
+  }
+  m.FillResult(&m.initial_result, time_s);
+  m.initial_result.markers_requested = static_cast<int>(circles.size());
+  m.result = m.initial_result;
+}
+
+int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
+                    std::int64_t first_frame_index) {
+  Impl& m = *impl_;
+  if (count < 1 || count > m.options.max_markers) {
+    throw std::invalid_argument("Engine::Acquire: count = " + std::to_string(count) +
+                                " must be in 1..max_markers = " +
+                                std::to_string(m.options.max_markers));
+  }
+  m.BeginSequence(frame, time_s, first_frame_index);
+  m.candidates.clear();
+  m.FullFrameCandidates(frame, count);
+  const int found = static_cast<int>(m.candidates.size());
+  for (int i = 0; i < found; ++i) {
+    m.tracks.emplace_back(i, m.options);
+    m.StartTrack(&m.tracks.back(), frame, m.candidates[i].detection.circle, time_s,
+                 m.candidates[i].detection.score);
+    m.Record(&m.tracks.back());
+  }
+  m.FillResult(&m.initial_result, time_s);
+  m.initial_result.markers_requested = count;
+  m.result = m.initial_result;
+  return found;
+}
+
+const FrameResult& Engine::Process(const cv::Mat& frame, double time_s,
+                                   std::int64_t frame_index) {
+  Impl& m = *impl_;
+  m.frame_index = frame_index >= 0 ? frame_index : m.frame_index + 1;
+  m.result.error.clear();
+  m.result.markers_requested = m.initial_result.markers_requested;
+  std::string problem;
+  if (m.frame_type < 0) {
+    problem = "Engine::Process called before Init or Acquire";
+  } else if (frame.size() != m.frame_size || frame.type() != m.frame_type) {
+    problem = DescribeFrameProblem(frame);
+    if (problem.empty()) {
+      std::ostringstream s;
+      s << "frame " << m.frame_index << " is " << frame.cols << "x" << frame.rows << " type "
+        << frame.type() << " but the sequence started with " << m.frame_size.width << "x"
+        << m.frame_size.height << " type " << m.frame_type << "; every frame must match the first";
+      problem = s.str();
+    }
+  } else if (!(time_s > m.last_time_s) || !std::isfinite(time_s)) {
+    std::ostringstream s;
+    s << "frame " << m.frame_index << " has timestamp " << time_s
+      << " s, not after the previous one (" << m.last_time_s << " s)";
+    problem = s.str();
+  }
+  if (!problem.empty()) {
+    m.result.error = problem;
+    m.result.frame_index = m.frame_index;
+    m.result.time_s = time_s;
+    m.result.markers_found = 0;
+    for (MarkerState& s : m.result.markers) {
+      s.status = MarkerStatus::kLost;
+      s.circle = Circle{};
+      s.quality = 0.0;
+    }
+    return m.result;
+  }
+  m.Step(frame, time_s);
+  m.last_time_s = time_s;
+  for (Impl::Track& t : m.tracks) m.Record(&t);
+  m.FillResult(&m.result, time_s);
+  return m.result;
+}
+
+const FrameResult& Engine::InitialResult() const { return impl_->initial_result; }
+
+int Engine::MarkerCount() const { return static_cast<int>(impl_->tracks.size()); }
+
+std::vector<TrajectoryRow> Engine::SmoothedTrajectory() const {
+  const Impl& m = *impl_;
+  if (!m.options.record_for_smoothing) {
+    throw std::logic_error("Engine::SmoothedTrajectory needs Options::record_for_smoothing");
+  }
+  std::vector<TrajectoryRow> rows;
+  if (m.tracks.empty()) return rows;
+  const std::size_t frames = m.tracks.front().recorded_frames.size();
+  rows.reserve(frames * m.tracks.size());
+  std::vector<std::vector<KalmanFilter::State>> smoothed(m.tracks.size());
+  for (std::size_t i = 0; i < m.tracks.size(); ++i) smoothed[i] = m.tracks[i].smoother.Smooth();
+  for (std::size_t f = 0; f < frames; ++f) {
+    for (std::size_t i = 0; i < m.tracks.size(); ++i) {
+      const Impl::Track& t = m.tracks[i];
+      TrajectoryRow row;
+      row.frame = t.recorded_frames[f];
+      row.id = t.id;
+      row.status = t.recorded_status[f];
+      row.quality = t.recorded_quality[f];
+      if (row.status != MarkerStatus::kLost) {
+        const KalmanFilter::State& x = smoothed[i][t.recorded_step[f]];
+        row.circle = Circle{x(0), x(1), x(4)};
+      }
+      rows.push_back(row);
+    }
+  }
+  return rows;
+}
+
+}  // namespace sphere

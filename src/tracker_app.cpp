@@ -1,0 +1,461 @@
+#include "sphere/tracker_app.hpp"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <iostream>
+#include <map>
+#include <sstream>
+#include <stdexcept>
+
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "sphere/engine.hpp"
+#include "sphere/engine_config.hpp"
+#include "sphere/frame_format.hpp"
+#include "sphere/streaming_tracker.hpp"
+#include "sphere/trajectory_io.hpp"
+#include "sphere/video_source.hpp"
+
+namespace sphere {
+namespace {
+
+std::atomic<bool> g_signal_stop{false};
+
+extern "C" void OnStopSignal(int) { g_signal_stop.store(true); }
+
+// Installs SIGINT/SIGTERM handlers for the duration of a run, restoring the old ones after.
+class SignalScope {
+ public:
+  SignalScope() {
+    g_signal_stop.store(false);
+    struct sigaction action {};
+    action.sa_handler = OnStopSignal;
+    sigemptyset(&action.sa_mask);
+    sigaction(SIGINT, &action, &old_int_);
+    sigaction(SIGTERM, &action, &old_term_);
+  }
+  ~SignalScope() {
+    sigaction(SIGINT, &old_int_, nullptr);
+    sigaction(SIGTERM, &old_term_, nullptr);
+  }
+
+ private:
+  struct sigaction old_int_ {};
+  struct sigaction old_term_ {};
+};
+
+std::string DefaultCsvPath(const std::string& input) {
+  namespace fs = std::filesystem;
+  fs::path p(input);
+  if (p.has_extension() && input.find('%') == std::string::npos && fs::exists(p)) {
+    return (p.parent_path() / (p.stem().string() + "_trajectory.csv")).string();
+  }
+  return "sphere_trajectory.csv";  // camera or pattern: the working directory
+}
+
+// Per-marker counts for the summary.
+struct MarkerTally {
+  std::int64_t measured = 0, predicted = 0, lost = 0;
+};
+
+std::string JsonEscape(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    if (c == '"' || c == '\\') {
+      out += '\\';
+      out += c;
+    } else if (static_cast<unsigned char>(c) < 0x20) {
+      char buf[8];
+      std::snprintf(buf, sizeof(buf), "\\u%04x", c);
+      out += buf;
+    } else {
+      out += c;
+    }
+  }
+  return out;
+}
+
+// Writes `text` to `path` atomically: a temporary file beside it, then a rename.
+void WriteFileAtomically(const std::string& path, const std::string& text) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream f(tmp, std::ios::trunc);
+    if (!f) throw std::runtime_error("cannot write " + tmp + ": check the folder exists and is writable");
+    f << text;
+    if (!f.flush()) throw std::runtime_error("cannot write " + tmp + ": disk full?");
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) throw std::runtime_error("cannot rename " + tmp + " to " + path + ": " + ec.message());
+}
+
+// Draws circles, ids and short trails, a colour per status.
+class OverlayWriter {
+ public:
+  OverlayWriter(const std::string& path, double fps, cv::Size size) : path_(path) {
+    const int fourcc = path.size() >= 4 && path.substr(path.size() - 4) == ".avi"
+                           ? cv::VideoWriter::fourcc('M', 'J', 'P', 'G')
+                           : cv::VideoWriter::fourcc('a', 'v', 'c', '1');
+    writer_.open(path, cv::CAP_FFMPEG, fourcc, fps > 0 ? fps : 30.0, size);
+    if (!writer_.isOpened()) {
+      throw std::runtime_error("cannot write the overlay video " + path +
+                               ": check the folder exists and the extension is .mp4 or .avi");
+    }
+  }
+  void Write(const cv::Mat& frame, const FrameResult& result) {
+    ToBgr8(frame, &canvas_);
+    for (const MarkerState& m : result.markers) {
+      auto& trail = trails_[m.id];
+      if (m.status != MarkerStatus::kLost) {
+        trail.push_back(cv::Point2d(m.circle.cx, m.circle.cy));
+        if (trail.size() > kTrailLength) trail.pop_front();
+      }
+      const cv::Scalar colour = m.status == MarkerStatus::kMeasured    ? cv::Scalar(60, 220, 60)
+                                : m.status == MarkerStatus::kPredicted ? cv::Scalar(0, 200, 255)
+                                                                       : cv::Scalar(60, 60, 230);
+      for (std::size_t i = 1; i < trail.size(); ++i) {
+        cv::line(canvas_, ToPoint(trail[i - 1]), ToPoint(trail[i]), colour, 1, cv::LINE_AA,
+                 kShift);
+      }
+      if (m.status == MarkerStatus::kLost) continue;
+      cv::circle(canvas_, ToPoint({m.circle.cx, m.circle.cy}),
+                 static_cast<int>(std::lround(m.circle.r * (1 << kShift))), colour, 1,
+                 cv::LINE_AA, kShift);
+      cv::putText(canvas_, std::to_string(m.id),
+                  cv::Point(static_cast<int>(m.circle.cx + m.circle.r + 2),
+                            static_cast<int>(m.circle.cy - m.circle.r)),
+                  cv::FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv::LINE_AA);
+    }
+    writer_.write(canvas_);
+  }
+
+ private:
+  static constexpr int kShift = 4;  // sub-pixel drawing: 1/16 px
+  static constexpr std::size_t kTrailLength = 24;
+  static cv::Point ToPoint(const cv::Point2d& p) {
+    return {static_cast<int>(std::lround(p.x * (1 << kShift))),
+            static_cast<int>(std::lround(p.y * (1 << kShift)))};
+  }
+  std::string path_;
+  cv::VideoWriter writer_;
+  cv::Mat canvas_;
+  std::map<int, std::deque<cv::Point2d>> trails_;
+};
+
+void PrintProgress(std::int64_t done, std::int64_t total, double elapsed_s) {
+  const double fps = elapsed_s > 0 ? done / elapsed_s : 0.0;
+  std::ostringstream line;
+  line << "\r";
+  if (total > 0) {
+    const double share = std::min(1.0, static_cast<double>(done) / total);
+    const int width = 30;
+    const int filled = static_cast<int>(share * width);
+    line << "[" << std::string(filled, '#') << std::string(width - filled, '.') << "] "
+         << std::setw(3) << static_cast<int>(share * 100) << "% ";
+    const double eta = fps > 0 ? (total - done) / fps : 0.0;
+    line << done << "/" << total << "  " << std::fixed << std::setprecision(0) << fps
+         << " fps  ETA " << std::setprecision(1) << eta << " s   ";
+  } else {
+    line << done << " frames  " << std::fixed << std::setprecision(0) << fps << " fps   ";
+  }
+  std::cerr << line.str() << std::flush;
+}
+
+}  // namespace
+
+std::vector<Circle> ParseInitCircles(const std::string& text) {
+  std::vector<Circle> circles;
+  std::stringstream items(text);
+  std::string item;
+  int index = 0;
+  while (std::getline(items, item, ';')) {
+    if (item.find_first_not_of(" \t") == std::string::npos) continue;
+    std::stringstream fields(item);
+    std::string field;
+    double values[3];
+    int n = 0;
+    while (std::getline(fields, field, ',')) {
+      if (n >= 3) break;
+      try {
+        std::size_t used = 0;
+        values[n] = std::stod(field, &used);
+        if (field.find_first_not_of(" \t", used) != std::string::npos) throw std::invalid_argument("");
+      } catch (const std::exception&) {
+        throw std::invalid_argument("--init: circle " + std::to_string(index) + " (\"" + item +
+                                    "\"): \"" + field + "\" is not a number; expected x,y,r");
+      }
+      ++n;
+    }
+    if (n != 3 || std::getline(fields, field, ',')) {
+      throw std::invalid_argument("--init: circle " + std::to_string(index) + " (\"" + item +
+                                  "\") must have exactly three numbers x,y,r");
+    }
+    if (!(values[2] > 0)) {
+      throw std::invalid_argument("--init: circle " + std::to_string(index) +
+                                  " has radius " + field + "; it must be > 0");
+    }
+    circles.push_back(Circle{values[0], values[1], values[2]});
+    ++index;
+  }
+  if (circles.empty()) throw std::invalid_argument("--init: no circle given; expected \"x,y,r;x,y,r\"");
+  return circles;
+}
+
+int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_request) {
+  const auto start = std::chrono::steady_clock::now();
+  auto elapsed_s = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  };
+  SignalScope signals;
+  auto stop_wanted = [&] {
+    return g_signal_stop.load() || (stop_request != nullptr && stop_request->load());
+  };
+
+  // ---- Everything that can be wrong with the input is checked before the first frame. ----
+  Engine::Options engine_options;
+  std::unique_ptr<VideoSource> source;
+  std::vector<Circle> init_circles;
+  std::vector<int> init_ids;
+  try {
+    if (!options.config_path.empty()) engine_options = LoadEngineConfig(options.config_path);
+    if (options.markers > 0 && options.markers > engine_options.max_markers) {
+      engine_options.max_markers = options.markers;
+    }
+    engine_options.record_for_smoothing = options.smooth;
+    engine_options.Validate();
+    if (!options.init_circles.empty()) init_circles = ParseInitCircles(options.init_circles);
+    if (!options.init_file.empty()) {
+      const std::vector<GroundTruthRow> rows = ReadGroundTruthCsv(options.init_file);
+      if (rows.empty()) {
+        throw std::invalid_argument("--init-file " + options.init_file + " has no rows");
+      }
+      std::int64_t first = rows.front().frame;
+      for (const GroundTruthRow& r : rows) first = std::min(first, r.frame);
+      for (const GroundTruthRow& r : rows) {
+        if (r.frame == first && r.visible > 0) {
+          init_circles.push_back(r.circle);
+          init_ids.push_back(r.id);
+        }
+      }
+    }
+    source = VideoSource::Open(options.input);
+  } catch (const CsvError& e) {
+    std::cerr << "sphere_tracker: " << e.what() << "\n";
+    return kExitBadInput;
+  } catch (const std::exception& e) {
+    std::cerr << "sphere_tracker: " << e.what() << "\n";
+    return kExitBadInput;
+  }
+
+  const std::string csv_path = options.out_csv.empty() ? DefaultCsvPath(options.input) : options.out_csv;
+  std::unique_ptr<TrajectoryCsvWriter> csv;
+  std::unique_ptr<OverlayWriter> overlay;
+  std::unique_ptr<Engine> engine;
+  std::vector<std::string> input_problems;
+
+  // First frame: initialise or acquire.
+  cv::Mat frame;
+  std::int64_t frame_index = 0;
+  double time_s = 0.0;
+  std::string message;
+  for (;;) {
+    const VideoSource::ReadStatus status = source->Read(&frame, &frame_index, &time_s, &message);
+    if (status == VideoSource::ReadStatus::kFrame) break;
+    if (status == VideoSource::ReadStatus::kEnd) {
+      std::cerr << "sphere_tracker: " << options.input << " has no decodable frame"
+                << (message.empty() ? "" : ": " + message) << "\n";
+      return kExitBadInput;
+    }
+    input_problems.push_back(message);
+    if (!options.quiet) std::cerr << "sphere_tracker: warning: " << message << "\n";
+  }
+  const std::string frame_problem = DescribeFrameProblem(frame);
+  if (!frame_problem.empty()) {
+    std::cerr << "sphere_tracker: " << options.input << ": first " << frame_problem << "\n";
+    return kExitBadInput;
+  }
+
+  try {
+    engine = Engine::Create(engine_options);
+    if (!init_circles.empty()) {
+      engine->Init(frame, time_s, init_circles, init_ids, frame_index);
+    } else {
+      const int wanted = options.markers > 0 ? options.markers : engine_options.max_markers;
+      const int found = engine->Acquire(frame, time_s, wanted, frame_index);
+      if (found < wanted && !options.quiet) {
+        std::cerr << "sphere_tracker: asked for " << wanted << " markers, found " << found
+                  << " on frame " << frame_index << "; tracking those\n";
+      }
+      if (found == 0) {
+        std::cerr << "sphere_tracker: no marker found on the first frame of " << options.input
+                  << "; give --init or --init-file, or a --config with the markers' signature\n";
+        return kExitBadInput;
+      }
+    }
+  } catch (const std::invalid_argument& e) {
+    std::cerr << "sphere_tracker: " << e.what() << "\n";
+    return kExitBadInput;
+  }
+
+  try {
+    csv = std::make_unique<TrajectoryCsvWriter>(csv_path);
+    if (!options.overlay_video.empty()) {
+      overlay = std::make_unique<OverlayWriter>(options.overlay_video, source->Fps(), frame.size());
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "sphere_tracker: " << e.what() << "\n";
+    return kExitBadInput;
+  }
+
+  std::map<int, MarkerTally> tallies;
+  std::int64_t frames_done = 0;
+  std::int64_t frames_with_error = 0;
+  auto write_result = [&](const cv::Mat& image, const FrameResult& result) {
+    for (const MarkerState& m : result.markers) {
+      TrajectoryRow row;
+      row.frame = result.frame_index;
+      row.time_s = result.time_s;
+      row.id = m.id;
+      row.circle = m.circle;
+      row.status = m.status;
+      row.quality = m.quality;
+      csv->Write(row);
+      MarkerTally& t = tallies[m.id];
+      (m.status == MarkerStatus::kMeasured    ? t.measured
+       : m.status == MarkerStatus::kPredicted ? t.predicted
+                                              : t.lost)++;
+    }
+    csv->EndFrame();
+    if (overlay) overlay->Write(image, result);
+    if (!result.ok()) ++frames_with_error;
+    ++frames_done;
+  };
+  write_result(frame, engine->InitialResult());
+
+  // ---- Decode on this thread, track on the streaming tracker's thread. ----
+  std::string tracking_error;
+  StreamingTracker::Options stream_options;
+  stream_options.overflow = OverflowPolicy::kBlock;
+  StreamingTracker stream(
+      stream_options,
+      [&](const cv::Mat& image, std::int64_t index, double t, FrameResult* result) {
+        *result = engine->Process(image, t, index);
+        write_result(image, *result);
+      });
+  const bool interactive = !options.quiet && isatty(STDERR_FILENO);
+  const std::int64_t total = source->FrameCountHint();
+  double last_progress_s = 0.0;
+  bool interrupted = false;
+  std::int64_t frames_read = 1;
+  try {
+    for (;;) {
+      if (stop_wanted()) {
+        interrupted = true;
+        break;
+      }
+      if (options.max_frames > 0 && frames_read >= options.max_frames) break;
+      const VideoSource::ReadStatus status = source->Read(&frame, &frame_index, &time_s, &message);
+      if (status == VideoSource::ReadStatus::kEnd) break;
+      if (status != VideoSource::ReadStatus::kFrame) {
+        input_problems.push_back(message);
+        if (!options.quiet) std::cerr << (interactive ? "\n" : "") << "sphere_tracker: warning: " << message << "\n";
+        if (status == VideoSource::ReadStatus::kSizeChanged) continue;
+        continue;
+      }
+      ++frames_read;
+      if (stream.Push(frame, time_s, frame_index) != StreamingTracker::PushStatus::kQueued) break;
+      if (interactive && elapsed_s() - last_progress_s > 0.1) {
+        last_progress_s = elapsed_s();
+        PrintProgress(frames_done, total, last_progress_s);
+      }
+    }
+  } catch (const std::exception& e) {
+    tracking_error = e.what();
+  }
+  stream.Stop();
+  csv->Close();
+  if (interactive) {
+    PrintProgress(frames_done, total, elapsed_s());
+    std::cerr << "\n";
+  }
+
+  if (options.smooth && !interrupted && tracking_error.empty()) {
+    const std::vector<TrajectoryRow> smoothed = engine->SmoothedTrajectory();
+    const std::string tmp = csv_path + ".smoothing";
+    {
+      TrajectoryCsvWriter writer(tmp);
+      std::int64_t last_frame = smoothed.empty() ? 0 : smoothed.front().frame;
+      for (const TrajectoryRow& row : smoothed) {
+        if (row.frame != last_frame) writer.EndFrame();
+        last_frame = row.frame;
+        writer.Write(row);
+      }
+      writer.Close();
+    }
+    std::filesystem::rename(tmp, csv_path);
+  }
+
+  const double seconds = elapsed_s();
+  const double fps = seconds > 0 ? frames_done / seconds : 0.0;
+  const bool partial = interrupted || !tracking_error.empty();
+  std::ostringstream json;
+  json << std::fixed << std::setprecision(4);
+  json << "{\n  \"input\": \"" << JsonEscape(options.input) << "\",\n"
+       << "  \"trajectory_csv\": \"" << JsonEscape(csv_path) << "\",\n"
+       << "  \"partial\": " << (partial ? "true" : "false") << ",\n"
+       << "  \"interrupted\": " << (interrupted ? "true" : "false") << ",\n"
+       << "  \"frames\": " << frames_done << ",\n"
+       << "  \"frames_with_error\": " << frames_with_error << ",\n"
+       << "  \"seconds\": " << seconds << ",\n  \"fps\": " << fps << ",\n"
+       << "  \"smoothed\": " << (options.smooth && !partial ? "true" : "false") << ",\n"
+       << "  \"input_problems\": [";
+  for (std::size_t i = 0; i < input_problems.size(); ++i) {
+    json << (i ? ", " : "") << "\"" << JsonEscape(input_problems[i]) << "\"";
+  }
+  json << "],\n  \"markers\": [";
+  bool first_marker = true;
+  for (const auto& [id, t] : tallies) {
+    const double n = std::max<std::int64_t>(1, t.measured + t.predicted + t.lost);
+    json << (first_marker ? "\n" : ",\n") << "    {\"id\": " << id
+         << ", \"measured\": " << t.measured / n << ", \"predicted\": " << t.predicted / n
+         << ", \"lost\": " << t.lost / n << "}";
+    first_marker = false;
+  }
+  json << "\n  ]\n}\n";
+
+  if (!options.quiet) {
+    std::cerr << "sphere_tracker: " << frames_done << " frames in " << std::setprecision(2)
+              << std::fixed << seconds << " s (" << std::setprecision(0) << fps << " fps)"
+              << (partial ? ", PARTIAL run" : "") << "; trajectory in " << csv_path << "\n";
+    for (const auto& [id, t] : tallies) {
+      const double n = std::max<std::int64_t>(1, t.measured + t.predicted + t.lost);
+      std::cerr << "  marker " << id << ": measured " << std::setprecision(1)
+                << 100.0 * t.measured / n << " %, predicted " << 100.0 * t.predicted / n
+                << " %, lost " << 100.0 * t.lost / n << " %\n";
+    }
+  }
+  if (!options.summary_json.empty()) {
+    try {
+      WriteFileAtomically(options.summary_json, json.str());
+    } catch (const std::exception& e) {
+      std::cerr << "sphere_tracker: " << e.what() << "\n";
+      return kExitBadInput;
+    }
+  }
+  if (!tracking_error.empty()) {
+    std::cerr << "sphere_tracker: internal error: " << tracking_error << "\n";
+    return kExitInternalError;
+  }
+  return kExitOk;
+}
+
+}  // namespace sphere

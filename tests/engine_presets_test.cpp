@@ -1,0 +1,128 @@
+// The engine on every synthetic preset, initialised from frame-0 ground truth (OTB one-pass
+// evaluation), with issue 6's accuracy, failure, re-acquisition, ghost and identity targets.
+#include <algorithm>
+#include <cmath>
+#include <iostream>
+#include <map>
+
+#include <gtest/gtest.h>
+
+#include "sphere/engine.hpp"
+#include "sphere/metrics.hpp"
+#include "support/rendered_sequence.hpp"
+
+namespace sphere {
+namespace {
+
+// Issue 6 targets.
+constexpr double kMinPrecisionAt1Px = 0.95;
+constexpr double kMaxMedianErrorPx = 0.35;
+constexpr double kMinPrecisionAt2PxHard = 0.95;  // fast, lowlight
+constexpr double kMaxMedianErrorPxHard = 1.0;    // fast, lowlight
+constexpr int kMaxReacquireFrames = 10;          // measured again within 10 frames of >= 50 %
+constexpr double kMaxGhostRate = 0.01;
+
+constexpr int kFramesPerPreset = 240;  // 1 s at 240 fps
+constexpr std::uint64_t kSeed = 2019;
+
+struct EngineRun {
+  std::vector<TrajectoryRow> rows;
+  SequenceMetrics metrics;
+};
+
+EngineRun RunEngine(const testing::RenderedSequence& seq, const Engine::Options& options = {}) {
+  std::vector<Circle> circles;
+  std::vector<int> ids;
+  seq.FirstFrameCircles(&circles, &ids);
+  auto engine = Engine::Create(options);
+  engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
+  EngineRun run;
+  auto append = [&](const FrameResult& r) {
+    for (const MarkerState& m : r.markers) {
+      run.rows.push_back({r.frame_index, r.time_s, m.id, m.circle, m.status, m.quality});
+    }
+  };
+  append(engine->InitialResult());
+  for (std::size_t i = 1; i < seq.frames.size(); ++i) {
+    append(engine->Process(seq.frames[i], seq.times_s[i]));
+  }
+  run.metrics = Evaluate(seq.truth, run.rows);
+  return run;
+}
+
+// Frames (per id) where a marker becomes >= 50 % visible again after having been < 50 %, and
+// whether the engine measured it (same id, within its true radius) within kMaxReacquireFrames.
+struct Reappearance {
+  int id;
+  std::int64_t frame;
+  std::int64_t frames_to_measure;  // -1 = never within the sequence
+};
+
+std::vector<Reappearance> Reappearances(const std::vector<GroundTruthRow>& truth,
+                                        const std::vector<TrajectoryRow>& rows) {
+  std::map<std::pair<int, std::int64_t>, const TrajectoryRow*> by_key;
+  for (const TrajectoryRow& r : rows) by_key[{r.id, r.frame}] = &r;
+  std::map<int, std::vector<const GroundTruthRow*>> per_id;
+  for (const GroundTruthRow& g : truth) per_id[g.id].push_back(&g);
+  std::vector<Reappearance> out;
+  for (auto& [id, list] : per_id) {
+    std::sort(list.begin(), list.end(),
+              [](const GroundTruthRow* a, const GroundTruthRow* b) { return a->frame < b->frame; });
+    for (std::size_t i = 1; i < list.size(); ++i) {
+      if (!(list[i - 1]->visible < 0.5 && list[i]->visible >= 0.5)) continue;
+      Reappearance rep{id, list[i]->frame, -1};
+      for (std::size_t j = i; j < list.size() && j <= i + kMaxReacquireFrames; ++j) {
+        auto it = by_key.find({id, list[j]->frame});
+        if (it == by_key.end()) continue;
+        const TrajectoryRow& r = *it->second;
+        const double e = std::hypot(r.circle.cx - list[j]->circle.cx, r.circle.cy - list[j]->circle.cy);
+        if (r.status == MarkerStatus::kMeasured && e <= list[j]->circle.r) {
+          rep.frames_to_measure = list[j]->frame - rep.frame;
+          break;
+        }
+      }
+      out.push_back(rep);
+    }
+  }
+  return out;
+}
+
+class EnginePresetTest : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(EnginePresetTest, MeetsTheAccuracyTargets) {
+  const std::string preset = GetParam();
+  const testing::RenderedSequence seq = testing::RenderPreset(preset, kFramesPerPreset, kSeed);
+  const EngineRun run = RunEngine(seq);
+  const SequenceMetrics& m = run.metrics;
+  std::cout << preset << ": " << m.BriefReport() << "\n";
+
+  const bool hard = preset == "fast" || preset == "lowlight";
+  if (hard) {
+    EXPECT_GE(m.precision_at_2px, kMinPrecisionAt2PxHard);
+    EXPECT_LE(m.median_error_px, kMaxMedianErrorPxHard);
+  } else {
+    EXPECT_GE(m.precision_at_1px, kMinPrecisionAt1Px);
+    EXPECT_LE(m.median_error_px, kMaxMedianErrorPx);
+  }
+  EXPECT_LE(m.ghost_rate, kMaxGhostRate);
+  if (preset == "athlete") EXPECT_EQ(m.identity_switches, 0);
+  for (const MarkerMetrics& mm : m.markers) EXPECT_EQ(mm.output_id, mm.gt_id) << "marker " << mm.gt_id;
+
+  const std::vector<Reappearance> reps = Reappearances(seq.truth, run.rows);
+  for (const Reappearance& r : reps) {
+    EXPECT_GE(r.frames_to_measure, 0)
+        << "marker " << r.id << " back in view at frame " << r.frame << " was not measured within "
+        << kMaxReacquireFrames << " frames";
+  }
+  // A failure event is allowed only where the marker left the view (occlusion, exit): each
+  // reappearance may cost at most one.
+  EXPECT_LE(m.failure_events, static_cast<int>(reps.size())) << m.BriefReport();
+}
+
+INSTANTIATE_TEST_SUITE_P(Presets, EnginePresetTest,
+                         ::testing::Values("athlete", "approach", "occlusion", "fast",
+                                           "brightness", "distractors", "exits", "lowlight"),
+                         [](const auto& info) { return info.param; });
+
+}  // namespace
+}  // namespace sphere

@@ -1,0 +1,156 @@
+// Engine unit tests: contracts, bad input, identities on small synthetic scenes.
+#include "sphere/engine.hpp"
+
+#include <cmath>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "sphere/metrics.hpp"
+#include "support/rendered_sequence.hpp"
+
+namespace sphere {
+namespace {
+
+constexpr double kMaxStaticCentreErrorPx = 0.35;  // issue 6: median centre error
+
+synth::SceneOptions TwoMarkerScene(int frames) {
+  synth::SceneOptions o;
+  o.frame_size = {320, 240};
+  o.frame_count = frames;
+  o.seed = 11;
+  o.markers.push_back(synth::MarkerSpec::Linear(0, {100.3, 120.6, 11.0}, {240.0, 0.0}));
+  o.markers.push_back(synth::MarkerSpec::Linear(1, {220.4, 110.2, 13.0}, {-200.0, 24.0}));
+  return o;
+}
+
+std::vector<TrajectoryRow> Rows(const FrameResult& r) {
+  std::vector<TrajectoryRow> rows;
+  for (const MarkerState& m : r.markers) {
+    TrajectoryRow row;
+    row.frame = r.frame_index;
+    row.time_s = r.time_s;
+    row.id = m.id;
+    row.circle = m.circle;
+    row.status = m.status;
+    row.quality = m.quality;
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+TEST(EngineTest, OptionsRejectBadValuesNamingTheField) {
+  Engine::Options o;
+  o.max_coast_s = -1;
+  try {
+    Engine::Create(o);
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("max_coast_s"), std::string::npos) << e.what();
+  }
+  o = Engine::Options{};
+  o.max_markers = 0;
+  EXPECT_THROW(Engine::Create(o), std::invalid_argument);
+}
+
+TEST(EngineTest, InitRejectsCirclesOutsideTheFrameAndDuplicates) {
+  auto engine = Engine::Create({});
+  const cv::Mat frame(240, 320, CV_8UC3, cv::Scalar::all(50));
+  try {
+    engine->Init(frame, 0.0, {Circle{400, 10, 8}});
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("not inside"), std::string::npos) << e.what();
+  }
+  try {
+    engine->Init(frame, 0.0, {Circle{100, 100, 10}, Circle{101, 100, 10}});
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("overlap"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(engine->Init(frame, 0.0, {Circle{100, 100, -3}}), std::invalid_argument);
+  EXPECT_THROW(engine->Init(cv::Mat(), 0.0, {Circle{100, 100, 5}}), std::invalid_argument);
+}
+
+TEST(EngineTest, FrameOfAnotherSizeOrTypeGivesAnErrorStatusNotACrash) {
+  const testing::RenderedSequence seq = testing::Render(TwoMarkerScene(3), false);
+  std::vector<Circle> circles;
+  std::vector<int> ids;
+  seq.FirstFrameCircles(&circles, &ids);
+  auto engine = Engine::Create({});
+  engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
+
+  const FrameResult& wrong_size = engine->Process(cv::Mat(100, 100, CV_8UC3), seq.times_s[1]);
+  EXPECT_FALSE(wrong_size.ok());
+  EXPECT_NE(wrong_size.error.find("must match the first"), std::string::npos) << wrong_size.error;
+  for (const MarkerState& m : wrong_size.markers) EXPECT_EQ(m.status, MarkerStatus::kLost);
+
+  cv::Mat gray;
+  cv::cvtColor(seq.frames[1], gray, cv::COLOR_BGR2GRAY);
+  EXPECT_FALSE(engine->Process(gray, seq.times_s[1]).ok());
+
+  const FrameResult& stale_time = engine->Process(seq.frames[1], seq.times_s[0]);
+  EXPECT_FALSE(stale_time.ok());
+  EXPECT_NE(stale_time.error.find("timestamp"), std::string::npos);
+
+  // The engine recovers on the next good frame.
+  const FrameResult& good = engine->Process(seq.frames[2], seq.times_s[2]);
+  EXPECT_TRUE(good.ok()) << good.error;
+  EXPECT_EQ(good.markers_found, 2);
+}
+
+TEST(EngineTest, FollowsTwoMovingMarkersWithSubPixelAccuracyAndTheirIds) {
+  const testing::RenderedSequence seq = testing::Render(TwoMarkerScene(60), true);
+  std::vector<Circle> circles;
+  std::vector<int> ids;
+  seq.FirstFrameCircles(&circles, &ids);
+  ASSERT_EQ(circles.size(), 2u);
+  auto engine = Engine::Create({});
+  engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
+  std::vector<TrajectoryRow> output = Rows(engine->InitialResult());
+  for (std::size_t i = 1; i < seq.frames.size(); ++i) {
+    const FrameResult& r = engine->Process(seq.frames[i], seq.times_s[i]);
+    ASSERT_TRUE(r.ok()) << r.error;
+    for (const TrajectoryRow& row : Rows(r)) output.push_back(row);
+  }
+  const SequenceMetrics m = Evaluate(seq.truth, output);
+  EXPECT_EQ(m.failure_events, 0);
+  EXPECT_EQ(m.identity_switches, 0);
+  EXPECT_LE(m.median_error_px, kMaxStaticCentreErrorPx) << m.BriefReport();
+  for (const MarkerMetrics& mm : m.markers) EXPECT_EQ(mm.gt_id, mm.output_id);
+}
+
+TEST(EngineTest, AcquiringMoreMarkersThanExistAcquiresWhatExistsAndSaysSo) {
+  const testing::RenderedSequence seq = testing::Render(TwoMarkerScene(2), false);
+  Engine::Options o;
+  auto engine = Engine::Create(o);
+  const int found = engine->Acquire(seq.frames[0], seq.times_s[0], 6);
+  EXPECT_GE(found, 2);
+  EXPECT_LT(found, 6);
+  EXPECT_EQ(engine->InitialResult().markers_requested, 6);
+  EXPECT_EQ(engine->InitialResult().markers_found, found);
+}
+
+TEST(EngineTest, SmoothedTrajectoryHasOneRowPerMarkerPerFrame) {
+  const testing::RenderedSequence seq = testing::Render(TwoMarkerScene(30), false);
+  std::vector<Circle> circles;
+  std::vector<int> ids;
+  seq.FirstFrameCircles(&circles, &ids);
+  Engine::Options o;
+  o.record_for_smoothing = true;
+  auto engine = Engine::Create(o);
+  engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
+  std::vector<TrajectoryRow> filtered = Rows(engine->InitialResult());
+  for (std::size_t i = 1; i < seq.frames.size(); ++i) {
+    for (const TrajectoryRow& row : Rows(engine->Process(seq.frames[i], seq.times_s[i])))
+      filtered.push_back(row);
+  }
+  const std::vector<TrajectoryRow> smoothed = engine->SmoothedTrajectory();
+  ASSERT_EQ(smoothed.size(), filtered.size());
+  const SequenceMetrics f = Evaluate(seq.truth, filtered);
+  const SequenceMetrics s = Evaluate(seq.truth, smoothed);
+  EXPECT_LE(s.median_error_px, f.median_error_px + 0.02) << "smoothing must not hurt";
+}
+
+}  // namespace
+}  // namespace sphere
