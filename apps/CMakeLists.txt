@@ -10,6 +10,8 @@ endfunction()
 sphere_add_app(sphere_tracker SOURCES sphere_tracker.cpp LIBS sphere_core)
 
 # sphere_synth: render synthetic sequences
+sphere_add_app(sphere_synth SOURCES sphere_synth.cpp LIBS sphere_synthetic)
+install(TARGETS sphere_synth RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # sphere_eval: score trajectories against ground truth
 

@@ -38,6 +38,15 @@ target_sources(sphere_core PRIVATE types.cpp frame_format.cpp)
 # ---------------------------------------------------------------------------
 # sphere_synthetic: renders marker sequences with exact ground truth.
 # ---------------------------------------------------------------------------
+add_library(sphere_synthetic STATIC)
+add_library(SphereTracker::synthetic ALIAS sphere_synthetic)
+sphere_target_defaults(sphere_synthetic)
+target_sources(sphere_synthetic PRIVATE
+  synthetic_scene.cpp synthetic_render.cpp synthetic_presets.cpp synthetic_clip.cpp)
+target_link_libraries(sphere_synthetic PUBLIC sphere_core)
+set_target_properties(sphere_synthetic PROPERTIES EXPORT_NAME synthetic)
+install(TARGETS sphere_synthetic EXPORT SphereTrackerTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 
 # ---------------------------------------------------------------------------
 # sphere_evaluation: metrics, plots and the OpenCV peer trackers, scored alike.

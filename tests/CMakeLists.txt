@@ -37,6 +37,7 @@ sphere_add_test(types SOURCES types_test.cpp LIBS sphere_core)
 # trajectory and ground-truth CSV I/O
 
 # synthetic renderer
+sphere_add_test(synthetic SOURCES synthetic_scene_test.cpp LIBS sphere_synthetic)
 
 # metrics and scorer
 

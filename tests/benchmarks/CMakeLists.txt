@@ -10,6 +10,7 @@ function(sphere_add_benchmark name)
 endfunction()
 
 # synthetic renderer
+sphere_add_benchmark(synthetic_bench SOURCES synthetic_bench.cpp LIBS sphere_synthetic)
 
 # detectors
 
