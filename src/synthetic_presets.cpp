@@ -29,7 +29,7 @@ MarkerSpec SampledMarker(int id, double duration_s, const std::function<Circle(d
 double Duration(int frame_count, double fps) { return frame_count / fps; }
 
 // Elbow of a two-link arm (upper arm, forearm) reaching from shoulder to wrist, bent backwards
-// (towards -x) as a seated pusher's elbow is.
+// as a seated pusher's elbow is.
 cv::Point2d Elbow(const cv::Point2d& shoulder, const cv::Point2d& wrist, double upper_px,
                   double fore_px) {
   const cv::Point2d sw = wrist - shoulder;
@@ -40,9 +40,17 @@ cv::Point2d Elbow(const cv::Point2d& shoulder, const cv::Point2d& wrist, double 
   const double h = std::sqrt(std::max(0.0, upper_px * upper_px - a * a));
   const cv::Point2d base = shoulder + dir * a;
   const cv::Point2d perp(-dir.y, dir.x);
-  const cv::Point2d e1 = base + perp * h;
-  const cv::Point2d e2 = base - perp * h;
-  return e1.x < e2.x ? e1 : e2;
+  // Always on the same side of the shoulder-wrist line (behind and below it for a wrist
+  // below the shoulder), so the elbow never flips between the two solutions.
+  const cv::Point2d planar = base + perp * h;
+  // The real upper arm also swings out of the image plane (shoulder abduction), so its image
+  // sweeps a smaller angle than planar inverse kinematics gives and the forearm foreshortens:
+  // compress the upper arm's angle towards its mean (down and back).
+  constexpr double kMeanAngle = 1.85;  // rad, image angle of the upper arm at mid-cycle
+  constexpr double kSwingShare = 0.55;
+  const double planar_angle = std::atan2(planar.y - shoulder.y, planar.x - shoulder.x);
+  const double angle = kMeanAngle + kSwingShare * (planar_angle - kMeanAngle);
+  return shoulder + cv::Point2d(std::cos(angle), std::sin(angle)) * upper_px;
 }
 
 // Six markers (ids 0..5: left/right shoulder, elbow, wrist) of a wheelchair athlete seen from

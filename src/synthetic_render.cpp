@@ -35,6 +35,34 @@ std::uint64_t Hash(std::uint64_t a, std::uint64_t b, std::uint64_t c = 0) {
   return SplitMix64(SplitMix64(SplitMix64(a) ^ b) ^ c);
 }
 
+// Approximately standard normal numbers, fast enough for a full frame per call: each is the
+// sum of four 8-bit uniforms (Irwin-Hall), two per xorshift64* draw. The tails stop at
+// +-3.46 sigma, which an 8-bit camera's noise histogram does not show; cv::RNG::gaussian was
+// most of the frame time.
+class FastNormal {
+ public:
+  explicit FastNormal(std::uint64_t seed) : state_(seed | 1u) {}
+  // Two independent samples.
+  void NextPair(float* a, float* b) {
+    state_ ^= state_ >> 12;
+    state_ ^= state_ << 25;
+    state_ ^= state_ >> 27;
+    const std::uint64_t x = state_ * 0x2545F4914F6CDD1Dull;
+    // Pairwise byte sums, then 16-bit sums: bytes 0..3 -> low half, 4..7 -> high half.
+    const std::uint64_t pairs = (x & 0x00FF00FF00FF00FFull) + ((x >> 8) & 0x00FF00FF00FF00FFull);
+    const std::uint64_t quads =
+        (pairs & 0x0000FFFF0000FFFFull) + ((pairs >> 16) & 0x0000FFFF0000FFFFull);
+    *a = (static_cast<float>(quads & 0xFFFFFFFFull) - kMean) * kInvSigma;
+    *b = (static_cast<float>(quads >> 32) - kMean) * kInvSigma;
+  }
+
+ private:
+  // Four uniforms on 0..255: mean 4 * 127.5, variance 4 * (256^2 - 1) / 12.
+  static constexpr float kMean = 510.0f;
+  static constexpr float kInvSigma = 1.0f / 147.80054f;
+  std::uint64_t state_;
+};
+
 struct Light {
   cv::Vec3d to_light;  // unit
   cv::Vec3d half;      // unit, Blinn half vector for a viewer along +z
@@ -175,7 +203,8 @@ void ApplyContactShadow(const Circle& c, const LightingOptions& options, const L
   for (int y = box.y; y < box.y + box.height; ++y) {
     cv::Vec3f* row = frame->ptr<cv::Vec3f>(y);
     for (int x = box.x; x < box.x + box.width; ++x) {
-      const double d = std::hypot(x - shadow.cx, y - shadow.cy);
+      const double d =
+          std::sqrt((x - shadow.cx) * (x - shadow.cx) + (y - shadow.cy) * (y - shadow.cy));
       if (d >= outer) continue;
       const double u = std::clamp((d - inner) / (outer - inner), 0.0, 1.0);
       const double falloff = 1.0 - u * u * (3.0 - 2.0 * u);  // smoothstep
@@ -257,7 +286,7 @@ cv::Rect DrawLimb(const Capsule& capsule, const cv::Vec3d& reflectance, const Li
       const cv::Point2d p(x - capsule.a.x, y - capsule.a.y);
       const double t = std::clamp(p.dot(ab) / len2, 0.0, 1.0);
       const cv::Point2d off = p - ab * t;
-      const double d = std::hypot(off.x, off.y);
+      const double d = std::sqrt(off.x * off.x + off.y * off.y);
       const double coverage = std::clamp(capsule.half_width - d + 0.5, 0.0, 1.0);
       if (coverage <= 0.0) continue;
       // Cylinder normal: across the limb in the image plane, bulging towards the camera.
@@ -291,31 +320,53 @@ cv::Rect DrawOccluder(const OccluderSpec& o, double mid_s, const SceneOptions& o
                       const Light& light, Accumulator* acc, cv::Mat* frame) {
   const double exposure_s = options.camera.exposure_s;
   const double speed = std::hypot(o.velocity_px_per_s.x, o.velocity_px_per_s.y);
-  const int samples = BlurSamples(speed * exposure_s, options.camera);
+  const double travel_px = options.camera.motion_blur ? speed * exposure_s : 0.0;
+  const int samples = BlurSamples(travel_px, options.camera);
   const double half_w = 0.5 * o.size_px.width;
   const double half_h = 0.5 * o.size_px.height;
-  const double reach = std::hypot(half_w, half_h) + 1.0;
   const cv::Rect image(0, 0, frame->cols, frame->rows);
-  cv::Rect box;
-  for (int i = 0; i < samples; ++i) {
-    const cv::Point2d c = OccluderCentre(o, SampleTime(mid_s, exposure_s, i, samples));
-    box |= CircleBox(Circle{c.x, c.y, reach}, 1.0);
-  }
-  box &= image;
+  const cv::Point2d mid = OccluderCentre(o, mid_s);
+  const cv::Rect2d extent =
+      cv::RotatedRect(cv::Point2f(static_cast<float>(mid.x), static_cast<float>(mid.y)),
+                      cv::Size2f(static_cast<float>(o.size_px.width + travel_px + 2.0),
+                                 static_cast<float>(o.size_px.height + travel_px + 2.0)),
+                      static_cast<float>(o.angle_deg))
+          .boundingRect2f();
+  const cv::Rect box =
+      cv::Rect(static_cast<int>(std::floor(extent.x)), static_cast<int>(std::floor(extent.y)),
+               static_cast<int>(std::ceil(extent.width)) + 2,
+               static_cast<int>(std::ceil(extent.height)) + 2) &
+      image;
   if (box.empty()) return box;
   acc->Reset(box);
   const double angle = o.angle_deg * kPi / 180.0;
   const double cos_a = std::cos(angle);
   const double sin_a = std::sin(angle);
   const cv::Vec3f color(o.color_bgr * (light.FlatFactor() * light.brightness));
+  std::vector<cv::Point2d> centres;
   for (int i = 0; i < samples; ++i) {
-    const cv::Point2d c = OccluderCentre(o, SampleTime(mid_s, exposure_s, i, samples));
-    for (int y = box.y; y < box.y + box.height; ++y) {
-      float* cov = acc->coverage.ptr<float>(y - box.y);
-      cv::Vec3f* col = acc->color.ptr<cv::Vec3f>(y - box.y);
-      for (int x = box.x; x < box.x + box.width; ++x) {
+    centres.push_back(OccluderCentre(o, SampleTime(mid_s, exposure_s, i, samples)));
+  }
+  // Pixels farther than this from the bar's edge (at mid-exposure) have the same coverage
+  // (0 or 1) in every time sample, so only the band along the edges is integrated.
+  const double band = 0.5 * travel_px + 1.5;
+  const float all = static_cast<float>(samples);
+  for (int y = box.y; y < box.y + box.height; ++y) {
+    float* cov = acc->coverage.ptr<float>(y - box.y);
+    cv::Vec3f* col = acc->color.ptr<cv::Vec3f>(y - box.y);
+    for (int x = box.x; x < box.x + box.width; ++x) {
+      const double dx = x - mid.x;
+      const double dy = y - mid.y;
+      const double u = std::abs(dx * cos_a + dy * sin_a);
+      const double v = std::abs(-dx * sin_a + dy * cos_a);
+      if (u > half_w + band || v > half_h + band) continue;
+      if (u < half_w - band && v < half_h - band) {
+        cov[x - box.x] = all;
+        col[x - box.x] = color * all;
+        continue;
+      }
+      for (const cv::Point2d& c : centres) {
         const double a = BarCoverage(x - c.x, y - c.y, cos_a, sin_a, half_w, half_h);
-        if (a <= 0.0) continue;
         cov[x - box.x] += static_cast<float>(a);
         col[x - box.x] += color * static_cast<float>(a);
       }
@@ -325,25 +376,51 @@ cv::Rect DrawOccluder(const OccluderSpec& o, double mid_s, const SceneOptions& o
   return box;
 }
 
-bool InsideBar(const OccluderSpec& o, const cv::Point2d& centre, double x, double y) {
-  const double angle = o.angle_deg * kPi / 180.0;
-  const double dx = x - centre.x;
-  const double dy = y - centre.y;
-  const double u = dx * std::cos(angle) + dy * std::sin(angle);
-  const double v = -dx * std::sin(angle) + dy * std::cos(angle);
-  return std::abs(u) <= 0.5 * o.size_px.width && std::abs(v) <= 0.5 * o.size_px.height;
-}
+// An occluder at one instant, ready for point-in-bar tests.
+struct PlacedBar {
+  cv::Point2d centre;
+  double cos_a = 1.0;
+  double sin_a = 0.0;
+  double half_w = 0.0;
+  double half_h = 0.0;
+  bool Contains(double x, double y) const {
+    const double dx = x - centre.x;
+    const double dy = y - centre.y;
+    return std::abs(dx * cos_a + dy * sin_a) <= half_w &&
+           std::abs(-dx * sin_a + dy * cos_a) <= half_h;
+  }
+};
 
 // Share of marker `index`'s disc inside the image and not hidden by an occluder or a marker
-// drawn after it, by counting a fine grid of points over the disc.
+// drawn after it, by counting a fine grid of points over the disc (error < 1e-3 for a straight
+// cut through the disc).
 double VisibleShare(const SceneOptions& options, const std::vector<Circle>& circles,
                     std::size_t index, double mid_s) {
   constexpr int kGrid = 64;
   const Circle& c = circles[index];
-  std::vector<cv::Point2d> occluder_centres;
-  occluder_centres.reserve(options.occluders.size());
-  for (const OccluderSpec& o : options.occluders)
-    occluder_centres.push_back(OccluderCentre(o, mid_s));
+  thread_local std::vector<PlacedBar> bars;
+  thread_local std::vector<Circle> covering;
+  bars.clear();
+  covering.clear();
+  for (const OccluderSpec& o : options.occluders) {
+    PlacedBar bar;
+    bar.centre = OccluderCentre(o, mid_s);
+    bar.half_w = 0.5 * o.size_px.width;
+    bar.half_h = 0.5 * o.size_px.height;
+    if (std::hypot(bar.centre.x - c.cx, bar.centre.y - c.cy) >
+        std::hypot(bar.half_w, bar.half_h) + c.r) {
+      continue;
+    }
+    const double angle = o.angle_deg * kPi / 180.0;
+    bar.cos_a = std::cos(angle);
+    bar.sin_a = std::sin(angle);
+    bars.push_back(bar);
+  }
+  for (std::size_t k = index + 1; k < circles.size(); ++k) {
+    if (std::hypot(circles[k].cx - c.cx, circles[k].cy - c.cy) < circles[k].r + c.r) {
+      covering.push_back(circles[k]);
+    }
+  }
   const double x_max = options.frame_size.width - 0.5;
   const double y_max = options.frame_size.height - 0.5;
   int inside = 0;
@@ -358,11 +435,16 @@ double VisibleShare(const SceneOptions& options, const std::vector<Circle>& circ
       const double y = c.cy + v * c.r;
       if (x < -0.5 || x > x_max || y < -0.5 || y > y_max) continue;
       bool hidden = false;
-      for (std::size_t k = 0; k < options.occluders.size() && !hidden; ++k) {
-        hidden = InsideBar(options.occluders[k], occluder_centres[k], x, y);
+      for (const PlacedBar& bar : bars) {
+        if (bar.Contains(x, y)) {
+          hidden = true;
+          break;
+        }
       }
-      for (std::size_t k = index + 1; k < circles.size() && !hidden; ++k) {
-        hidden = std::hypot(x - circles[k].cx, y - circles[k].cy) < circles[k].r;
+      for (const Circle& other : covering) {
+        if (hidden) break;
+        hidden =
+            (x - other.cx) * (x - other.cx) + (y - other.cy) * (y - other.cy) < other.r * other.r;
       }
       if (!hidden) ++seen;
     }
@@ -370,10 +452,16 @@ double VisibleShare(const SceneOptions& options, const std::vector<Circle>& circ
   return inside > 0 ? static_cast<double>(seen) / inside : 0.0;
 }
 
-// Blurs each touched region by the lens PSF. Overlapping regions are merged first so no pixel
-// is blurred twice.
-void ApplyOpticalBlur(double sigma_px, std::vector<cv::Rect> regions, cv::Mat* frame) {
-  if (sigma_px <= 0.0) return;
+// Blurs each touched region by the lens PSF and appends the regions it wrote to `written`.
+// Overlapping regions are merged first so no pixel is blurred twice in one frame. (Background
+// pixels inside a region are blurred a second time: sigma 0.6 becomes 0.85 there, which is
+// below what the 8-bit output shows.)
+void ApplyOpticalBlur(double sigma_px, std::vector<cv::Rect> regions, cv::Mat* frame,
+                      std::vector<cv::Rect>* written) {
+  if (sigma_px <= 0.0) {
+    written->insert(written->end(), regions.begin(), regions.end());
+    return;
+  }
   const int margin = static_cast<int>(std::ceil(3.0 * sigma_px)) + 1;
   const cv::Rect image(0, 0, frame->cols, frame->rows);
   for (cv::Rect& r : regions) {
@@ -393,6 +481,7 @@ void ApplyOpticalBlur(double sigma_px, std::vector<cv::Rect> regions, cv::Mat* f
       }
     }
   }
+  written->insert(written->end(), regions.begin(), regions.end());
   thread_local cv::Mat blurred;
   for (const cv::Rect& r : regions) {
     if (r.empty()) continue;
@@ -436,19 +525,28 @@ void ApplyCamera(const SceneOptions& options, int frame_index, double mid_s,
       Hash(options.seed, static_cast<std::uint64_t>(frame_index), 0xC0FFEEull);
   cv::parallel_for_(cv::Range(0, kNoiseStripes), [&](const cv::Range& range) {
     for (int stripe = range.start; stripe < range.end; ++stripe) {
-      cv::RNG rng(Hash(frame_key, static_cast<std::uint64_t>(stripe)));
+      FastNormal normal(Hash(frame_key, static_cast<std::uint64_t>(stripe)));
       const int y0 = rows * stripe / kNoiseStripes;
       const int y1 = rows * (stripe + 1) / kNoiseStripes;
       for (int y = y0; y < y1; ++y) {
         const float* src = radiance.ptr<float>(y);
         std::uint8_t* dst = bgr->ptr<std::uint8_t>(y);
-        for (int i = 0; i < cols3; ++i) {
-          float s = src[i] * scale;
-          if (noise) {
-            const float sigma = std::sqrt(std::max(s, 0.0f) * inv_electrons + read_var);
-            s += sigma * static_cast<float>(rng.gaussian(1.0));
+        if (!noise) {
+          for (int i = 0; i < cols3; ++i) dst[i] = cv::saturate_cast<std::uint8_t>(src[i] * scale);
+          continue;
+        }
+        for (int i = 0; i < cols3; i += 2) {
+          float n0 = 0.0f;
+          float n1 = 0.0f;
+          normal.NextPair(&n0, &n1);
+          const float s0 = src[i] * scale;
+          dst[i] = cv::saturate_cast<std::uint8_t>(
+              s0 + n0 * std::sqrt(std::max(s0, 0.0f) * inv_electrons + read_var));
+          if (i + 1 < cols3) {
+            const float s1 = src[i + 1] * scale;
+            dst[i + 1] = cv::saturate_cast<std::uint8_t>(
+                s1 + n1 * std::sqrt(std::max(s1, 0.0f) * inv_electrons + read_var));
           }
-          dst[i] = cv::saturate_cast<std::uint8_t>(s);
         }
       }
     }
@@ -660,13 +758,24 @@ cv::Mat RenderBackground(const SceneOptions& options) {
   return radiance;
 }
 
-void RenderFrame(const SceneOptions& options, const cv::Mat& background, int frame_index,
-                 double mid_exposure_s, cv::Mat* bgr, std::vector<GroundTruthRow>* truth) {
+void RenderFrame(const SceneOptions& options, const cv::Mat& background,
+                 std::uint64_t background_id, int frame_index, double mid_exposure_s, cv::Mat* bgr,
+                 std::vector<GroundTruthRow>* truth) {
+  // The working frame keeps the background between calls; only what the last frame drew over
+  // is restored, which saves a full-frame copy per frame.
+  thread_local std::uint64_t radiance_background_id = 0;
   thread_local cv::Mat radiance;
+  thread_local std::vector<cv::Rect> dirty;
   thread_local Accumulator acc;
   thread_local std::vector<cv::Rect> touched;
   thread_local std::vector<Circle> circles;
-  background.copyTo(radiance);
+  if (radiance_background_id != background_id || radiance.size() != background.size()) {
+    background.copyTo(radiance);
+    radiance_background_id = background_id;
+  } else {
+    for (const cv::Rect& r : dirty) background(r).copyTo(radiance(r));
+  }
+  dirty.clear();
   touched.clear();
   const Light light = MakeLight(options.lighting);
   const double t = mid_exposure_s;
@@ -698,7 +807,7 @@ void RenderFrame(const SceneOptions& options, const cv::Mat& background, int fra
     const cv::Rect box = DrawOccluder(occluder, t, options, light, &acc, &radiance);
     if (!box.empty()) touched.push_back(box);
   }
-  ApplyOpticalBlur(options.camera.optical_blur_sigma_px, touched, &radiance);
+  ApplyOpticalBlur(options.camera.optical_blur_sigma_px, touched, &radiance, &dirty);
   bgr->create(options.frame_size, CV_8UC3);
   ApplyCamera(options, frame_index, t, radiance, bgr);
 

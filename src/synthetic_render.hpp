@@ -1,6 +1,7 @@
 // Internal to sphere_synthetic: the background and per-frame rendering behind SceneRenderer.
 #pragma once
 
+#include <cstdint>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -15,7 +16,10 @@ namespace sphere::synth::internal {
 cv::Mat RenderBackground(const SceneOptions& options);
 
 // One frame over `background`: limbs, moving distractors, markers, occluders, then the camera.
-void RenderFrame(const SceneOptions& options, const cv::Mat& background, int frame_index,
-                 double mid_exposure_s, cv::Mat* bgr, std::vector<GroundTruthRow>* truth);
+// background_id identifies the background's content (unique per SceneRenderer) so a per-thread
+// working copy can be reused across calls.
+void RenderFrame(const SceneOptions& options, const cv::Mat& background,
+                 std::uint64_t background_id, int frame_index, double mid_exposure_s, cv::Mat* bgr,
+                 std::vector<GroundTruthRow>* truth);
 
 }  // namespace sphere::synth::internal

@@ -6,6 +6,7 @@
 #include "sphere/synthetic_scene.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <set>
 #include <sstream>
@@ -315,6 +316,8 @@ void DisableEffects(SceneOptions* options) {
 
 SceneRenderer::SceneRenderer(SceneOptions options) : options_(std::move(options)) {
   options_.Validate();
+  static std::atomic<std::uint64_t> next_id{1};
+  background_id_ = next_id++;
   background_ = internal::RenderBackground(options_);
 }
 
@@ -322,7 +325,8 @@ double SceneRenderer::FrameTime(int frame_index) const { return frame_index / op
 
 void SceneRenderer::Render(int frame_index, cv::Mat* bgr,
                            std::vector<GroundTruthRow>* truth) const {
-  internal::RenderFrame(options_, background_, frame_index, FrameTime(frame_index), bgr, truth);
+  internal::RenderFrame(options_, background_, background_id_, frame_index, FrameTime(frame_index),
+                        bgr, truth);
 }
 
 }  // namespace sphere::synth

@@ -194,7 +194,8 @@ class SceneRenderer {
 
  private:
   SceneOptions options_;
-  cv::Mat background_;  // CV_32FC3 radiance, prerendered once (static scene)
+  cv::Mat background_;  // CV_32FC3 radiance, prerendered once (static scene), never modified
+  std::uint64_t background_id_ = 0;  // unique per constructed renderer (copies share it)
 };
 
 // Writes the whole clip: .mp4 = H.264 through OpenCV's FFmpeg backend, .mkv = lossless (FFV1),
