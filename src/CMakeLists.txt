@@ -26,6 +26,7 @@ set_target_properties(sphere_core PROPERTIES EXPORT_NAME core)
 target_sources(sphere_core PRIVATE types.cpp frame_format.cpp)
 
 # trajectory and ground-truth CSV I/O
+target_sources(sphere_core PRIVATE trajectory_io.cpp)
 
 # detectors: HSV, Hough, sub-pixel refinement, combined
 

@@ -35,6 +35,7 @@ endfunction()
 sphere_add_test(types SOURCES types_test.cpp LIBS sphere_core)
 
 # trajectory and ground-truth CSV I/O
+sphere_add_test(trajectory_io SOURCES trajectory_io_test.cpp LIBS sphere_core)
 
 # synthetic renderer
 
