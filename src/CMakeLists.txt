@@ -43,6 +43,13 @@ target_sources(sphere_core PRIVATE trajectory_io.cpp)
 # ---------------------------------------------------------------------------
 # sphere_evaluation: metrics, plots and the OpenCV peer trackers, scored alike.
 # ---------------------------------------------------------------------------
+add_library(sphere_evaluation STATIC metrics.cpp)
+add_library(SphereTracker::evaluation ALIAS sphere_evaluation)
+sphere_target_defaults(sphere_evaluation)
+target_link_libraries(sphere_evaluation PUBLIC sphere_core opencv_imgcodecs opencv_plot)
+set_target_properties(sphere_evaluation PROPERTIES EXPORT_NAME evaluation)
+install(TARGETS sphere_evaluation EXPORT SphereTrackerTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 
 # ---------------------------------------------------------------------------
 # sphere_calib: offline calibration with Ceres. Never linked by sphere_core.

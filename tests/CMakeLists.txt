@@ -40,6 +40,7 @@ sphere_add_test(trajectory_io SOURCES trajectory_io_test.cpp LIBS sphere_core)
 # synthetic renderer
 
 # metrics and scorer
+sphere_add_test(metrics SOURCES metrics_test.cpp LIBS sphere_evaluation)
 
 # detectors
 
