@@ -43,10 +43,10 @@ target_sources(sphere_core PRIVATE trajectory_io.cpp)
 # ---------------------------------------------------------------------------
 # sphere_evaluation: metrics, plots and the OpenCV peer trackers, scored alike.
 # ---------------------------------------------------------------------------
-add_library(sphere_evaluation STATIC metrics.cpp)
+add_library(sphere_evaluation STATIC metrics.cpp peer_trackers.cpp tracking_plots.cpp)
 add_library(SphereTracker::evaluation ALIAS sphere_evaluation)
 sphere_target_defaults(sphere_evaluation)
-target_link_libraries(sphere_evaluation PUBLIC sphere_core opencv_imgcodecs opencv_plot)
+target_link_libraries(sphere_evaluation PUBLIC sphere_core)
 set_target_properties(sphere_evaluation PROPERTIES EXPORT_NAME evaluation)
 install(TARGETS sphere_evaluation EXPORT SphereTrackerTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})

@@ -41,6 +41,8 @@ sphere_add_test(trajectory_io SOURCES trajectory_io_test.cpp LIBS sphere_core)
 
 # metrics and scorer
 sphere_add_test(metrics SOURCES metrics_test.cpp LIBS sphere_evaluation)
+sphere_add_test(peer_trackers SOURCES peer_trackers_test.cpp LIBS sphere_evaluation)
+sphere_add_test(tracking_plots SOURCES tracking_plots_test.cpp LIBS sphere_evaluation)
 
 # detectors
 
