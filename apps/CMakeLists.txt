@@ -12,6 +12,8 @@ sphere_add_app(sphere_tracker SOURCES sphere_tracker.cpp LIBS sphere_core)
 # sphere_synth: render synthetic sequences
 
 # sphere_eval: score trajectories against ground truth
+sphere_add_app(sphere_eval SOURCES sphere_eval.cpp LIBS sphere_evaluation)
+install(TARGETS sphere_eval RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # sphere_calibrate: learn a config from annotated frames
 
