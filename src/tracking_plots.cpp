@@ -39,6 +39,9 @@ struct Range {
   double hi = 1.0;
 };
 
+// Shares run 0..1; the headroom keeps a curve at 1 off the frame line.
+constexpr Range kShareAxis{0.0, 1.04};
+
 // Tick step of 1, 2 or 5 times a power of ten giving about `target` intervals over `span`.
 double NiceStep(double span, int target) {
   const double raw = span / target;
@@ -292,7 +295,7 @@ cv::Mat DrawPrecisionPlot(const std::vector<SequenceMetrics>& runs, cv::Size siz
   spec.x_label = "centre error threshold (px)";
   spec.y_label = "share of frames within threshold";
   spec.x_range = Range{0.0, 50.0};
-  spec.y_range = Range{0.0, 1.0};
+  spec.y_range = kShareAxis;
   const std::vector<double> thresholds = PrecisionCurveThresholdsPx();
   for (std::size_t i :
        RankRuns(runs, [](const SequenceMetrics& m) { return m.precision_at_2px; })) {
@@ -311,7 +314,7 @@ cv::Mat DrawSuccessPlot(const std::vector<SequenceMetrics>& runs, cv::Size size)
   spec.x_label = "overlap (IoU) threshold";
   spec.y_label = "share of frames with IoU > threshold";
   spec.x_range = Range{0.0, 1.0};
-  spec.y_range = Range{0.0, 1.0};
+  spec.y_range = kShareAxis;
   const std::vector<double> thresholds = SuccessCurveThresholds();
   for (std::size_t i : RankRuns(runs, [](const SequenceMetrics& m) { return m.success_auc; })) {
     const SequenceMetrics& run = runs[i];
