@@ -14,6 +14,8 @@ sphere_add_app(sphere_synth SOURCES sphere_synth.cpp LIBS sphere_synthetic)
 install(TARGETS sphere_synth RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # sphere_eval: score trajectories against ground truth
+sphere_add_app(sphere_eval SOURCES sphere_eval.cpp LIBS sphere_evaluation)
+install(TARGETS sphere_eval RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # sphere_calibrate: learn a config from annotated frames
 

@@ -26,6 +26,7 @@ set_target_properties(sphere_core PROPERTIES EXPORT_NAME core)
 target_sources(sphere_core PRIVATE types.cpp frame_format.cpp assignment.cpp)
 
 # trajectory and ground-truth CSV I/O
+target_sources(sphere_core PRIVATE trajectory_io.cpp)
 
 # detectors: HSV, Hough, sub-pixel refinement, combined
 
@@ -52,6 +53,13 @@ install(TARGETS sphere_synthetic EXPORT SphereTrackerTargets
 # ---------------------------------------------------------------------------
 # sphere_evaluation: metrics, plots and the OpenCV peer trackers, scored alike.
 # ---------------------------------------------------------------------------
+add_library(sphere_evaluation STATIC metrics.cpp peer_trackers.cpp tracking_plots.cpp)
+add_library(SphereTracker::evaluation ALIAS sphere_evaluation)
+sphere_target_defaults(sphere_evaluation)
+target_link_libraries(sphere_evaluation PUBLIC sphere_core)
+set_target_properties(sphere_evaluation PROPERTIES EXPORT_NAME evaluation)
+install(TARGETS sphere_evaluation EXPORT SphereTrackerTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 
 # ---------------------------------------------------------------------------
 # sphere_calib: offline calibration with Ceres. Never linked by sphere_core.

@@ -36,11 +36,15 @@ sphere_add_test(types SOURCES types_test.cpp LIBS sphere_core)
 sphere_add_test(assignment SOURCES assignment_test.cpp LIBS sphere_core)
 
 # trajectory and ground-truth CSV I/O
+sphere_add_test(trajectory_io SOURCES trajectory_io_test.cpp LIBS sphere_core)
 
 # synthetic renderer
 sphere_add_test(synthetic SOURCES synthetic_scene_test.cpp LIBS sphere_synthetic)
 
 # metrics and scorer
+sphere_add_test(metrics SOURCES metrics_test.cpp LIBS sphere_evaluation)
+sphere_add_test(peer_trackers SOURCES peer_trackers_test.cpp LIBS sphere_evaluation)
+sphere_add_test(tracking_plots SOURCES tracking_plots_test.cpp LIBS sphere_evaluation)
 
 # detectors
 
