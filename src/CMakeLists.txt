@@ -28,6 +28,8 @@ target_sources(sphere_core PRIVATE types.cpp frame_format.cpp)
 # trajectory and ground-truth CSV I/O
 
 # detectors: HSV, Hough, sub-pixel refinement, combined
+target_sources(sphere_core PRIVATE
+  hsv_detector.cpp hough_detector.cpp circle_refinement.cpp marker_detector.cpp)
 
 # trackers and filter: Kalman + RTS, LK point tracker, KCF, combined tracker
 

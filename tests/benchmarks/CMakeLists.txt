@@ -12,6 +12,7 @@ endfunction()
 # synthetic renderer
 
 # detectors
+sphere_add_benchmark(detector_bench SOURCES detector_bench.cpp LIBS sphere_core)
 
 # trackers and filter
 

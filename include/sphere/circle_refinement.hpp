@@ -1,0 +1,106 @@
+// Sub-pixel circle refinement from edge points sampled along radial lines.
+//
+// Pipeline: rays from the current centre; on each ray an edge point (coarse passes: the
+// gradient maximum with parabolic sub-pixel interpolation); an algebraic fit (Kasa 1976) then
+// a geometric fit with Tukey's biweight by IRLS; repeated with a narrower band around the fit.
+//
+// The final pass can locate each edge with a photometric model instead of the gradient peak
+// (EdgeLocator::kShadedProfile). Why: on a shaded sphere the dark limb meets its own shadow,
+// so the step there has little contrast while the shading inside keeps rising towards the lit
+// side; the gradient maximum then slides inward on the dark side and a plain edge fit is
+// biased toward the lit side (measured in circle_refinement_test). The model describes each
+// radial profile as a PSF-blurred step between two locally linear sides (the shaded interior
+// and the locally estimated background or shadow). For a symmetric PSF the edge is where the
+// profile crosses the mean of the two side lines, whatever their slopes, so the estimate does
+// not depend on the light direction; rays are weighted by their step contrast and rays with
+// no usable contrast are dropped instead of pulled. (Model-based edge location in the spirit
+// of Nalwa and Binford 1986, "On detecting edges".)
+#pragma once
+
+#include <optional>
+#include <string_view>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "sphere/types.hpp"
+
+namespace sphere {
+
+enum class EdgeLocator {
+  kGradientPeak,   // plain: maximum of the radial derivative, parabolic sub-pixel peak
+  kShadedProfile,  // photometric: half-contrast crossing of a blurred step with sloped sides
+};
+// "gradient_peak", "shaded_profile".
+const char* ToString(EdgeLocator locator);
+std::optional<EdgeLocator> EdgeLocatorFromString(std::string_view text);
+
+struct RefinedCircle {
+  Circle circle;                 // px
+  double fit_residual_px = 0;    // px, RMS geometric residual of the inlier edge points
+  double edge_support = 0;       // 0..1, share of rays with an inlier edge of enough contrast
+  double mean_contrast = 0;      // gray levels, mean |step| of the inlier edges
+  bool converged = false;        // the geometric fit converged
+};
+
+class CircleRefiner {
+ public:
+  struct Options {
+    int radial_samples = 48;       // number of rays, 8..720
+    double search_band = 0.9;      // first pass searches r0 * (1 +- search_band), (0, 1]
+    double sample_step_px = 0.5;   // px, spacing of samples along a ray, 0.1..2
+    EdgeLocator edge_locator = EdgeLocator::kShadedProfile;  // final pass
+    double profile_half_width_px = 4.0;  // px, 2..20, half-length of a profile (final pass);
+                                         // widened to 0.15 r for big circles, capped at 8 px
+    double psf_sigma_px = 0.8;     // px, 0..5, expected blur; sets the model's step width and
+                                   // corrects the blurred disc's inward 50 % contour shift
+    double min_edge_contrast = 6;  // gray levels, >= 0, weaker steps are not edges
+    int passes = 3;                // 2..6, band-narrowing passes (the last uses edge_locator)
+    int max_iterations = 15;       // 1..100, IRLS iterations per fit
+    double min_inlier_px = 0.6;    // px, > 0, floor of the robust scale for inliers
+    double min_edge_support = 0.3; // 0..1, Refine fails below this share of supporting rays
+    void Validate() const;
+  };
+
+  explicit CircleRefiner(const Options& options);
+
+  // Sub-pixel centre and radius from `initial` (within ~30 % of the radius and ~0.5 r of the
+  // centre). `gray` is 8-bit single channel, in the coordinates of `initial`. Returns false
+  // (and leaves a best-effort `out`) when no consistent circle is found. Works on an arc of
+  // 180 degrees or more (half-occluded marker): unsupported rays are outliers, not pulls.
+  bool Refine(const cv::Mat& gray, const Circle& initial, RefinedCircle* out);
+
+  const Options& options() const { return options_; }
+
+ private:
+  struct EdgePoint {
+    double x = 0, y = 0;
+    double weight = 0;    // relative confidence, > 0
+    double contrast = 0;  // gray levels, signed step inside minus outside
+  };
+  // Up to kMaxEdges edge hypotheses on one ray; the fit uses the one nearest the circle.
+  static constexpr int kMaxEdges = 3;
+  struct Ray {
+    EdgePoint edges[kMaxEdges];
+    int count = 0;
+    int active = -1;  // index into edges used by the last fit, -1 when none
+  };
+  bool SampleRay(const cv::Mat& gray, double cx, double cy, double dx, double dy, double rho0,
+                 double rho1);
+  // Local maxima of |d profile / d rho| into `ray` (strongest first), rho relative to rho0.
+  void GradientPeaks(double cx, double cy, double dx, double dy, double rho0, int max_edges,
+                     Ray* ray) const;
+  bool ShadedProfileEdge(const cv::Mat& gray, double cx, double cy, double dx, double dy,
+                         double rho_guess, double* rho, double* contrast);
+  // Consensus start (best of the current circle and circles through ray triplets).
+  Circle ConsensusStart(const Circle& current, const Circle& initial, double tolerance_px);
+  bool FitCircle(const Circle& initial, Circle* circle, double* rms, bool* converged);
+
+  Options options_;
+  std::vector<double> profile_;  // samples along the current ray
+  std::vector<Ray> rays_;
+  std::vector<double> scratch_;
+  double inlier_px_ = 0;  // inlier threshold of the last FitCircle
+};
+
+}  // namespace sphere

@@ -1,0 +1,54 @@
+// Circle Hough detector: cv::HoughCircles on an ROI or the whole frame.
+#pragma once
+
+#include <optional>
+#include <string_view>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "sphere/circle_candidate.hpp"
+
+namespace sphere {
+
+enum class HoughMethod {
+  kGradient,     // cv::HOUGH_GRADIENT (Yuen et al. 1990 two-stage gradient Hough)
+  kGradientAlt,  // cv::HOUGH_GRADIENT_ALT (more accurate, uses circle "perfectness")
+};
+// "gradient", "gradient_alt".
+const char* ToString(HoughMethod method);
+std::optional<HoughMethod> HoughMethodFromString(std::string_view text);
+
+class HoughDetector {
+ public:
+  struct Options {
+    HoughMethod method = HoughMethod::kGradient;
+    double dp = 1.0;                      // accumulator resolution divisor, 1..4
+    double min_dist_px = 8.0;             // px, > 0, minimum distance between circle centres
+    double canny_threshold = 60.0;        // upper Canny threshold, 1..1000 (lower is half)
+    double accumulator_threshold = 16.0;  // kGradient: votes for a centre, 1..1000
+    double alt_perfectness = 0.7;         // kGradientAlt: circle perfectness, (0, 1]
+    double min_radius_px = 4;             // px, > 0, <= max_radius_px
+    double max_radius_px = 60;            // px, <= 1000
+    double blur_sigma_px = 1.0;           // px, 0 (no blur)..10, Gaussian pre-blur
+    int downscale = 1;                    // 1..8, the ROI is shrunk by this factor first
+    int max_candidates = 32;              // 1..10000, strongest circles kept
+    void Validate() const;
+  };
+
+  explicit HoughDetector(const Options& options);
+
+  // Appends circles found in `roi` of `frame` (gray, BGR or BGRA) to `out`, in frame
+  // coordinates, strongest first. Only `circle` is set. Throws std::invalid_argument for an
+  // empty or unusable frame or an roi not inside the frame.
+  void Detect(const cv::Mat& frame, const cv::Rect& roi, std::vector<CircleCandidate>* out);
+
+  const Options& options() const { return options_; }
+
+ private:
+  Options options_;
+  cv::Mat gray_, small_, blurred_;
+  std::vector<cv::Vec3f> circles_;
+};
+
+}  // namespace sphere

@@ -1,0 +1,76 @@
+// Colour detector: HSV mask of a marker signature, morphology, connected components, circles.
+//
+// Gray frames carry no hue or saturation: on a 1-channel frame only the V range of the
+// signature is tested (hue and saturation ranges are ignored), so a gray-frame mask is a
+// brightness window.
+#pragma once
+
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "sphere/circle_candidate.hpp"
+#include "sphere/types.hpp"
+
+namespace sphere {
+
+// HSV ranges that sign a marker, in OpenCV's HSV: H 0..179, S and V 0..255, bounds inclusive.
+struct HsvSignature {
+  int hue_min = 0;    // 0..179; hue_min > hue_max means the range wraps around 0 (reds)
+  int hue_max = 179;  // 0..179
+  int sat_min = 0;    // 0..255, <= sat_max; gray markers: low saturation
+  int sat_max = 60;   // 0..255
+  int val_min = 60;   // 0..255, <= val_max
+  int val_max = 255;  // 0..255
+  // Throws std::invalid_argument naming the field, its value and the range.
+  void Validate() const;
+  // True when (h, s, v) is inside the ranges (hue with wrap-around).
+  bool Contains(int h, int s, int v) const;
+};
+
+// Robust percentile estimate of a signature from labelled discs: the HSV values of the pixels
+// inside 0.8 r of each circle in `circles[i]` on `frames[i]` (gray, BGR or BGRA). `coverage`
+// (0.5..1) is the share of those pixels the signature should accept: hue is the shortest
+// circular arc holding `coverage` of the hues (full range when the pixels are mostly
+// unsaturated, i.e. a gray marker), S and V are central percentile windows. Throws
+// std::invalid_argument when sizes differ, no pixel is labelled or coverage is out of range.
+HsvSignature EstimateSignature(const std::vector<cv::Mat>& frames,
+                               const std::vector<std::vector<Circle>>& circles, double coverage);
+
+class HsvDetector {
+ public:
+  struct Options {
+    HsvSignature signature;
+    // More signatures whose masks are OR-ed with `signature` (markers of several colours).
+    std::vector<HsvSignature> extra_signatures;
+    int morphology_kernel_px = 3;  // px, 0 or 1 disables, otherwise odd in 3..31 (open + close)
+    double min_radius_px = 4;      // px, > 0, <= max_radius_px
+    double max_radius_px = 60;     // px, <= 1000
+    double min_fill_ratio = 0.5;   // 0..1, component area / (pi r^2) below this is rejected
+    int downscale = 1;             // 1..8, the ROI is shrunk by this factor before masking
+    int max_candidates = 32;       // 1..10000, largest components kept
+    void Validate() const;
+  };
+
+  explicit HsvDetector(const Options& options);
+
+  // Appends candidates found in `roi` of `frame` (gray, BGR or BGRA; see frame_format.hpp) to
+  // `out`, in frame coordinates, largest first. colour_score and fill_ratio are set.
+  // Throws std::invalid_argument for an empty or unusable frame or an roi not inside the frame.
+  void Detect(const cv::Mat& frame, const cv::Rect& roi, std::vector<CircleCandidate>* out);
+
+  // Share (0..1) of the pixels of `circle`'s disc, inside the last Detect's roi, that matched
+  // the signature (before morphology). 0 when the disc misses that roi.
+  double ColourScore(const Circle& circle) const;
+
+  const Options& options() const { return options_; }
+
+ private:
+  Options options_;
+  cv::Rect roi_;  // of the last Detect, frame coordinates
+  cv::Mat bgr_, small_, hsv_, raw_mask_, mask_, tmp_mask_, kernel_;
+  cv::Mat labels_, stats_, centroids_;
+  std::vector<int> order_;
+};
+
+}  // namespace sphere

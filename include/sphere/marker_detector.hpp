@@ -1,0 +1,71 @@
+// The combined detector: HSV and/or Hough candidates, sub-pixel refinement, scoring.
+#pragma once
+
+#include <optional>
+#include <string_view>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "sphere/circle_candidate.hpp"
+#include "sphere/circle_refinement.hpp"
+#include "sphere/hough_detector.hpp"
+#include "sphere/hsv_detector.hpp"
+
+namespace sphere {
+
+enum class DetectorSource { kHsv, kHough, kBoth };
+// "hsv", "hough", "both".
+const char* ToString(DetectorSource source);
+std::optional<DetectorSource> DetectorSourceFromString(std::string_view text);
+
+class MarkerDetector {
+ public:
+  struct Options {
+    DetectorSource source = DetectorSource::kBoth;
+    HsvDetector::Options hsv;        // used in ROI mode (and full frame, see downscale below)
+    HoughDetector::Options hough;    // idem
+    CircleRefiner::Options refinement;
+    int max_candidates = 3;          // 1..1000, written to `out`, best first
+    double min_score = 0.35;         // 0..1, candidates scoring less are dropped
+    // Score = weighted mean of the terms below (terms without data, e.g. no prior, drop out).
+    double colour_weight = 1.0;      // >= 0, share of the disc matching the signature
+    double edge_weight = 1.5;        // >= 0, edge support of the refined fit x residual term
+    double size_weight = 0.5;        // >= 0, radius agreement with the prior
+    double distance_weight = 1.0;    // >= 0, centre distance to the prior (in prior sigmas)
+    double size_sigma_ratio = 0.25;  // > 0, 1-sigma radius tolerance as a share of prior r
+    double residual_scale_px = 0.75; // px, > 0, fit residual halving the edge term
+    bool seed_from_prior = true;     // ROI mode: also refine from the prior circle itself
+    int full_frame_downscale = 2;    // 1..8, shrink factor for HSV and Hough when the roi is
+                                     // larger than full_frame_min_pixels
+    int full_frame_min_pixels = 160000;  // px^2, >= 1, roi area that counts as full frame
+    int max_refined = 24;            // 1..1000, candidates refined per call (best raw first)
+    void Validate() const;
+  };
+
+  explicit MarkerDetector(const Options& options);
+
+  // ROI mode: `roi` is the search window from the tracker/filter; full-frame mode: roi = whole
+  // frame. `prior` (optional): expected circle and its 1-sigma position uncertainty in px
+  // (> 0), used for the size and distance terms of the score. Writes to `out` (cleared) the
+  // top max_candidates, best first, each refined to sub-pixel. Candidates may extend past the
+  // roi by their radius (refinement looks at the whole disc). Frames: gray, BGR or BGRA.
+  // Throws std::invalid_argument for an empty or unusable frame or an roi not inside it.
+  void Detect(const cv::Mat& frame, const cv::Rect& roi, const std::optional<Circle>& prior,
+              double prior_sigma_px, std::vector<CircleCandidate>* out);
+
+  const Options& options() const { return options_; }
+
+ private:
+  double Score(const CircleCandidate& c, const std::optional<Circle>& prior,
+               double prior_sigma_px, bool have_colour) const;
+
+  Options options_;
+  HsvDetector roi_hsv_, full_hsv_;
+  HoughDetector roi_hough_, full_hough_;
+  CircleRefiner refiner_;
+  cv::Mat gray_;
+  std::vector<CircleCandidate> raw_, refined_;
+};
+
+}  // namespace sphere

@@ -1,0 +1,291 @@
+#include "sphere/hsv_detector.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <stdexcept>
+
+#include <opencv2/imgproc.hpp>
+
+#include "sphere/frame_format.hpp"
+#include "sphere/internal/detector_checks.hpp"
+
+namespace sphere {
+
+using internal::ThrowOption;
+
+namespace {
+void CheckChannel(const char* field, int value, int max) {
+  if (value < 0 || value > max) {
+    ThrowOption(field, value, max == 179 ? "must be in 0..179" : "must be in 0..255");
+  }
+}
+
+// Mask of `hsv` (CV_8UC3) pixels inside `sig` into `mask`, using `tmp` for the hue wrap.
+void SignatureMask(const cv::Mat& hsv, const HsvSignature& sig, cv::Mat* mask, cv::Mat* tmp) {
+  if (sig.hue_min <= sig.hue_max) {
+    cv::inRange(hsv, cv::Scalar(sig.hue_min, sig.sat_min, sig.val_min),
+                cv::Scalar(sig.hue_max, sig.sat_max, sig.val_max), *mask);
+  } else {
+    cv::inRange(hsv, cv::Scalar(sig.hue_min, sig.sat_min, sig.val_min),
+                cv::Scalar(179, sig.sat_max, sig.val_max), *mask);
+    cv::inRange(hsv, cv::Scalar(0, sig.sat_min, sig.val_min),
+                cv::Scalar(sig.hue_max, sig.sat_max, sig.val_max), *tmp);
+    cv::bitwise_or(*mask, *tmp, *mask);
+  }
+}
+
+double Percentile(std::vector<int>* values, double q) {
+  if (values->empty()) return 0;
+  const auto k = static_cast<std::size_t>(
+      std::clamp(q, 0.0, 1.0) * static_cast<double>(values->size() - 1) + 0.5);
+  std::nth_element(values->begin(), values->begin() + static_cast<std::ptrdiff_t>(k),
+                   values->end());
+  return (*values)[k];
+}
+}  // namespace
+
+void HsvSignature::Validate() const {
+  CheckChannel("HsvSignature.hue_min", hue_min, 179);
+  CheckChannel("HsvSignature.hue_max", hue_max, 179);
+  CheckChannel("HsvSignature.sat_min", sat_min, 255);
+  CheckChannel("HsvSignature.sat_max", sat_max, 255);
+  CheckChannel("HsvSignature.val_min", val_min, 255);
+  CheckChannel("HsvSignature.val_max", val_max, 255);
+  if (sat_min > sat_max) ThrowOption("HsvSignature.sat_min", sat_min, "must be <= sat_max");
+  if (val_min > val_max) ThrowOption("HsvSignature.val_min", val_min, "must be <= val_max");
+}
+
+bool HsvSignature::Contains(int h, int s, int v) const {
+  const bool hue_ok = hue_min <= hue_max ? (h >= hue_min && h <= hue_max)
+                                         : (h >= hue_min || h <= hue_max);
+  return hue_ok && s >= sat_min && s <= sat_max && v >= val_min && v <= val_max;
+}
+
+HsvSignature EstimateSignature(const std::vector<cv::Mat>& frames,
+                               const std::vector<std::vector<Circle>>& circles, double coverage) {
+  if (frames.size() != circles.size()) {
+    throw std::invalid_argument("EstimateSignature: " + std::to_string(frames.size()) +
+                                " frames but " + std::to_string(circles.size()) +
+                                " circle lists; they must match.");
+  }
+  if (!(coverage >= 0.5 && coverage <= 1.0)) ThrowOption("coverage", coverage, "must be in 0.5..1");
+  std::vector<int> hues, sats, vals;
+  cv::Mat bgr, hsv;
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const std::string problem = DescribeFrameProblem(frames[i]);
+    if (!problem.empty()) throw std::invalid_argument("EstimateSignature: " + problem + ".");
+    ToBgr8(frames[i], &bgr);
+    cv::cvtColor(bgr, hsv, cv::COLOR_BGR2HSV);
+    for (const Circle& c : circles[i]) {
+      // The rim mixes marker and background: keep the inner 80 % of the radius.
+      const double rr = 0.8 * c.r;
+      const int y0 = std::max(0, static_cast<int>(std::floor(c.cy - rr)));
+      const int y1 = std::min(hsv.rows - 1, static_cast<int>(std::ceil(c.cy + rr)));
+      const int x0 = std::max(0, static_cast<int>(std::floor(c.cx - rr)));
+      const int x1 = std::min(hsv.cols - 1, static_cast<int>(std::ceil(c.cx + rr)));
+      for (int y = y0; y <= y1; ++y) {
+        const auto* row = hsv.ptr<cv::Vec3b>(y);
+        for (int x = x0; x <= x1; ++x) {
+          if ((x - c.cx) * (x - c.cx) + (y - c.cy) * (y - c.cy) > rr * rr) continue;
+          hues.push_back(row[x][0]);
+          sats.push_back(row[x][1]);
+          vals.push_back(row[x][2]);
+        }
+      }
+    }
+  }
+  if (hues.empty()) {
+    throw std::invalid_argument("EstimateSignature: no labelled pixel inside the frames.");
+  }
+  const double tail = 0.5 * (1.0 - coverage);
+  // A little slack beyond the sample's percentiles: the next frames' light and noise differ.
+  constexpr int kSatMargin = 12;
+  constexpr int kValMargin = 16;
+  constexpr int kHueMargin = 4;
+  constexpr double kGraySaturation = 45.0;  // median S below this: hue carries no information
+  HsvSignature sig;
+  sig.sat_min = std::max(0, static_cast<int>(Percentile(&sats, tail)) - kSatMargin);
+  sig.sat_max = std::min(255, static_cast<int>(Percentile(&sats, 1.0 - tail)) + kSatMargin);
+  sig.val_min = std::max(0, static_cast<int>(Percentile(&vals, tail)) - kValMargin);
+  sig.val_max = std::min(255, static_cast<int>(Percentile(&vals, 1.0 - tail)) + kValMargin);
+  const double median_sat = Percentile(&sats, 0.5);
+  if (median_sat < kGraySaturation) {
+    sig.hue_min = 0;
+    sig.hue_max = 179;
+    sig.sat_min = 0;
+    return sig;
+  }
+  // Shortest circular hue arc holding `coverage` of the pixels.
+  std::array<int, 180> histogram{};
+  for (int h : hues) ++histogram[static_cast<std::size_t>(std::clamp(h, 0, 179))];
+  const auto needed = static_cast<long>(std::ceil(coverage * static_cast<double>(hues.size())));
+  int best_start = 0, best_width = 180;
+  for (int start = 0; start < 180; ++start) {
+    long count = 0;
+    for (int width = 1; width <= 180; ++width) {
+      count += histogram[static_cast<std::size_t>((start + width - 1) % 180)];
+      if (count >= needed) {
+        if (width < best_width) {
+          best_width = width;
+          best_start = start;
+        }
+        break;
+      }
+    }
+  }
+  if (best_width + 2 * kHueMargin >= 180) {
+    sig.hue_min = 0;
+    sig.hue_max = 179;
+  } else {
+    sig.hue_min = ((best_start - kHueMargin) % 180 + 180) % 180;
+    sig.hue_max = (best_start + best_width - 1 + kHueMargin) % 180;
+  }
+  return sig;
+}
+
+void HsvDetector::Options::Validate() const {
+  signature.Validate();
+  for (const HsvSignature& s : extra_signatures) s.Validate();
+  if (morphology_kernel_px < 0 || morphology_kernel_px > 31 ||
+      (morphology_kernel_px > 1 && morphology_kernel_px % 2 == 0)) {
+    ThrowOption("HsvDetector::Options.morphology_kernel_px", morphology_kernel_px,
+                "must be 0, 1 or odd in 3..31");
+  }
+  if (!(min_radius_px > 0)) {
+    ThrowOption("HsvDetector::Options.min_radius_px", min_radius_px, "must be > 0");
+  }
+  if (!(max_radius_px >= min_radius_px && max_radius_px <= 1000)) {
+    ThrowOption("HsvDetector::Options.max_radius_px", max_radius_px,
+                "must be >= min_radius_px and <= 1000");
+  }
+  if (!(min_fill_ratio >= 0 && min_fill_ratio <= 1)) {
+    ThrowOption("HsvDetector::Options.min_fill_ratio", min_fill_ratio, "must be in 0..1");
+  }
+  if (downscale < 1 || downscale > 8) {
+    ThrowOption("HsvDetector::Options.downscale", downscale, "must be in 1..8");
+  }
+  if (max_candidates < 1 || max_candidates > 10000) {
+    ThrowOption("HsvDetector::Options.max_candidates", max_candidates, "must be in 1..10000");
+  }
+}
+
+HsvDetector::HsvDetector(const Options& options) : options_(options) {
+  options_.Validate();
+  if (options_.morphology_kernel_px > 1) {
+    kernel_ = cv::getStructuringElement(
+        cv::MORPH_ELLIPSE, cv::Size(options_.morphology_kernel_px, options_.morphology_kernel_px));
+  }
+}
+
+void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
+                         std::vector<CircleCandidate>* out) {
+  internal::CheckFrameAndRoi("HsvDetector::Detect", frame, roi);
+  roi_ = roi;
+  const int scale = options_.downscale;
+  const cv::Mat view = frame(roi);
+  const bool gray = view.channels() == 1;
+  const cv::Mat* src = &view;
+  if (view.depth() != CV_8U) {
+    if (gray) {
+      view.convertTo(bgr_, CV_8U, 1.0 / 256.0);
+    } else {
+      ToBgr8(view, &bgr_);
+    }
+    src = &bgr_;
+  } else if (view.channels() == 4) {
+    ToBgr8(view, &bgr_);
+    src = &bgr_;
+  }
+  if (scale > 1) {
+    cv::resize(*src, small_, cv::Size(std::max(1, roi.width / scale), std::max(1, roi.height / scale)),
+               0, 0, cv::INTER_AREA);
+    src = &small_;
+  }
+  if (gray) {
+    // Only V is observable on a gray frame: V of a gray pixel is its value.
+    auto band = [&](const HsvSignature& s, cv::Mat* m) {
+      cv::inRange(*src, cv::Scalar(s.val_min), cv::Scalar(s.val_max), *m);
+    };
+    band(options_.signature, &raw_mask_);
+    for (const HsvSignature& s : options_.extra_signatures) {
+      band(s, &tmp_mask_);
+      cv::bitwise_or(raw_mask_, tmp_mask_, raw_mask_);
+    }
+  } else {
+    cv::cvtColor(*src, hsv_, cv::COLOR_BGR2HSV);
+    SignatureMask(hsv_, options_.signature, &raw_mask_, &tmp_mask_);
+    for (const HsvSignature& s : options_.extra_signatures) {
+      SignatureMask(hsv_, s, &mask_, &tmp_mask_);
+      cv::bitwise_or(raw_mask_, mask_, raw_mask_);
+    }
+  }
+  if (!kernel_.empty()) {
+    // Opening removes speckle from noise and texture; closing fills specular holes.
+    cv::morphologyEx(raw_mask_, tmp_mask_, cv::MORPH_OPEN, kernel_);
+    cv::morphologyEx(tmp_mask_, mask_, cv::MORPH_CLOSE, kernel_);
+  } else {
+    raw_mask_.copyTo(mask_);
+  }
+  const int n = cv::connectedComponentsWithStats(mask_, labels_, stats_, centroids_, 8, CV_32S);
+  order_.clear();
+  const double min_r = options_.min_radius_px / scale;
+  const double max_r = options_.max_radius_px / scale;
+  for (int i = 1; i < n; ++i) {
+    const int w = stats_.at<int>(i, cv::CC_STAT_WIDTH);
+    const int h = stats_.at<int>(i, cv::CC_STAT_HEIGHT);
+    const double r = 0.5 * std::max(w, h);
+    if (r < min_r || r > max_r) continue;
+    const double area = stats_.at<int>(i, cv::CC_STAT_AREA);
+    const double fill = area / (CV_PI * r * r);
+    if (fill < options_.min_fill_ratio) continue;
+    order_.push_back(i);
+  }
+  std::sort(order_.begin(), order_.end(), [&](int a, int b) {
+    return stats_.at<int>(a, cv::CC_STAT_AREA) > stats_.at<int>(b, cv::CC_STAT_AREA);
+  });
+  if (order_.size() > static_cast<std::size_t>(options_.max_candidates)) {
+    order_.resize(static_cast<std::size_t>(options_.max_candidates));
+  }
+  for (int i : order_) {
+    const int x = stats_.at<int>(i, cv::CC_STAT_LEFT);
+    const int y = stats_.at<int>(i, cv::CC_STAT_TOP);
+    const int w = stats_.at<int>(i, cv::CC_STAT_WIDTH);
+    const int h = stats_.at<int>(i, cv::CC_STAT_HEIGHT);
+    const double r_small = 0.5 * std::max(w, h);
+    CircleCandidate c;
+    // Pixel u of the shrunk image covers full-resolution [s u - 0.5, s u + s - 0.5].
+    c.circle.cx = roi.x + scale * (x + 0.5 * (w - 1)) + 0.5 * (scale - 1);
+    c.circle.cy = roi.y + scale * (y + 0.5 * (h - 1)) + 0.5 * (scale - 1);
+    c.circle.r = scale * r_small;
+    c.fill_ratio = std::min(1.0, stats_.at<int>(i, cv::CC_STAT_AREA) / (CV_PI * r_small * r_small));
+    c.colour_score = ColourScore(c.circle);
+    out->push_back(c);
+  }
+}
+
+double HsvDetector::ColourScore(const Circle& circle) const {
+  if (raw_mask_.empty() || circle.r <= 0) return 0.0;
+  const int s = options_.downscale;
+  // Disc in mask coordinates.
+  const double cx = (circle.cx - roi_.x - 0.5 * (s - 1)) / s;
+  const double cy = (circle.cy - roi_.y - 0.5 * (s - 1)) / s;
+  const double r = circle.r / s;
+  const int x0 = std::max(0, static_cast<int>(std::ceil(cx - r)));
+  const int x1 = std::min(raw_mask_.cols - 1, static_cast<int>(std::floor(cx + r)));
+  const int y0 = std::max(0, static_cast<int>(std::ceil(cy - r)));
+  const int y1 = std::min(raw_mask_.rows - 1, static_cast<int>(std::floor(cy + r)));
+  long inside = 0, hits = 0;
+  for (int y = y0; y <= y1; ++y) {
+    const auto* row = raw_mask_.ptr<std::uint8_t>(y);
+    const double dy2 = (y - cy) * (y - cy);
+    for (int x = x0; x <= x1; ++x) {
+      if ((x - cx) * (x - cx) + dy2 > r * r) continue;
+      ++inside;
+      hits += row[x] != 0;
+    }
+  }
+  return inside > 0 ? static_cast<double>(hits) / static_cast<double>(inside) : 0.0;
+}
+
+}  // namespace sphere

@@ -1,0 +1,205 @@
+#include "sphere/marker_detector.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "sphere/frame_format.hpp"
+#include "sphere/internal/detector_checks.hpp"
+
+namespace sphere {
+
+using internal::ThrowOption;
+
+const char* ToString(DetectorSource source) {
+  switch (source) {
+    case DetectorSource::kHsv:
+      return "hsv";
+    case DetectorSource::kHough:
+      return "hough";
+    case DetectorSource::kBoth:
+      return "both";
+  }
+  return "both";
+}
+
+std::optional<DetectorSource> DetectorSourceFromString(std::string_view text) {
+  if (text == "hsv") return DetectorSource::kHsv;
+  if (text == "hough") return DetectorSource::kHough;
+  if (text == "both") return DetectorSource::kBoth;
+  return std::nullopt;
+}
+
+void MarkerDetector::Options::Validate() const {
+  hsv.Validate();
+  hough.Validate();
+  refinement.Validate();
+  const std::string p = "MarkerDetector::Options.";
+  auto f = [&](const char* n) { return p + n; };
+  if (max_candidates < 1 || max_candidates > 1000) {
+    ThrowOption(f("max_candidates").c_str(), max_candidates, "must be in 1..1000");
+  }
+  if (!(min_score >= 0 && min_score <= 1)) {
+    ThrowOption(f("min_score").c_str(), min_score, "must be in 0..1");
+  }
+  for (auto [name, w] : {std::pair{"colour_weight", colour_weight}, {"edge_weight", edge_weight},
+                         {"size_weight", size_weight}, {"distance_weight", distance_weight}}) {
+    if (!(w >= 0)) ThrowOption(f(name).c_str(), w, "must be >= 0");
+  }
+  if (!(colour_weight + edge_weight > 0)) {
+    ThrowOption(f("edge_weight").c_str(), edge_weight,
+                "must be > 0 when colour_weight is 0 (a score needs a term)");
+  }
+  if (!(size_sigma_ratio > 0)) {
+    ThrowOption(f("size_sigma_ratio").c_str(), size_sigma_ratio, "must be > 0");
+  }
+  if (!(residual_scale_px > 0)) {
+    ThrowOption(f("residual_scale_px").c_str(), residual_scale_px, "must be > 0");
+  }
+  if (full_frame_downscale < 1 || full_frame_downscale > 8) {
+    ThrowOption(f("full_frame_downscale").c_str(), full_frame_downscale, "must be in 1..8");
+  }
+  if (full_frame_min_pixels < 1) {
+    ThrowOption(f("full_frame_min_pixels").c_str(), full_frame_min_pixels, "must be >= 1");
+  }
+  if (max_refined < 1 || max_refined > 1000) {
+    ThrowOption(f("max_refined").c_str(), max_refined, "must be in 1..1000");
+  }
+}
+
+namespace {
+HsvDetector::Options Shrunk(HsvDetector::Options o, int factor) {
+  o.downscale = std::max(o.downscale, factor);
+  return o;
+}
+HoughDetector::Options Shrunk(HoughDetector::Options o, int factor) {
+  o.downscale = std::max(o.downscale, factor);
+  return o;
+}
+const MarkerDetector::Options& Validated(const MarkerDetector::Options& o) {
+  o.Validate();
+  return o;
+}
+}  // namespace
+
+MarkerDetector::MarkerDetector(const Options& options)
+    : options_(Validated(options)),
+      roi_hsv_(options_.hsv),
+      full_hsv_(Shrunk(options_.hsv, options_.full_frame_downscale)),
+      roi_hough_(options_.hough),
+      full_hough_(Shrunk(options_.hough, options_.full_frame_downscale)),
+      refiner_(options_.refinement) {
+  raw_.reserve(256);
+  refined_.reserve(256);
+}
+
+double MarkerDetector::Score(const CircleCandidate& c, const std::optional<Circle>& prior,
+                             double prior_sigma_px, bool have_colour) const {
+  double sum = 0, weights = 0;
+  if (have_colour) {
+    sum += options_.colour_weight * c.colour_score;
+    weights += options_.colour_weight;
+  }
+  const double res = c.fit_residual_px / options_.residual_scale_px;
+  sum += options_.edge_weight * c.edge_support / (1.0 + res * res);
+  weights += options_.edge_weight;
+  if (prior && prior->r > 0) {
+    const double dr = (c.circle.r - prior->r) / (options_.size_sigma_ratio * prior->r);
+    sum += options_.size_weight * std::exp(-0.5 * dr * dr);
+    weights += options_.size_weight;
+    if (prior_sigma_px > 0) {
+      const double d = std::hypot(c.circle.cx - prior->cx, c.circle.cy - prior->cy) /
+                       prior_sigma_px;
+      sum += options_.distance_weight * std::exp(-0.5 * d * d);
+      weights += options_.distance_weight;
+    }
+  }
+  return weights > 0 ? sum / weights : 0.0;
+}
+
+void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
+                            const std::optional<Circle>& prior, double prior_sigma_px,
+                            std::vector<CircleCandidate>* out) {
+  internal::CheckFrameAndRoi("MarkerDetector::Detect", frame, roi);
+  out->clear();
+  raw_.clear();
+  refined_.clear();
+  const bool full = roi.area() >= options_.full_frame_min_pixels;
+  HsvDetector& hsv = full ? full_hsv_ : roi_hsv_;
+  HoughDetector& hough = full ? full_hough_ : roi_hough_;
+  const bool use_hsv = options_.source != DetectorSource::kHough;
+  const bool use_hough = options_.source != DetectorSource::kHsv;
+
+  if (!full && prior && options_.seed_from_prior && prior->r > 0) {
+    CircleCandidate seed;
+    seed.circle = *prior;
+    raw_.push_back(seed);
+  }
+  if (use_hsv) hsv.Detect(frame, roi, &raw_);
+  if (use_hough) {
+    const std::size_t first = raw_.size();
+    hough.Detect(frame, roi, &raw_);
+    // A Hough circle on a marker the mask already found would be refined twice.
+    auto duplicate = [&](const CircleCandidate& h) {
+      for (std::size_t i = 0; i < first; ++i) {
+        const Circle& o = raw_[i].circle;
+        if (std::hypot(h.circle.cx - o.cx, h.circle.cy - o.cy) < 0.3 * o.r &&
+            std::abs(h.circle.r - o.r) < 0.3 * o.r) {
+          return true;
+        }
+      }
+      return false;
+    };
+    raw_.erase(std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(),
+                              duplicate),
+               raw_.end());
+  }
+  if (raw_.size() > static_cast<std::size_t>(options_.max_refined)) {
+    raw_.resize(static_cast<std::size_t>(options_.max_refined));
+  }
+  if (raw_.empty()) return;
+
+  // Gray copy of the roi plus a margin: a disc found near the roi border is refined whole.
+  double max_r = 0;
+  for (const CircleCandidate& c : raw_) max_r = std::max(max_r, c.circle.r);
+  const int margin = static_cast<int>(std::ceil(1.5 * max_r)) + 4;
+  const cv::Rect region =
+      cv::Rect(roi.x - margin, roi.y - margin, roi.width + 2 * margin, roi.height + 2 * margin) &
+      cv::Rect(0, 0, frame.cols, frame.rows);
+  ToGray8(frame(region), &gray_);
+
+  for (const CircleCandidate& raw : raw_) {
+    Circle local = raw.circle;
+    local.cx -= region.x;
+    local.cy -= region.y;
+    RefinedCircle fit;
+    if (!refiner_.Refine(gray_, local, &fit)) continue;
+    CircleCandidate c = raw;
+    c.circle = fit.circle;
+    c.circle.cx += region.x;
+    c.circle.cy += region.y;
+    c.edge_support = fit.edge_support;
+    c.fit_residual_px = fit.fit_residual_px;
+    c.refined = true;
+    if (use_hsv) c.colour_score = hsv.ColourScore(c.circle);
+    c.score = Score(c, prior, prior_sigma_px, use_hsv);
+    if (c.score >= options_.min_score) refined_.push_back(c);
+  }
+  std::sort(refined_.begin(), refined_.end(),
+            [](const CircleCandidate& a, const CircleCandidate& b) { return a.score > b.score; });
+  // Several seeds often converge on one marker: keep the best of each cluster.
+  for (const CircleCandidate& c : refined_) {
+    bool taken = false;
+    for (const CircleCandidate& kept : *out) {
+      if (std::hypot(c.circle.cx - kept.circle.cx, c.circle.cy - kept.circle.cy) <
+          0.5 * std::max(c.circle.r, kept.circle.r)) {
+        taken = true;
+        break;
+      }
+    }
+    if (taken) continue;
+    out->push_back(c);
+    if (out->size() >= static_cast<std::size_t>(options_.max_candidates)) break;
+  }
+}
+
+}  // namespace sphere
