@@ -149,7 +149,8 @@ void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, do
     int pos = ray->count;
     while (pos > 0 && std::abs(ray->edges[pos - 1].contrast) < std::abs(e.contrast)) --pos;
     if (pos >= max_edges) continue;
-    for (int j = std::min(ray->count, max_edges - 1); j > pos; --j) ray->edges[j] = ray->edges[j - 1];
+    for (int j = std::min(ray->count, max_edges - 1); j > pos; --j)
+      ray->edges[j] = ray->edges[j - 1];
     ray->edges[pos] = e;
     ray->count = std::min(ray->count + 1, max_edges);
   }
@@ -243,8 +244,8 @@ Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initia
     for (const Ray& ray : rays_) {
       double best = 1.0;
       for (int j = 0; j < ray.count; ++j) {
-        const double res = (std::hypot(ray.edges[j].x - c.cx, ray.edges[j].y - c.cy) - c.r) /
-                           tolerance_px;
+        const double res =
+            (std::hypot(ray.edges[j].x - c.cx, ray.edges[j].y - c.cy) - c.r) / tolerance_px;
         best = std::min(best, res * res);
       }
       total += best;
@@ -270,8 +271,8 @@ Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initia
     if (a.count == 0 || b.count == 0 || c.count == 0) continue;
     const int ea = next() % a.count, eb = next() % b.count, ec = next() % c.count;
     Circle h;
-    if (!CircleThrough(a.edges[ea].x, a.edges[ea].y, b.edges[eb].x, b.edges[eb].y,
-                       c.edges[ec].x, c.edges[ec].y, &h) ||
+    if (!CircleThrough(a.edges[ea].x, a.edges[ea].y, b.edges[eb].x, b.edges[eb].y, c.edges[ec].x,
+                       c.edges[ec].y, &h) ||
         !Plausible(h, initial)) {
       continue;
     }
@@ -284,8 +285,7 @@ Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initia
   return best;
 }
 
-bool CircleRefiner::FitCircle(const Circle& initial, Circle* circle, double* rms,
-                              bool* converged) {
+bool CircleRefiner::FitCircle(const Circle& initial, Circle* circle, double* rms, bool* converged) {
   Circle c = *circle;
   auto select = [&](const Circle& cc) {
     // Each ray uses its hypothesis nearest the circle (ICP-like association).
@@ -443,6 +443,13 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, RefinedCi
   out->mean_contrast = support > 0 ? contrast_sum / support : 0.0;
   out->converged = converged;
   return support >= 5 && out->edge_support >= options_.min_edge_support;
+}
+
+void CircleRefiner::LastEdgePoints(std::vector<cv::Point2d>* points) const {
+  points->clear();
+  for (const Ray& ray : rays_) {
+    if (ray.active >= 0) points->emplace_back(ray.edges[ray.active].x, ray.edges[ray.active].y);
+  }
 }
 
 }  // namespace sphere

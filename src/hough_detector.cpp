@@ -37,8 +37,7 @@ void HoughDetector::Options::Validate() const {
     ThrowOption(name("canny_threshold").c_str(), canny_threshold, "must be in 1..1000");
   }
   if (!(accumulator_threshold >= 1 && accumulator_threshold <= 1000)) {
-    ThrowOption(name("accumulator_threshold").c_str(), accumulator_threshold,
-                "must be in 1..1000");
+    ThrowOption(name("accumulator_threshold").c_str(), accumulator_threshold, "must be in 1..1000");
   }
   if (!(alt_perfectness > 0 && alt_perfectness <= 1)) {
     ThrowOption(name("alt_perfectness").c_str(), alt_perfectness, "must be in (0, 1]");
@@ -83,11 +82,11 @@ void HoughDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   const int max_r = std::max(min_r, static_cast<int>(std::ceil(options_.max_radius_px / s)));
   const bool alt = options_.method == HoughMethod::kGradientAlt;
   circles_.clear();
-  cv::HoughCircles(*src, circles_, alt ? cv::HOUGH_GRADIENT_ALT : cv::HOUGH_GRADIENT,
-                   options_.dp, std::max(1.0, options_.min_dist_px / s),
-                   options_.canny_threshold,
+  cv::HoughCircles(*src, circles_, alt ? cv::HOUGH_GRADIENT_ALT : cv::HOUGH_GRADIENT, options_.dp,
+                   std::max(1.0, options_.min_dist_px / s), options_.canny_threshold,
                    alt ? options_.alt_perfectness : options_.accumulator_threshold, min_r, max_r);
-  const std::size_t n = std::min(circles_.size(), static_cast<std::size_t>(options_.max_candidates));
+  const std::size_t n =
+      std::min(circles_.size(), static_cast<std::size_t>(options_.max_candidates));
   for (std::size_t i = 0; i < n; ++i) {
     CircleCandidate c;
     c.circle.cx = roi.x + s * circles_[i][0] + 0.5 * (s - 1);

@@ -57,8 +57,8 @@ void HsvSignature::Validate() const {
 }
 
 bool HsvSignature::Contains(int h, int s, int v) const {
-  const bool hue_ok = hue_min <= hue_max ? (h >= hue_min && h <= hue_max)
-                                         : (h >= hue_min || h <= hue_max);
+  const bool hue_ok =
+      hue_min <= hue_max ? (h >= hue_min && h <= hue_max) : (h >= hue_min || h <= hue_max);
   return hue_ok && s >= sat_min && s <= sat_max && v >= val_min && v <= val_max;
 }
 
@@ -198,8 +198,9 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     src = &bgr_;
   }
   if (scale > 1) {
-    cv::resize(*src, small_, cv::Size(std::max(1, roi.width / scale), std::max(1, roi.height / scale)),
-               0, 0, cv::INTER_AREA);
+    cv::resize(*src, small_,
+               cv::Size(std::max(1, roi.width / scale), std::max(1, roi.height / scale)), 0, 0,
+               cv::INTER_AREA);
     src = &small_;
   }
   if (gray) {
@@ -252,13 +253,18 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     const int y = stats_.at<int>(i, cv::CC_STAT_TOP);
     const int w = stats_.at<int>(i, cv::CC_STAT_WIDTH);
     const int h = stats_.at<int>(i, cv::CC_STAT_HEIGHT);
-    const double r_small = 0.5 * std::max(w, h);
+    // A whole disc: the area-equivalent radius is unbiased (the bounding box is a pixel wider
+    // than the disc); a clipped or occluded one: its extent is the better guess.
+    const double area = stats_.at<int>(i, cv::CC_STAT_AREA);
+    const double r_box = 0.5 * std::max(w, h);
+    const double r_area = std::sqrt(area / CV_PI);
+    const double r_small = r_area > 0.85 * r_box ? r_area : r_box;
     CircleCandidate c;
     // Pixel u of the shrunk image covers full-resolution [s u - 0.5, s u + s - 0.5].
     c.circle.cx = roi.x + scale * (x + 0.5 * (w - 1)) + 0.5 * (scale - 1);
     c.circle.cy = roi.y + scale * (y + 0.5 * (h - 1)) + 0.5 * (scale - 1);
     c.circle.r = scale * r_small;
-    c.fill_ratio = std::min(1.0, stats_.at<int>(i, cv::CC_STAT_AREA) / (CV_PI * r_small * r_small));
+    c.fill_ratio = std::min(1.0, area / (CV_PI * r_box * r_box));
     c.colour_score = ColourScore(c.circle);
     out->push_back(c);
   }

@@ -41,8 +41,10 @@ void MarkerDetector::Options::Validate() const {
   if (!(min_score >= 0 && min_score <= 1)) {
     ThrowOption(f("min_score").c_str(), min_score, "must be in 0..1");
   }
-  for (auto [name, w] : {std::pair{"colour_weight", colour_weight}, {"edge_weight", edge_weight},
-                         {"size_weight", size_weight}, {"distance_weight", distance_weight}}) {
+  for (auto [name, w] : {std::pair{"colour_weight", colour_weight},
+                         {"edge_weight", edge_weight},
+                         {"size_weight", size_weight},
+                         {"distance_weight", distance_weight}}) {
     if (!(w >= 0)) ThrowOption(f(name).c_str(), w, "must be >= 0");
   }
   if (!(colour_weight + edge_weight > 0)) {
@@ -107,8 +109,8 @@ double MarkerDetector::Score(const CircleCandidate& c, const std::optional<Circl
     sum += options_.size_weight * std::exp(-0.5 * dr * dr);
     weights += options_.size_weight;
     if (prior_sigma_px > 0) {
-      const double d = std::hypot(c.circle.cx - prior->cx, c.circle.cy - prior->cy) /
-                       prior_sigma_px;
+      const double d =
+          std::hypot(c.circle.cx - prior->cx, c.circle.cy - prior->cy) / prior_sigma_px;
       sum += options_.distance_weight * std::exp(-0.5 * d * d);
       weights += options_.distance_weight;
     }
@@ -149,9 +151,9 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       }
       return false;
     };
-    raw_.erase(std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(),
-                              duplicate),
-               raw_.end());
+    raw_.erase(
+        std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(), duplicate),
+        raw_.end());
   }
   if (raw_.size() > static_cast<std::size_t>(options_.max_refined)) {
     raw_.resize(static_cast<std::size_t>(options_.max_refined));

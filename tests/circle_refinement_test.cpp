@@ -1,14 +1,16 @@
 #include "sphere/circle_refinement.hpp"
 
 #include <algorithm>
-#include <cstdlib>
 #include <cmath>
+#include <cstdlib>
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "detector_test_scenes.hpp"
+#include "sphere/synthetic_scene.hpp"
 
 namespace sphere {
 namespace {
@@ -63,7 +65,11 @@ ErrorStats RunDrawn(EdgeLocator locator, int trials, double noise, bool clutter,
     errors.push_back(std::hypot(ex, ey));
     // Unit in-plane light direction: positive = toward the lit side.
     along.push_back((ex * std::cos(angle) + ey * std::sin(angle)));
-    if (std::getenv("DBG")) std::printf("t%d r=%.1f seed=(%.1f %.1f %.1f) err=%.3f along=%.3f rr=%.3f sup=%.2f res=%.2f\n", t, s.circle.r, seed.cx - s.circle.cx, seed.cy - s.circle.cy, seed.r, errors.back(), along.back(), fit.circle.r - s.circle.r, fit.edge_support, fit.fit_residual_px);
+    if (std::getenv("DBG"))
+      std::printf(
+          "t%d r=%.1f seed=(%.1f %.1f %.1f) err=%.3f along=%.3f rr=%.3f sup=%.2f res=%.2f\n", t,
+          s.circle.r, seed.cx - s.circle.cx, seed.cy - s.circle.cy, seed.r, errors.back(),
+          along.back(), fit.circle.r - s.circle.r, fit.edge_support, fit.fit_residual_px);
     radius_errors.push_back(std::abs(fit.circle.r - s.circle.r));
   }
   ErrorStats st;
@@ -95,6 +101,148 @@ TEST(CircleRefinerTest, SubPixelOnNoisyClutter) {
   constexpr double kMaxMedianRadiusErrorPx = 0.3;
   const ErrorStats st = RunDrawn(EdgeLocator::kShadedProfile, 80, 4.0, true, 11);
   std::printf("clutter+noise: median %.3f p95 %.3f bias %.3f radius %.3f px\n", st.median, st.p95,
+              st.mean_along_light, st.median_radius);
+  EXPECT_LT(st.median, kMaxMedianCentreErrorPx);
+  EXPECT_LT(st.p95, kMaxP95CentreErrorPx);
+  EXPECT_LT(st.median_radius, kMaxMedianRadiusErrorPx);
+}
+
+// One frame per trial from the project's renderer: a static gray marker (r 6..45) on clutter,
+// everything on (shading, specular, contact shadow, lens blur, noise), light from one side at
+// a random azimuth, optionally through H.264.
+struct RenderedTrial {
+  cv::Mat gray;
+  Circle truth;
+  Circle seed;
+  double light_x = 0, light_y = 0;  // unit in-plane direction towards the light
+};
+
+std::vector<RenderedTrial> RenderTrials(int count, bool h264, std::uint64_t seed) {
+  constexpr int kSize = 160;
+  constexpr int kShotFrames = 6;
+  cv::RNG rng(seed);
+  std::vector<RenderedTrial> trials;
+  std::vector<cv::Mat> frames;
+  for (int i = 0; i < count; ++i) {
+    synth::SceneOptions scene;
+    scene.frame_size = cv::Size(kSize, kSize);
+    scene.frame_count = kShotFrames;
+    scene.seed = seed * 1000 + static_cast<std::uint64_t>(i);
+    scene.flicker.enabled = false;
+    const double r = rng.uniform(6.0, 45.0);
+    const Circle truth{kSize / 2.0 + rng.uniform(-3.0, 3.0), kSize / 2.0 + rng.uniform(-3.0, 3.0),
+                       r};
+    scene.markers.push_back(synth::MarkerSpec::Static(0, truth));
+    const double azimuth = rng.uniform(0.0, 2 * CV_PI);
+    // From one side: mostly in the image plane, some towards the camera.
+    scene.lighting.direction = cv::Vec3d(0.8 * std::cos(azimuth), 0.8 * std::sin(azimuth), 0.6);
+    synth::SceneRenderer renderer(scene);
+    cv::Mat bgr;
+    std::vector<GroundTruthRow> gt;
+    // A short static shot per trial, so the encoder sees a video (temporal prediction) rather
+    // than a slide show of unrelated images; the last frame of each shot is measured.
+    for (int f = 0; f < kShotFrames; ++f) {
+      renderer.Render(f, &bgr, &gt);
+      if (f + 1 < kShotFrames) frames.push_back(bgr.clone());
+    }
+    RenderedTrial t;
+    t.truth = gt[0].circle;
+    t.light_x = std::cos(azimuth);
+    t.light_y = std::sin(azimuth);
+    t.seed = t.truth;
+    const double spread = std::getenv("SPREAD") ? std::atof(std::getenv("SPREAD")) : 0.25;
+    t.seed.cx += rng.uniform(-spread, spread) * r;
+    t.seed.cy += rng.uniform(-spread, spread) * r;
+    t.seed.r *= rng.uniform(1 - spread, 1 + spread);
+    frames.push_back(bgr);
+    trials.push_back(t);
+  }
+  if (h264) {
+    std::vector<cv::Mat> decoded;
+    synth::RoundTripThroughCodec(frames, 240.0, synth::Codec::kH264, &decoded);
+    frames = decoded;
+  }
+  for (std::size_t i = 0; i < trials.size(); ++i) {
+    cv::cvtColor(frames[(i + 1) * kShotFrames - 1], trials[i].gray, cv::COLOR_BGR2GRAY);
+  }
+  return trials;
+}
+
+ErrorStats RefineTrials(const std::vector<RenderedTrial>& trials, EdgeLocator locator) {
+  CircleRefiner::Options options;
+  options.edge_locator = locator;
+  CircleRefiner refiner(options);
+  std::vector<double> errors, along, radius_errors;
+  for (const RenderedTrial& t : trials) {
+    RefinedCircle fit;
+    const bool ok = refiner.Refine(t.gray, t.seed, &fit);
+    const double ex = fit.circle.cx - t.truth.cx, ey = fit.circle.cy - t.truth.cy;
+    errors.push_back(ok ? std::hypot(ex, ey) : 1e3);
+    along.push_back(ex * t.light_x + ey * t.light_y);
+    radius_errors.push_back(std::abs(fit.circle.r - t.truth.r));
+    if (std::getenv("DBG")) {
+      std::printf("%s r=%.1f ok=%d err=%.3f along=%.3f dr=%.3f sup=%.2f res=%.2f\n",
+                  ToString(locator), t.truth.r, ok, errors.back(), along.back(),
+                  fit.circle.r - t.truth.r, fit.edge_support, fit.fit_residual_px);
+      if (std::getenv("DBGIMG")) {
+        const double zoom = 400.0 / (3.2 * t.truth.r);
+        const cv::Rect box(static_cast<int>(t.truth.cx - 1.6 * t.truth.r),
+                           static_cast<int>(t.truth.cy - 1.6 * t.truth.r),
+                           static_cast<int>(3.2 * t.truth.r), static_cast<int>(3.2 * t.truth.r));
+        const cv::Rect clipped = box & cv::Rect(0, 0, t.gray.cols, t.gray.rows);
+        cv::Mat crop, big;
+        t.gray(clipped).convertTo(crop, CV_32F, 1.0 / 255);
+        cv::sqrt(crop, crop);
+        crop.convertTo(crop, CV_8U, 255);
+        cv::resize(crop, big, cv::Size(), zoom, zoom, cv::INTER_NEAREST);
+        cv::cvtColor(big, big, cv::COLOR_GRAY2BGR);
+        auto map = [&](double x, double y) {
+          return cv::Point(static_cast<int>((x - clipped.x + 0.5) * zoom),
+                           static_cast<int>((y - clipped.y + 0.5) * zoom));
+        };
+        auto draw = [&](const Circle& c, cv::Scalar col) {
+          cv::circle(big, map(c.cx, c.cy), static_cast<int>(zoom * c.r), col, 1);
+        };
+        draw(t.truth, cv::Scalar(0, 255, 0));
+        draw(fit.circle, cv::Scalar(0, 0, 255));
+        std::vector<cv::Point2d> pts;
+        refiner.LastEdgePoints(&pts);
+        for (const auto& p : pts) cv::circle(big, map(p.x, p.y), 2, cv::Scalar(255, 0, 255), -1);
+        static int k = 0;
+        cv::imwrite("/tmp/trial_" + std::to_string(k++) + ".png", big);
+      }
+    }
+  }
+  ErrorStats st;
+  st.median = Quantile(errors, 0.5);
+  st.p95 = Quantile(errors, 0.95);
+  st.mean_along_light = Quantile(along, 0.5);
+  st.median_radius = Quantile(radius_errors, 0.5);
+  return st;
+}
+
+TEST(CircleRefinerTest, RendererShadingBiasMeasuredAndRemoved) {
+  // Clean frames (no codec): the plain gradient-peak fit's centre shifts toward the lit side.
+  constexpr double kMinPlainBiasPx = 0.1;
+  constexpr double kMaxModelBiasPx = 0.05;
+  const std::vector<RenderedTrial> trials = RenderTrials(40, false, 3);
+  const ErrorStats plain = RefineTrials(trials, EdgeLocator::kGradientPeak);
+  const ErrorStats model = RefineTrials(trials, EdgeLocator::kShadedProfile);
+  std::printf(
+      "renderer, clean: bias toward light plain %.3f px, model %.3f px; median error "
+      "%.3f / %.3f px\n",
+      plain.mean_along_light, model.mean_along_light, plain.median, model.median);
+  EXPECT_GT(plain.mean_along_light, kMinPlainBiasPx);
+  EXPECT_LT(std::abs(model.mean_along_light), kMaxModelBiasPx);
+}
+
+TEST(CircleRefinerTest, RendererGrayMarkerH264) {
+  constexpr double kMaxMedianCentreErrorPx = 0.25;
+  constexpr double kMaxP95CentreErrorPx = 0.75;
+  constexpr double kMaxMedianRadiusErrorPx = 0.3;
+  const std::vector<RenderedTrial> trials = RenderTrials(60, !std::getenv("NOCODEC"), 4);
+  const ErrorStats st = RefineTrials(trials, EdgeLocator::kShadedProfile);
+  std::printf("renderer, H.264: median %.3f p95 %.3f bias %.3f radius %.3f px\n", st.median, st.p95,
               st.mean_along_light, st.median_radius);
   EXPECT_LT(st.median, kMaxMedianCentreErrorPx);
   EXPECT_LT(st.p95, kMaxP95CentreErrorPx);

@@ -29,9 +29,9 @@ inline void DrawClutter(cv::Mat* bgr, int width, int height, double level, bool 
   bgr->setTo(cv::Scalar(level, level, level));
   for (int i = 0; i < (width * height) / 600; ++i) {
     const double g = level + rng->uniform(-45.0, 45.0);
-    const cv::Scalar colour = coloured ? cv::Scalar(g + rng->uniform(-30.0, 30.0), g,
-                                                    g + rng->uniform(-30.0, 30.0))
-                                       : cv::Scalar(g, g, g);
+    const cv::Scalar colour =
+        coloured ? cv::Scalar(g + rng->uniform(-30.0, 30.0), g, g + rng->uniform(-30.0, 30.0))
+                 : cv::Scalar(g, g, g);
     const cv::Point p(rng->uniform(0, width), rng->uniform(0, height));
     if (rng->uniform(0, 2) == 0) {
       cv::rectangle(*bgr, p, p + cv::Point(rng->uniform(3, 40), rng->uniform(2, 12)), colour,

@@ -1,0 +1,170 @@
+#include "sphere/hsv_detector.hpp"
+
+#include <cmath>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "detector_test_scenes.hpp"
+
+namespace sphere {
+namespace {
+
+// A flat-coloured disc (BGR) on a flat background.
+cv::Mat DiscImage(cv::Size size, const Circle& c, cv::Scalar disc_bgr, cv::Scalar background) {
+  cv::Mat img(size, CV_8UC3, background);
+  cv::circle(img, cv::Point(static_cast<int>(c.cx * 16), static_cast<int>(c.cy * 16)),
+             static_cast<int>(c.r * 16), disc_bgr, cv::FILLED, cv::LINE_AA, 4);
+  return img;
+}
+
+TEST(HsvSignatureTest, RejectsOutOfRangeChannels) {
+  HsvSignature s;
+  s.hue_max = 180;
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s = {};
+  s.sat_min = -1;
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s = {};
+  s.val_max = 256;
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s = {};
+  s.val_min = 200;
+  s.val_max = 100;
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s = {};
+  s.hue_min = 170;
+  s.hue_max = 10;  // wraps: valid
+  EXPECT_NO_THROW(s.Validate());
+  EXPECT_TRUE(s.Contains(175, 30, 100));
+  EXPECT_TRUE(s.Contains(5, 30, 100));
+  EXPECT_FALSE(s.Contains(90, 30, 100));
+}
+
+TEST(HsvDetectorTest, RejectsBadOptionsAtConstruction) {
+  HsvDetector::Options o;
+  o.min_radius_px = 30;
+  o.max_radius_px = 10;
+  EXPECT_THROW(HsvDetector{o}, std::invalid_argument);
+  o = {};
+  o.signature.hue_min = 200;
+  EXPECT_THROW(HsvDetector{o}, std::invalid_argument);
+  o = {};
+  o.morphology_kernel_px = 4;
+  EXPECT_THROW(HsvDetector{o}, std::invalid_argument);
+  try {
+    o = {};
+    o.min_fill_ratio = 2;
+    HsvDetector d(o);
+    FAIL() << "no throw";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("min_fill_ratio"), std::string::npos) << e.what();
+  }
+}
+
+TEST(HsvDetectorTest, RejectsEmptyFrameAndRoiOutside) {
+  HsvDetector d{HsvDetector::Options{}};
+  std::vector<CircleCandidate> out;
+  EXPECT_THROW(d.Detect(cv::Mat(), cv::Rect(0, 0, 1, 1), &out), std::invalid_argument);
+  const cv::Mat frame(100, 100, CV_8UC3, cv::Scalar::all(0));
+  EXPECT_THROW(d.Detect(frame, cv::Rect(90, 90, 20, 20), &out), std::invalid_argument);
+  EXPECT_THROW(d.Detect(frame, cv::Rect(-1, 0, 20, 20), &out), std::invalid_argument);
+  EXPECT_THROW(d.Detect(frame, cv::Rect(0, 0, 0, 20), &out), std::invalid_argument);
+}
+
+TEST(HsvDetectorTest, FindsAColouredDiscInGrayBgrAndBgraFrames) {
+  constexpr double kMaxCentreErrorPx = 1.0;
+  constexpr double kMaxRadiusErrorPx = 1.0;
+  const Circle truth{61.3, 47.8, 14.0};
+  const cv::Mat bgr = DiscImage({128, 96}, truth, cv::Scalar(40, 120, 230), cv::Scalar(90, 90, 90));
+  HsvDetector::Options o;
+  o.signature = HsvSignature{5, 25, 120, 255, 120, 255};  // orange
+  HsvDetector d(o);
+  cv::Mat bgra;
+  cv::cvtColor(bgr, bgra, cv::COLOR_BGR2BGRA);
+  for (const cv::Mat* frame :
+       {static_cast<const cv::Mat*>(&bgr), static_cast<const cv::Mat*>(&bgra)}) {
+    std::vector<CircleCandidate> out;
+    d.Detect(*frame, cv::Rect(0, 0, frame->cols, frame->rows), &out);
+    ASSERT_EQ(out.size(), 1u);
+    EXPECT_LT(std::hypot(out[0].circle.cx - truth.cx, out[0].circle.cy - truth.cy),
+              kMaxCentreErrorPx);
+    EXPECT_LT(std::abs(out[0].circle.r - truth.r), kMaxRadiusErrorPx);
+    EXPECT_GT(out[0].fill_ratio, 0.7);
+    EXPECT_GT(out[0].colour_score, 0.9);
+  }
+  // Gray frame: only V is observable, so a brightness window finds a bright disc.
+  cv::Mat gray;
+  cv::cvtColor(DiscImage({128, 96}, truth, cv::Scalar::all(200), cv::Scalar::all(60)), gray,
+               cv::COLOR_BGR2GRAY);
+  HsvDetector::Options g;
+  g.signature = HsvSignature{0, 179, 0, 40, 150, 255};
+  HsvDetector dg(g);
+  std::vector<CircleCandidate> out;
+  dg.Detect(gray, cv::Rect(0, 0, gray.cols, gray.rows), &out);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_LT(std::hypot(out[0].circle.cx - truth.cx, out[0].circle.cy - truth.cy),
+            kMaxCentreErrorPx);
+}
+
+TEST(HsvDetectorTest, HueWrapAroundFindsRed) {
+  const Circle truth{40, 40, 10};
+  // Two reds on either side of hue 0.
+  cv::Mat img = DiscImage({160, 80}, truth, cv::Scalar(30, 10, 220), cv::Scalar(90, 90, 90));
+  cv::circle(img, cv::Point(120, 40), 10, cv::Scalar(60, 20, 220), cv::FILLED);
+  HsvDetector::Options o;
+  o.signature = HsvSignature{170, 8, 100, 255, 100, 255};
+  HsvDetector d(o);
+  std::vector<CircleCandidate> out;
+  d.Detect(img, cv::Rect(0, 0, img.cols, img.rows), &out);
+  EXPECT_EQ(out.size(), 2u);
+}
+
+TEST(HsvDetectorTest, DownscaledMaskKeepsCoordinates) {
+  // Half a shrunk pixel of quantisation: the refinement recovers the rest.
+  constexpr double kDownscale = 4;
+  constexpr double kMaxCentreErrorPx = 0.5 * kDownscale;
+  const Circle truth{201.6, 133.2, 18.0};
+  const cv::Mat bgr =
+      DiscImage({400, 300}, truth, cv::Scalar(200, 80, 40), cv::Scalar(70, 70, 70));  // blue
+  HsvDetector::Options o;
+  o.signature = HsvSignature{100, 130, 100, 255, 100, 255};
+  o.downscale = static_cast<int>(kDownscale);
+  HsvDetector d(o);
+  std::vector<CircleCandidate> out;
+  d.Detect(bgr, cv::Rect(8, 4, 380, 290), &out);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_LT(std::hypot(out[0].circle.cx - truth.cx, out[0].circle.cy - truth.cy),
+            kMaxCentreErrorPx);
+  EXPECT_GT(d.ColourScore(truth), 0.9);
+}
+
+TEST(EstimateSignatureTest, LearnsColouredAndGraySignatures) {
+  const Circle c{50, 50, 15};
+  const cv::Mat orange = DiscImage({100, 100}, c, cv::Scalar(40, 120, 230), cv::Scalar(90, 90, 90));
+  const HsvSignature s = EstimateSignature({orange}, {{c}}, 0.95);
+  cv::Mat hsv;
+  cv::cvtColor(orange, hsv, cv::COLOR_BGR2HSV);
+  const cv::Vec3b inside = hsv.at<cv::Vec3b>(50, 50);
+  EXPECT_TRUE(s.Contains(inside[0], inside[1], inside[2]));
+  EXPECT_LT((s.hue_max - s.hue_min + 180) % 180, 20);  // a narrow hue window
+  EXPECT_FALSE(s.Contains(90, 0, 90));                 // the gray background is out
+
+  test_scenes::DrawnSphere gray_sphere;
+  gray_sphere.circle = c;
+  cv::Mat img(100, 100, CV_8UC3, cv::Scalar(30, 60, 30));
+  test_scenes::DrawShadedSphere(&img, gray_sphere);
+  const HsvSignature g = EstimateSignature({img}, {{c}}, 0.95);
+  EXPECT_EQ(g.hue_min, 0);
+  EXPECT_EQ(g.hue_max, 179);
+  EXPECT_EQ(g.sat_min, 0);
+  EXPECT_LT(g.sat_max, 80);
+
+  EXPECT_THROW(EstimateSignature({img}, {}, 0.95), std::invalid_argument);
+  EXPECT_THROW(EstimateSignature({img}, {{c}}, 0.2), std::invalid_argument);
+  EXPECT_THROW(EstimateSignature({img}, {{Circle{500, 500, 5}}}, 0.9), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace sphere

@@ -36,29 +36,29 @@ const char* ToString(EdgeLocator locator);
 std::optional<EdgeLocator> EdgeLocatorFromString(std::string_view text);
 
 struct RefinedCircle {
-  Circle circle;                 // px
-  double fit_residual_px = 0;    // px, RMS geometric residual of the inlier edge points
-  double edge_support = 0;       // 0..1, share of rays with an inlier edge of enough contrast
-  double mean_contrast = 0;      // gray levels, mean |step| of the inlier edges
-  bool converged = false;        // the geometric fit converged
+  Circle circle;               // px
+  double fit_residual_px = 0;  // px, RMS geometric residual of the inlier edge points
+  double edge_support = 0;     // 0..1, share of rays with an inlier edge of enough contrast
+  double mean_contrast = 0;    // gray levels, mean |step| of the inlier edges
+  bool converged = false;      // the geometric fit converged
 };
 
 class CircleRefiner {
  public:
   struct Options {
-    int radial_samples = 48;       // number of rays, 8..720
-    double search_band = 0.9;      // first pass searches r0 * (1 +- search_band), (0, 1]
-    double sample_step_px = 0.5;   // px, spacing of samples along a ray, 0.1..2
+    int radial_samples = 48;      // number of rays, 8..720
+    double search_band = 0.9;     // first pass searches r0 * (1 +- search_band), (0, 1]
+    double sample_step_px = 0.5;  // px, spacing of samples along a ray, 0.1..2
     EdgeLocator edge_locator = EdgeLocator::kShadedProfile;  // final pass
     double profile_half_width_px = 4.0;  // px, 2..20, half-length of a profile (final pass);
                                          // widened to 0.15 r for big circles, capped at 8 px
-    double psf_sigma_px = 0.8;     // px, 0..5, expected blur; sets the model's step width and
-                                   // corrects the blurred disc's inward 50 % contour shift
-    double min_edge_contrast = 6;  // gray levels, >= 0, weaker steps are not edges
-    int passes = 3;                // 2..6, band-narrowing passes (the last uses edge_locator)
-    int max_iterations = 15;       // 1..100, IRLS iterations per fit
-    double min_inlier_px = 0.6;    // px, > 0, floor of the robust scale for inliers
-    double min_edge_support = 0.3; // 0..1, Refine fails below this share of supporting rays
+    double psf_sigma_px = 0.8;           // px, 0..5, expected blur; sets the model's step width and
+                                         // corrects the blurred disc's inward 50 % contour shift
+    double min_edge_contrast = 6;        // gray levels, >= 0, weaker steps are not edges
+    int passes = 3;                      // 2..6, band-narrowing passes (the last uses edge_locator)
+    int max_iterations = 15;             // 1..100, IRLS iterations per fit
+    double min_inlier_px = 0.6;          // px, > 0, floor of the robust scale for inliers
+    double min_edge_support = 0.3;       // 0..1, Refine fails below this share of supporting rays
     void Validate() const;
   };
 
@@ -69,6 +69,9 @@ class CircleRefiner {
   // (and leaves a best-effort `out`) when no consistent circle is found. Works on an arc of
   // 180 degrees or more (half-occluded marker): unsupported rays are outliers, not pulls.
   bool Refine(const cv::Mat& gray, const Circle& initial, RefinedCircle* out);
+
+  // Diagnostics: the edge points the last Refine's final fit used, in `gray` coordinates.
+  void LastEdgePoints(std::vector<cv::Point2d>* points) const;
 
   const Options& options() const { return options_; }
 

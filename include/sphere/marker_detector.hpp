@@ -23,23 +23,23 @@ class MarkerDetector {
  public:
   struct Options {
     DetectorSource source = DetectorSource::kBoth;
-    HsvDetector::Options hsv;        // used in ROI mode (and full frame, see downscale below)
-    HoughDetector::Options hough;    // idem
+    HsvDetector::Options hsv;      // used in ROI mode (and full frame, see downscale below)
+    HoughDetector::Options hough;  // idem
     CircleRefiner::Options refinement;
-    int max_candidates = 3;          // 1..1000, written to `out`, best first
-    double min_score = 0.35;         // 0..1, candidates scoring less are dropped
+    int max_candidates = 3;   // 1..1000, written to `out`, best first
+    double min_score = 0.35;  // 0..1, candidates scoring less are dropped
     // Score = weighted mean of the terms below (terms without data, e.g. no prior, drop out).
-    double colour_weight = 1.0;      // >= 0, share of the disc matching the signature
-    double edge_weight = 1.5;        // >= 0, edge support of the refined fit x residual term
-    double size_weight = 0.5;        // >= 0, radius agreement with the prior
-    double distance_weight = 1.0;    // >= 0, centre distance to the prior (in prior sigmas)
-    double size_sigma_ratio = 0.25;  // > 0, 1-sigma radius tolerance as a share of prior r
-    double residual_scale_px = 0.75; // px, > 0, fit residual halving the edge term
-    bool seed_from_prior = true;     // ROI mode: also refine from the prior circle itself
-    int full_frame_downscale = 2;    // 1..8, shrink factor for HSV and Hough when the roi is
-                                     // larger than full_frame_min_pixels
+    double colour_weight = 1.0;          // >= 0, share of the disc matching the signature
+    double edge_weight = 1.5;            // >= 0, edge support of the refined fit x residual term
+    double size_weight = 0.5;            // >= 0, radius agreement with the prior
+    double distance_weight = 1.0;        // >= 0, centre distance to the prior (in prior sigmas)
+    double size_sigma_ratio = 0.25;      // > 0, 1-sigma radius tolerance as a share of prior r
+    double residual_scale_px = 0.75;     // px, > 0, fit residual halving the edge term
+    bool seed_from_prior = true;         // ROI mode: also refine from the prior circle itself
+    int full_frame_downscale = 2;        // 1..8, shrink factor for HSV and Hough when the roi is
+                                         // larger than full_frame_min_pixels
     int full_frame_min_pixels = 160000;  // px^2, >= 1, roi area that counts as full frame
-    int max_refined = 24;            // 1..1000, candidates refined per call (best raw first)
+    int max_refined = 24;                // 1..1000, candidates refined per call (best raw first)
     void Validate() const;
   };
 
@@ -57,8 +57,8 @@ class MarkerDetector {
   const Options& options() const { return options_; }
 
  private:
-  double Score(const CircleCandidate& c, const std::optional<Circle>& prior,
-               double prior_sigma_px, bool have_colour) const;
+  double Score(const CircleCandidate& c, const std::optional<Circle>& prior, double prior_sigma_px,
+               bool have_colour) const;
 
   Options options_;
   HsvDetector roi_hsv_, full_hsv_;

@@ -1,0 +1,75 @@
+// Detector speed against the budgets of issue 4: ROI detection + refinement <= 0.15 ms median
+// for r <= 20 px; full-frame 848x480 <= 5 ms.
+#include <benchmark/benchmark.h>
+
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "../detector_test_scenes.hpp"
+#include "sphere/marker_detector.hpp"
+
+namespace {
+
+cv::Mat Scene(int width, int height, const std::vector<sphere::Circle>& circles) {
+  cv::RNG rng(1);
+  cv::Mat bgr;
+  sphere::test_scenes::DrawClutter(&bgr, width, height, 60, true, &rng);
+  for (const sphere::Circle& c : circles) {
+    sphere::test_scenes::DrawnSphere s;
+    s.circle = c;
+    sphere::test_scenes::DrawShadedSphere(&bgr, s);
+  }
+  sphere::test_scenes::Degrade(&bgr, 0.6, 2.0, &rng);
+  return bgr;
+}
+
+void BM_RoiDetectAndRefine(benchmark::State& state) {
+  const double r = static_cast<double>(state.range(0));
+  const sphere::Circle truth{424.3, 240.6, r};
+  const cv::Mat frame = Scene(848, 480, {truth});
+  sphere::MarkerDetector detector{sphere::MarkerDetector::Options{}};
+  const int half = static_cast<int>(1.6 * r) + 6;
+  const cv::Rect roi(static_cast<int>(truth.cx) - half, static_cast<int>(truth.cy) - half, 2 * half,
+                     2 * half);
+  std::vector<sphere::CircleCandidate> out;
+  out.reserve(16);
+  const sphere::Circle prior{truth.cx + 0.8, truth.cy - 0.6, r * 1.03};
+  for (auto _ : state) {
+    detector.Detect(frame, roi, prior, 2.0, &out);
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.counters["found"] = static_cast<double>(out.size());
+  state.counters["budget_ms"] = 0.15;
+}
+BENCHMARK(BM_RoiDetectAndRefine)
+    ->Arg(6)
+    ->Arg(12)
+    ->Arg(20)
+    ->Unit(benchmark::kMillisecond)
+    ->Repetitions(5)
+    ->ReportAggregatesOnly(true);
+
+void BM_FullFrame848x480(benchmark::State& state) {
+  std::vector<sphere::Circle> circles;
+  for (int i = 0; i < 6; ++i)
+    circles.push_back({100.0 + 120 * i, 120.0 + 40 * (i % 3), 10.0 + 2 * i});
+  const cv::Mat frame = Scene(848, 480, circles);
+  sphere::MarkerDetector::Options options;
+  options.max_candidates = 10;
+  sphere::MarkerDetector detector(options);
+  std::vector<sphere::CircleCandidate> out;
+  out.reserve(64);
+  for (auto _ : state) {
+    detector.Detect(frame, cv::Rect(0, 0, frame.cols, frame.rows), std::nullopt, 0, &out);
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.counters["found"] = static_cast<double>(out.size());
+  state.counters["budget_ms"] = 5.0;
+}
+BENCHMARK(BM_FullFrame848x480)
+    ->Unit(benchmark::kMillisecond)
+    ->Repetitions(5)
+    ->ReportAggregatesOnly(true);
+
+}  // namespace

@@ -16,12 +16,11 @@ inline void CheckFrameAndRoi(const char* who, const cv::Mat& frame, const cv::Re
   if (!problem.empty()) throw std::invalid_argument(std::string(who) + ": " + problem + ".");
   const cv::Rect whole(0, 0, frame.cols, frame.rows);
   if (roi.width <= 0 || roi.height <= 0 || (roi & whole) != roi) {
-    throw std::invalid_argument(std::string(who) + ": roi (x=" + std::to_string(roi.x) +
-                                ", y=" + std::to_string(roi.y) + ", w=" +
-                                std::to_string(roi.width) + ", h=" + std::to_string(roi.height) +
-                                ") must be non-empty and inside the " +
-                                std::to_string(frame.cols) + "x" + std::to_string(frame.rows) +
-                                " frame.");
+    throw std::invalid_argument(
+        std::string(who) + ": roi (x=" + std::to_string(roi.x) + ", y=" + std::to_string(roi.y) +
+        ", w=" + std::to_string(roi.width) + ", h=" + std::to_string(roi.height) +
+        ") must be non-empty and inside the " + std::to_string(frame.cols) + "x" +
+        std::to_string(frame.rows) + " frame.");
   }
 }
 
