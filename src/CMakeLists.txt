@@ -29,6 +29,8 @@ target_sources(sphere_core PRIVATE types.cpp frame_format.cpp assignment.cpp)
 target_sources(sphere_core PRIVATE trajectory_io.cpp)
 
 # detectors: HSV, Hough, sub-pixel refinement, combined
+target_sources(sphere_core PRIVATE
+  hsv_detector.cpp hough_detector.cpp circle_refinement.cpp marker_detector.cpp)
 
 # trackers and filter: Kalman + RTS, LK point tracker, KCF, combined tracker
 

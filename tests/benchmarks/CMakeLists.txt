@@ -13,6 +13,7 @@ endfunction()
 sphere_add_benchmark(synthetic_bench SOURCES synthetic_bench.cpp LIBS sphere_synthetic)
 
 # detectors
+sphere_add_benchmark(detector_bench SOURCES detector_bench.cpp LIBS sphere_core)
 
 # trackers and filter
 
