@@ -30,6 +30,8 @@ target_sources(sphere_core PRIVATE types.cpp frame_format.cpp)
 # detectors: HSV, Hough, sub-pixel refinement, combined
 
 # trackers and filter: Kalman + RTS, LK point tracker, KCF, combined tracker
+target_sources(sphere_core PRIVATE kalman_filter.cpp rts_smoother.cpp patch_sampling.cpp
+  kcf_tracker.cpp point_tracker.cpp marker_tracker.cpp)
 
 # engine and its config file
 

@@ -43,6 +43,14 @@ sphere_add_test(types SOURCES types_test.cpp LIBS sphere_core)
 # detectors
 
 # trackers and filter
+# The filter's sources are compiled into the test itself as well, with EIGEN_RUNTIME_NO_MALLOC,
+# so that Eigen's allocation guard is active inside Predict/Update (the library is built
+# without it); these objects take precedence over the archive's.
+sphere_add_test(kalman SOURCES kalman_filter_test.cpp ../src/kalman_filter.cpp
+  ../src/rts_smoother.cpp LIBS sphere_core)
+# -UNDEBUG: Eigen's guard is an eigen_assert, compiled out by NDEBUG in release builds.
+target_compile_definitions(kalman_test PRIVATE EIGEN_RUNTIME_NO_MALLOC)
+target_compile_options(kalman_test PRIVATE -UNDEBUG)
 
 # engine
 

@@ -1,0 +1,108 @@
+// Point tracker for a marker's translation and scale: pyramidal Lucas-Kanade (Bouguet 2000,
+// cv::calcOpticalFlowPyrLK) on points seeded on the marker, a forward-backward error check
+// (Kalal, Mikolajczyk & Matas 2010), translation from the median displacement and scale from
+// the median ratio of pairwise distances (MedianFlow, Kalal et al. 2010).
+//
+// Points are tracked in a small scale-normalised patch (the marker's radius maps to
+// Options::normalized_radius_px), so the cost is the same for a 7 px and a 42 px marker.
+//
+// Reseed policy: points are kept from frame to frame (so per-frame scale errors telescope
+// instead of compounding) and all are re-placed on the current estimate when fewer than
+// Options::min_tracked_fraction of the seeded points survive, or when Reseed() is called
+// (the engine calls it with every detected circle).
+#pragma once
+
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "sphere/internal/patch_sampling.hpp"
+#include "sphere/types.hpp"
+
+namespace sphere {
+
+struct PointTrackResult {
+  cv::Point2d translation;  // image px, median displacement since the previous frame
+  double scale = 1.0;       // ratio, median pairwise-distance ratio since the previous frame
+  int points_tracked = 0;   // points that passed the forward-backward check
+  bool lost = true;         // fewer than Options::min_points tracked, or not initialised
+  Circle circle;            // the tracker's circle after this frame (previous one when lost)
+};
+
+class PointTracker {
+ public:
+  struct Options {
+    // points, [4, 64]: points seeded on the marker's rim, where a ball has its strongest
+    // gradients whatever its colour or shading.
+    int rim_points = 16;
+    // points, [0, 64]: points on an inner ring at inner_ring_fraction * r, useful on shaded or
+    // textured markers; untrackable ones are discarded by LK's eigenvalue test.
+    int inner_points = 8;
+    // ratio, (0, 1): radius of the inner ring over the marker radius.
+    double inner_ring_fraction = 0.55;
+    // patch px, [4, 32]: the marker radius in the normalised patch.
+    double normalized_radius_px = 10.0;
+    // patch px, [16, 256]: side of the normalised patch; must exceed 2 * normalized_radius_px
+    // plus the LK window.
+    int patch_size = 48;
+    // patch px, odd, [5, 31]: LK window side.
+    int window_size = 9;
+    // [0, 5]: LK pyramid levels above the base.
+    int pyramid_levels = 2;
+    // patch px, > 0: largest forward-backward error of a kept point.
+    double max_fb_error_px = 0.5;
+    // (0, 1]: reseed when fewer than this share of the seeded points survive.
+    double min_tracked_fraction = 0.5;
+    // points, >= 2: fewer tracked points than this is reported lost.
+    int min_points = 4;
+    // ratio, > 1: per-frame scale outside [1/max_scale_step, max_scale_step] is rejected (lost).
+    double max_scale_step = 1.25;
+    // Throws std::invalid_argument naming the first bad field, its value and the rule.
+    void Validate() const;
+  };
+
+  // Default options (declared apart: a nested struct's default member initialisers are not
+  // usable in a default argument inside the enclosing class).
+  PointTracker();
+  explicit PointTracker(const Options& options);
+
+  // Seeds points on `circle` in `frame` (8/16-bit gray, BGR or BGRA). Throws
+  // std::invalid_argument when the frame is unusable, the radius is not finite and > 0, or the
+  // circle's box does not overlap the frame.
+  void Init(const cv::Mat& frame, const Circle& circle);
+  // Tracks the points into `frame`, searching around their last positions.
+  PointTrackResult Update(const cv::Mat& frame);
+  // Same, with the marker expected at `expected_centre` (e.g. from KCF or the Kalman filter):
+  // the LK search starts from the points shifted there.
+  PointTrackResult Update(const cv::Mat& frame, const cv::Point2d& expected_centre);
+  // Re-places every point on `circle` in `frame` (a detected circle).
+  void Reseed(const cv::Mat& frame, const Circle& circle);
+  // Adopts `circle` as the current estimate (crop centre, reseed position) without moving the
+  // points: the combined tracker calls it with its fused estimate.
+  void SetEstimate(const Circle& circle);
+
+  bool initialized() const { return initialized_; }
+  const Circle& circle() const { return circle_; }
+  int points_seeded() const { return points_seeded_; }
+  const Options& options() const { return options_; }
+
+ private:
+  internal::PatchFrame FrameFor(const cv::Point2d& centre, double radius_px) const;
+  void Seed(const cv::Mat& frame, const Circle& circle);
+
+  Options options_;
+  bool initialized_ = false;
+  Circle circle_;
+  int points_seeded_ = 0;
+  internal::PatchFrame prev_frame_;  // where prev_patch_ was sampled
+  cv::Mat prev_patch_, next_patch_, colour_scratch_;
+  std::vector<cv::Point2d> points_;  // image px, on the previous frame
+  // Scratch, reused every frame.
+  std::vector<cv::Point2f> prev_patch_pts_, next_patch_pts_, back_patch_pts_;
+  std::vector<unsigned char> status_, back_status_;
+  std::vector<float> errors_;
+  std::vector<cv::Point2d> kept_prev_, kept_next_;
+  std::vector<double> dx_, dy_, ratios_;
+};
+
+}  // namespace sphere
