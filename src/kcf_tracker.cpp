@@ -33,8 +33,15 @@ double SquaredNormFromSpectrum(const cv::Mat& spectrum) {
 // Index of a circular shift, wrapped to [-n/2, n/2).
 int Wrap(int i, int n) { return i >= n / 2 ? i - n : i; }
 
-// Vertex of the parabola through (-1, a), (0, b), (1, c): the sub-cell peak offset.
-double ParabolicOffset(double a, double b, double c) {
+// Sub-cell offset of the peak from its two neighbours. The response around a match is close
+// to the Gaussian label, for which a parabola through the logarithms is exact; plain parabolic
+// interpolation would pull the estimate towards the cell centre.
+double PeakOffset(double a, double b, double c) {
+  if (a > 0.0 && b > 0.0 && c > 0.0) {
+    a = std::log(a);
+    c = std::log(c);
+    b = std::log(b);
+  }
   const double denom = a - 2.0 * b + c;
   if (!(std::abs(denom) > 1e-12)) return 0.0;
   return std::clamp(0.5 * (a - c) / denom, -0.5, 0.5);
@@ -62,6 +69,10 @@ void KcfTracker::Options::Validate() const {
   }
   if (!(min_psr >= 0.0) || !std::isfinite(min_psr)) {
     ThrowOption("min_psr", min_psr, "be finite and >= 0");
+  }
+  if (!(min_peak >= 0.0 && min_peak < 1.0)) ThrowOption("min_peak", min_peak, "lie in [0, 1)");
+  if (refine_passes < 0 || refine_passes > 3) {
+    ThrowOption("refine_passes", refine_passes, "lie in [0, 3]");
   }
 }
 
@@ -181,7 +192,7 @@ void KcfTracker::Learn(const cv::Mat& frame, const Circle& circle, double rate) 
   model_xx_ = SquaredNormFromSpectrum(model_xf_);
 }
 
-KcfResult KcfTracker::Detect(const cv::Mat& frame, const cv::Point2d& search_centre) {
+KcfResult KcfTracker::DetectOnce(const cv::Mat& frame, const cv::Point2d& search_centre) {
   KcfResult result;
   result.centre = search_centre;
   if (!initialized_) return result;
@@ -199,10 +210,10 @@ KcfResult KcfTracker::Detect(const cv::Mat& frame, const cv::Point2d& search_cen
   auto at = [&](int r, int c) {
     return static_cast<double>(response_.at<float>((r + n) % n, (c + n) % n));
   };
-  const double dx = Wrap(max_loc.x, n) + ParabolicOffset(at(max_loc.y, max_loc.x - 1), max_value,
-                                                         at(max_loc.y, max_loc.x + 1));
-  const double dy = Wrap(max_loc.y, n) + ParabolicOffset(at(max_loc.y - 1, max_loc.x), max_value,
-                                                         at(max_loc.y + 1, max_loc.x));
+  const double dx = Wrap(max_loc.x, n) + PeakOffset(at(max_loc.y, max_loc.x - 1), max_value,
+                                                    at(max_loc.y, max_loc.x + 1));
+  const double dy = Wrap(max_loc.y, n) + PeakOffset(at(max_loc.y - 1, max_loc.x), max_value,
+                                                    at(max_loc.y + 1, max_loc.x));
 
   // PSR (Bolme et al. 2010): peak against the mean and spread of the response outside a
   // window around it; a flat or multi-modal response means the marker was not found.
@@ -224,10 +235,27 @@ KcfResult KcfTracker::Detect(const cv::Mat& frame, const cv::Point2d& search_cen
   const double var = std::max(0.0, sum_sq / std::max(count, 1) - mean * mean);
   result.peak = max_value;
   result.psr = std::max(0.0, (max_value - mean) / std::max(std::sqrt(var), 1e-6));
-  result.lost = result.psr < options_.min_psr;
+  result.lost = result.psr < options_.min_psr || result.peak < options_.min_peak;
   if (!result.lost) {
     result.centre = {search_centre.x + dx / where.cells_per_px,
                      search_centre.y + dy / where.cells_per_px};
+  }
+  return result;
+}
+
+KcfResult KcfTracker::Detect(const cv::Mat& frame, const cv::Point2d& search_centre) {
+  KcfResult result = DetectOnce(frame, search_centre);
+  // The cosine window, applied around the search centre, attenuates the far side of a marker
+  // that moved and so biases the peak towards the centre (by ~1 % of the displacement here).
+  // Searching again from the found centre removes most of it.
+  for (int pass = 0; pass < options_.refine_passes && !result.lost; ++pass) {
+    const double moved_cells =
+        std::hypot(result.centre.x - search_centre.x, result.centre.y - search_centre.y) *
+        FrameAt(search_centre).cells_per_px;
+    if (moved_cells < 0.25) break;
+    const KcfResult refined = DetectOnce(frame, result.centre);
+    if (refined.lost) break;
+    result = refined;
   }
   return result;
 }

@@ -51,6 +51,7 @@ sphere_add_test(kalman SOURCES kalman_filter_test.cpp ../src/kalman_filter.cpp
 # -UNDEBUG: Eigen's guard is an eigen_assert, compiled out by NDEBUG in release builds.
 target_compile_definitions(kalman_test PRIVATE EIGEN_RUNTIME_NO_MALLOC)
 target_compile_options(kalman_test PRIVATE -UNDEBUG)
+sphere_add_test(kcf_tracker SOURCES kcf_tracker_test.cpp LIBS sphere_core)
 
 # engine
 

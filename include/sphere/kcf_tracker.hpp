@@ -18,7 +18,7 @@ struct KcfResult {
   cv::Point2d centre;  // image px, new marker centre (the search centre when lost)
   double psr = 0.0;    // peak-to-sidelobe ratio of the response, >= 0
   double peak = 0.0;   // maximum of the response (1 for a perfect match)
-  bool lost = true;    // psr below Options::min_psr, or not initialised
+  bool lost = true;    // psr < Options::min_psr, peak < Options::min_peak, or not initialised
 };
 
 class KcfTracker {
@@ -41,6 +41,12 @@ class KcfTracker {
     double reseed_interp_factor = 0.25;
     // >= 0: a response whose PSR is below this is reported lost.
     double min_psr = 4.0;
+    // [0, 1): a response peak below this is reported lost. A match scores ~1 (the label's
+    // peak); an unrelated patch of textured background scored ~0.06 in our tests.
+    double min_peak = 0.25;
+    // [0, 3]: extra detections from the found centre, which remove the cosine window's pull
+    // towards the search centre (each costs a detection, ~4 small DFTs).
+    int refine_passes = 1;
     // Throws std::invalid_argument naming the first bad field, its value and the rule.
     void Validate() const;
   };
@@ -71,6 +77,7 @@ class KcfTracker {
   const Options& options() const { return options_; }
 
  private:
+  KcfResult DetectOnce(const cv::Mat& frame, const cv::Point2d& search_centre);
   internal::PatchFrame FrameAt(const cv::Point2d& centre) const;
   // Samples the patch at `where` into features_ and its spectrum into `spectrum`.
   void ExtractFeatures(const cv::Mat& frame, const internal::PatchFrame& where, cv::Mat* spectrum,
