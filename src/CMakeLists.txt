@@ -33,6 +33,8 @@ target_sources(sphere_core PRIVATE
   hsv_detector.cpp hough_detector.cpp circle_refinement.cpp marker_detector.cpp)
 
 # trackers and filter: Kalman + RTS, LK point tracker, KCF, combined tracker
+target_sources(sphere_core PRIVATE kalman_filter.cpp rts_smoother.cpp patch_sampling.cpp
+  kcf_tracker.cpp point_tracker.cpp marker_tracker.cpp)
 
 # engine and its config file
 target_sources(sphere_core PRIVATE engine.cpp engine_config.cpp)

@@ -54,6 +54,15 @@ sphere_add_test(marker_detector SOURCES marker_detector_test.cpp LIBS sphere_cor
   LABELS "unit;regression;real")
 
 # trackers and filter
+# The filter's sources are compiled into the test itself as well, with EIGEN_RUNTIME_NO_MALLOC,
+# so that Eigen's allocation guard is active inside Predict/Update (the library is built
+# without it); these objects take precedence over the archive's.
+sphere_add_test(kalman SOURCES kalman_filter_test.cpp ../src/kalman_filter.cpp
+  ../src/rts_smoother.cpp LIBS sphere_core)
+# -UNDEBUG: Eigen's guard is an eigen_assert, compiled out by NDEBUG in release builds.
+target_compile_definitions(kalman_test PRIVATE EIGEN_RUNTIME_NO_MALLOC)
+target_compile_options(kalman_test PRIVATE -UNDEBUG)
+sphere_add_test(kcf_tracker SOURCES kcf_tracker_test.cpp LIBS sphere_core)
 
 # engine
 sphere_add_test(engine SOURCES engine_test.cpp LIBS sphere_core sphere_synthetic sphere_evaluation)
