@@ -34,6 +34,8 @@ target_sources(sphere_core PRIVATE types.cpp frame_format.cpp)
 # engine and its config file
 
 # streaming: frame queue, frame pool, streaming tracker
+# (frame_queue.hpp and frame_result.hpp are header-only)
+target_sources(sphere_core PRIVATE frame_pool.cpp streaming_tracker.cpp video_source.cpp)
 
 # ---------------------------------------------------------------------------
 # sphere_synthetic: renders marker sequences with exact ground truth.

@@ -47,6 +47,12 @@ sphere_add_test(types SOURCES types_test.cpp LIBS sphere_core)
 # engine
 
 # streaming: queue, pool, streaming tracker
+sphere_add_test(frame_queue SOURCES frame_queue_test.cpp LIBS sphere_core)
+sphere_add_test(frame_pool SOURCES frame_pool_test.cpp LIBS sphere_core)
+sphere_add_test(streaming_tracker SOURCES streaming_tracker_test.cpp LIBS sphere_core)
+sphere_add_test(streaming_tracker_long SOURCES streaming_tracker_long_test.cpp LIBS sphere_core
+                LABELS long TIMEOUT 600)
+sphere_add_test(video_source SOURCES video_source_test.cpp LIBS sphere_core)
 
 # calibration
 

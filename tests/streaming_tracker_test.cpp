@@ -1,0 +1,431 @@
+#include "sphere/streaming_tracker.hpp"
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <iostream>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+
+#include "streaming_test_util.hpp"
+
+namespace sphere {
+namespace {
+
+using PushStatus = StreamingTracker::PushStatus;
+
+// Writes the frame's top-left pixel into cx: frames are filled with their index mod 256, so the
+// result tells which frame the processor saw.
+void FirstPixelProcessor(const cv::Mat& frame, std::int64_t, double, FrameResult* result) {
+  MarkerState marker;
+  marker.id = 0;
+  marker.circle.cx = frame.at<cv::Vec3b>(0, 0)[0];
+  marker.status = MarkerStatus::kMeasured;
+  result->markers.push_back(marker);
+  result->markers_requested = 1;
+  result->markers_found = 1;
+}
+
+cv::Mat FrameWithValue(int value, cv::Size size = cv::Size(64, 48)) {
+  return cv::Mat(size, CV_8UC3, cv::Scalar::all(value % 256));
+}
+
+StreamingTracker::Options BlockingOptions(std::size_t capacity = 8) {
+  StreamingTracker::Options options;
+  options.queue_capacity = capacity;
+  options.result_queue_capacity = capacity + 2;
+  options.overflow = OverflowPolicy::kBlock;
+  return options;
+}
+
+template <typename Exception>
+std::string MessageOf(const std::function<void()>& action) {
+  try {
+    action();
+  } catch (const Exception& error) {
+    return error.what();
+  }
+  return "";
+}
+
+TEST(StreamingTrackerOptionsTest, ValidateNamesFieldValueAndRule) {
+  StreamingTracker::Options options;
+  options.queue_capacity = 0;
+  EXPECT_EQ(MessageOf<std::invalid_argument>([&] { options.Validate(); }),
+            "StreamingTracker::Options::queue_capacity is 0; it must be in 1..65536");
+  options = StreamingTracker::Options();
+  options.result_queue_capacity = 10;
+  EXPECT_NE(MessageOf<std::invalid_argument>([&] {
+              options.Validate();
+            }).find("result_queue_capacity is 10"),
+            std::string::npos);
+  EXPECT_NO_THROW(StreamingTracker::Options().Validate());
+  EXPECT_THROW(StreamingTracker(options, FirstPixelProcessor), std::invalid_argument);
+  EXPECT_THROW(StreamingTracker(StreamingTracker::Options(), nullptr), std::invalid_argument);
+}
+
+TEST(StreamingTrackerTest, PushStatusSpellings) {
+  EXPECT_STREQ(ToString(PushStatus::kQueued), "queued");
+  EXPECT_STREQ(ToString(PushStatus::kDropped), "dropped");
+  EXPECT_STREQ(ToString(PushStatus::kStopped), "stopped");
+  EXPECT_STREQ(ToString(PushStatus::kBadFrame), "bad_frame");
+}
+
+TEST(StreamingTrackerTest, CallbackGetsEveryFrameInOrderOnTheTrackingThread) {
+  constexpr int kFrames = 300;
+  std::vector<FrameResult> results;
+  std::thread::id callback_thread;
+  StreamingTracker tracker(BlockingOptions(), FirstPixelProcessor, [&](const FrameResult& result) {
+    callback_thread = std::this_thread::get_id();
+    results.push_back(result);
+  });
+  for (int i = 0; i < kFrames; ++i) {
+    ASSERT_EQ(tracker.Push(FrameWithValue(i), i / 240.0), PushStatus::kQueued);
+  }
+  tracker.Stop();
+  EXPECT_NE(callback_thread, std::this_thread::get_id());
+  ASSERT_EQ(results.size(), static_cast<std::size_t>(kFrames));
+  for (int i = 0; i < kFrames; ++i) {
+    const FrameResult& result = results[static_cast<std::size_t>(i)];
+    ASSERT_TRUE(result.ok()) << result.error;
+    EXPECT_EQ(result.frame_index, i);
+    EXPECT_DOUBLE_EQ(result.time_s, i / 240.0);
+    ASSERT_EQ(result.markers.size(), 1u) << "markers must be cleared between frames";
+    EXPECT_EQ(result.markers[0].circle.cx, i % 256);
+  }
+  const StreamingTracker::Stats stats = tracker.GetStats();
+  EXPECT_EQ(stats.pushed, kFrames);
+  EXPECT_EQ(stats.processed, kFrames);
+  EXPECT_EQ(stats.dropped, 0);
+  EXPECT_GT(stats.latency_p99_ms, 0.0);
+  EXPECT_LE(stats.latency_p50_ms, stats.latency_p99_ms);
+}
+
+TEST(StreamingTrackerTest, PollGetsEveryFrameInOrder) {
+  constexpr int kFrames = 300;
+  StreamingTracker tracker(BlockingOptions(), FirstPixelProcessor);
+  std::vector<std::int64_t> indices;
+  FrameResult out;
+  for (int i = 0; i < kFrames; ++i) {
+    ASSERT_EQ(tracker.Push(FrameWithValue(i), i / 240.0), PushStatus::kQueued);
+    while (tracker.Poll(&out)) {
+      ASSERT_EQ(out.markers.size(), 1u);
+      EXPECT_EQ(out.markers[0].circle.cx, out.frame_index % 256);
+      indices.push_back(out.frame_index);
+    }
+  }
+  tracker.Stop();
+  while (tracker.Poll(&out)) indices.push_back(out.frame_index);
+  ASSERT_EQ(indices.size(), static_cast<std::size_t>(kFrames));
+  for (int i = 0; i < kFrames; ++i) EXPECT_EQ(indices[static_cast<std::size_t>(i)], i);
+}
+
+TEST(StreamingTrackerTest, PollFromAnotherThread) {
+  constexpr int kFrames = 2000;
+  StreamingTracker tracker(BlockingOptions(4), FirstPixelProcessor);
+  std::atomic<bool> done{false};
+  std::int64_t polled = 0;
+  std::int64_t out_of_order = 0;
+  std::thread consumer([&] {
+    FrameResult out;
+    for (;;) {
+      const bool finished = done.load();
+      while (tracker.Poll(&out)) {
+        if (out.frame_index != polled) ++out_of_order;
+        ++polled;
+      }
+      if (finished) break;
+      std::this_thread::yield();
+    }
+  });
+  for (int i = 0; i < kFrames; ++i) {
+    ASSERT_EQ(tracker.Push(FrameWithValue(i), 0.0), PushStatus::kQueued);
+  }
+  tracker.Stop();
+  done = true;
+  consumer.join();
+  EXPECT_EQ(polled, kFrames);
+  EXPECT_EQ(out_of_order, 0);
+}
+
+TEST(StreamingTrackerTest, StopDrainsQueuedFramesAndJoins) {
+  constexpr int kFrames = 20;
+  std::atomic<int> results{0};
+  StreamingTracker tracker(
+      BlockingOptions(32),
+      [](const cv::Mat& frame, std::int64_t index, double t, FrameResult* r) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(2));
+        FirstPixelProcessor(frame, index, t, r);
+      },
+      [&](const FrameResult&) { ++results; });
+  for (int i = 0; i < kFrames; ++i)
+    ASSERT_EQ(tracker.Push(FrameWithValue(i), 0.0), PushStatus::kQueued);
+  tracker.Stop();  // most frames are still queued here
+  EXPECT_EQ(results.load(), kFrames);
+  EXPECT_EQ(tracker.GetStats().processed, kFrames);
+  tracker.Stop();  // idempotent
+  EXPECT_EQ(tracker.Push(FrameWithValue(0), 0.0), PushStatus::kStopped);
+  EXPECT_EQ(tracker.GetStats().pushed, kFrames);
+}
+
+TEST(StreamingTrackerTest, DestructionWithoutStopDeliversEverything) {
+  constexpr int kFrames = 15;
+  std::atomic<int> results{0};
+  {
+    StreamingTracker tracker(
+        BlockingOptions(32),
+        [](const cv::Mat& f, std::int64_t i, double t, FrameResult* r) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(1));
+          FirstPixelProcessor(f, i, t, r);
+        },
+        [&](const FrameResult&) { ++results; });
+    for (int i = 0; i < kFrames; ++i)
+      ASSERT_EQ(tracker.Push(FrameWithValue(i), 0.0), PushStatus::kQueued);
+  }
+  EXPECT_EQ(results.load(), kFrames);
+}
+
+TEST(StreamingTrackerTest, DestructionOfAnIdleTrackerIsSafe) {
+  for (int i = 0; i < 50; ++i) {
+    StreamingTracker tracker(StreamingTracker::Options(), FirstPixelProcessor);
+  }
+}
+
+TEST(StreamingTrackerTest, DropAndCountWithASlowProcessor) {
+  constexpr int kFrames = 100;
+  constexpr std::size_t kCapacity = 4;
+  StreamingTracker::Options options;
+  options.queue_capacity = kCapacity;
+  options.overflow = OverflowPolicy::kDropAndCount;
+  std::atomic<int> results{0};
+  StreamingTracker tracker(
+      options,
+      [](const cv::Mat& f, std::int64_t i, double t, FrameResult* r) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(2));
+        FirstPixelProcessor(f, i, t, r);
+      },
+      [&](const FrameResult&) { ++results; });
+  int queued = 0;
+  int dropped = 0;
+  const auto start = std::chrono::steady_clock::now();
+  for (int i = 0; i < kFrames; ++i) {
+    const PushStatus status = tracker.Push(FrameWithValue(i), 0.0);
+    if (status == PushStatus::kQueued) ++queued;
+    if (status == PushStatus::kDropped) ++dropped;
+  }
+  const double push_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  tracker.Stop();
+  const StreamingTracker::Stats stats = tracker.GetStats();
+  EXPECT_EQ(queued + dropped, kFrames);
+  EXPECT_GT(dropped, 0);
+  EXPECT_EQ(stats.dropped, dropped);
+  EXPECT_EQ(stats.pushed, queued);
+  EXPECT_EQ(stats.processed, queued);
+  EXPECT_EQ(results.load(), queued);
+  // The processor needs >= 2 ms a frame; pushes that waited for it would take >= 200 ms.
+  constexpr double kMaxNonBlockingPushMs = 100.0;
+  EXPECT_LT(push_ms, kMaxNonBlockingPushMs);
+}
+
+TEST(StreamingTrackerTest, DroppedFramesShowAsIndexGaps) {
+  StreamingTracker::Options options;
+  options.queue_capacity = 1;
+  options.result_queue_capacity = 3;
+  std::vector<std::int64_t> indices;
+  std::mutex gate;
+  std::atomic<bool> holding_first{false};
+  gate.lock();  // holds the processor on the first frame
+  StreamingTracker tracker(
+      options,
+      [&](const cv::Mat& f, std::int64_t i, double t, FrameResult* r) {
+        if (i == 0) {
+          holding_first = true;
+          std::lock_guard<std::mutex> wait(gate);
+        }
+        FirstPixelProcessor(f, i, t, r);
+      },
+      [&](const FrameResult& r) { indices.push_back(r.frame_index); });
+  EXPECT_EQ(tracker.Push(FrameWithValue(0), 0.0), PushStatus::kQueued);
+  // Frame 0 is off the queue once the processor runs on it; it then waits on the gate.
+  while (!holding_first) std::this_thread::yield();
+  EXPECT_EQ(tracker.Push(FrameWithValue(1), 0.0), PushStatus::kQueued);
+  EXPECT_EQ(tracker.Push(FrameWithValue(2), 0.0), PushStatus::kDropped);
+  EXPECT_EQ(tracker.Push(FrameWithValue(3), 0.0), PushStatus::kDropped);
+  gate.unlock();
+  while (tracker.GetStats().processed < 2) std::this_thread::yield();
+  EXPECT_EQ(tracker.Push(FrameWithValue(4), 0.0), PushStatus::kQueued);
+  tracker.Stop();
+  EXPECT_EQ(indices, (std::vector<std::int64_t>{0, 1, 4}));
+}
+
+TEST(StreamingTrackerTest, BlockNeverDrops) {
+  constexpr int kFrames = 100;
+  std::atomic<int> results{0};
+  StreamingTracker tracker(
+      BlockingOptions(2),
+      [](const cv::Mat& f, std::int64_t i, double t, FrameResult* r) {
+        std::this_thread::sleep_for(std::chrono::microseconds(500));
+        FirstPixelProcessor(f, i, t, r);
+      },
+      [&](const FrameResult&) { ++results; });
+  for (int i = 0; i < kFrames; ++i) {
+    ASSERT_EQ(tracker.Push(FrameWithValue(i), 0.0), PushStatus::kQueued);
+  }
+  tracker.Stop();
+  EXPECT_EQ(results.load(), kFrames);
+  EXPECT_EQ(tracker.GetStats().dropped, 0);
+}
+
+TEST(StreamingTrackerTest, RejectsUnusableFrames) {
+  StreamingTracker tracker(BlockingOptions(), FirstPixelProcessor);
+  EXPECT_EQ(tracker.Push(cv::Mat(), 0.0), PushStatus::kBadFrame);
+  EXPECT_EQ(tracker.Push(cv::Mat(4, 4, CV_32FC1), 0.0), PushStatus::kBadFrame);
+  EXPECT_EQ(tracker.Push(cv::Mat(4, 4, CV_8UC2), 0.0), PushStatus::kBadFrame);
+  tracker.Stop();
+  EXPECT_EQ(tracker.GetStats().bad_frames, 3);
+  EXPECT_EQ(tracker.GetStats().processed, 0);
+}
+
+TEST(StreamingTrackerTest, AcceptsGray16BitAndBgraFramesAsTheyAre) {
+  std::vector<int> types;
+  StreamingTracker tracker(
+      BlockingOptions(),
+      [&](const cv::Mat& f, std::int64_t, double, FrameResult*) { types.push_back(f.type()); },
+      [](const FrameResult&) {});
+  for (int type : {CV_8UC1, CV_16UC1, CV_8UC4, CV_16UC3, CV_8UC3}) {
+    ASSERT_EQ(tracker.Push(cv::Mat(48, 64, type, cv::Scalar::all(1)), 0.0), PushStatus::kQueued);
+  }
+  tracker.Stop();
+  EXPECT_EQ(types, (std::vector<int>{CV_8UC1, CV_16UC1, CV_8UC4, CV_16UC3, CV_8UC3}));
+}
+
+TEST(StreamingTrackerTest, FollowsASizeChange) {
+  std::vector<cv::Size> sizes;
+  std::vector<double> values;
+  StreamingTracker tracker(
+      BlockingOptions(2),
+      [&](const cv::Mat& f, std::int64_t, double, FrameResult*) {
+        sizes.push_back(f.size());
+        values.push_back(f.at<cv::Vec3b>(f.rows - 1, f.cols - 1)[0]);
+      },
+      [](const FrameResult&) {});
+  for (int i = 0; i < 6; ++i) {
+    const cv::Size size = i < 3 ? cv::Size(64, 48) : cv::Size(128, 96);
+    ASSERT_EQ(tracker.Push(FrameWithValue(i, size), 0.0), PushStatus::kQueued);
+  }
+  tracker.Stop();
+  ASSERT_EQ(sizes.size(), 6u);
+  for (int i = 0; i < 6; ++i) {
+    EXPECT_EQ(sizes[static_cast<std::size_t>(i)], i < 3 ? cv::Size(64, 48) : cv::Size(128, 96));
+    EXPECT_EQ(values[static_cast<std::size_t>(i)], i);
+  }
+}
+
+TEST(StreamingTrackerTest, ProcessorExceptionBecomesTheResultsError) {
+  std::vector<std::string> errors;
+  StreamingTracker tracker(
+      BlockingOptions(),
+      [](const cv::Mat& f, std::int64_t i, double t, FrameResult* r) {
+        if (i == 1) throw std::runtime_error("engine failed");
+        FirstPixelProcessor(f, i, t, r);
+      },
+      [&](const FrameResult& r) { errors.push_back(r.error); });
+  for (int i = 0; i < 3; ++i) ASSERT_EQ(tracker.Push(FrameWithValue(i), 0.0), PushStatus::kQueued);
+  tracker.Stop();
+  EXPECT_EQ(errors, (std::vector<std::string>{"", "processor failed: engine failed", ""}));
+}
+
+TEST(StreamingTrackerTest, CallbackExceptionIsCountedAndTheStreamGoesOn) {
+  std::atomic<int> results{0};
+  StreamingTracker tracker(BlockingOptions(), FirstPixelProcessor, [&](const FrameResult& r) {
+    ++results;
+    if (r.frame_index == 0) throw std::runtime_error("caller's bug");
+  });
+  for (int i = 0; i < 3; ++i) ASSERT_EQ(tracker.Push(FrameWithValue(i), 0.0), PushStatus::kQueued);
+  tracker.Stop();
+  EXPECT_EQ(results.load(), 3);
+  EXPECT_EQ(tracker.GetStats().callback_errors, 1);
+}
+
+TEST(StreamingTrackerTest, CallerFrameIndexIsKept) {
+  std::vector<std::int64_t> indices;
+  StreamingTracker tracker(BlockingOptions(), FirstPixelProcessor,
+                           [&](const FrameResult& r) { indices.push_back(r.frame_index); });
+  for (std::int64_t index : {10, 11, 15}) {
+    ASSERT_EQ(tracker.Push(FrameWithValue(0), 0.0, index), PushStatus::kQueued);
+  }
+  tracker.Stop();
+  EXPECT_EQ(indices, (std::vector<std::int64_t>{10, 11, 15}));
+}
+
+TEST(StreamingTrackerTest, StopFromAnotherThreadWhilePushingLosesNothing) {
+  // Every push that returned kQueued has a result, however Stop() interleaves with it.
+  for (int round = 0; round < 20; ++round) {
+    std::atomic<std::int64_t> results{0};
+    StreamingTracker::Options options = BlockingOptions(4);
+    options.overflow = round % 2 == 0 ? OverflowPolicy::kBlock : OverflowPolicy::kDropAndCount;
+    StreamingTracker tracker(options, FirstPixelProcessor, [&](const FrameResult&) { ++results; });
+    std::int64_t queued = 0;
+    std::thread capture([&] {
+      const cv::Mat frame = FrameWithValue(1);
+      for (int i = 0; i < 100000; ++i) {
+        const PushStatus status = tracker.Push(frame, 0.0);
+        if (status == PushStatus::kStopped) break;
+        if (status == PushStatus::kQueued) ++queued;
+      }
+    });
+    std::this_thread::sleep_for(std::chrono::microseconds(200 * (round % 5)));
+    tracker.Stop();
+    capture.join();
+    EXPECT_EQ(results.load(), queued) << "round " << round;
+    EXPECT_EQ(tracker.GetStats().processed, queued);
+  }
+}
+
+TEST(StreamingTrackerTest, PollModeStopWithoutPollingKeepsEveryResult) {
+  StreamingTracker::Options options = BlockingOptions(4);  // 6 result slots
+  StreamingTracker tracker(options, FirstPixelProcessor);
+  for (int i = 0; i < 6; ++i) ASSERT_EQ(tracker.Push(FrameWithValue(i), 0.0), PushStatus::kQueued);
+  while (tracker.GetStats().processed < 6) std::this_thread::yield();
+  // All result slots are full now; these frames can only be processed once Stop() is called.
+  for (int i = 6; i < 9; ++i) ASSERT_EQ(tracker.Push(FrameWithValue(i), 0.0), PushStatus::kQueued);
+  tracker.Stop();  // must not wait for a Poll that this thread would only make afterwards
+  EXPECT_EQ(tracker.GetStats().processed, 9);
+  FrameResult out;
+  int polled = 0;
+  while (tracker.Poll(&out)) {
+    EXPECT_EQ(out.frame_index, polled);
+    EXPECT_EQ(out.markers.size(), 1u);
+    ++polled;
+  }
+  EXPECT_EQ(polled, 9);
+}
+
+// The live scenario, 5 s of it: a camera pushing every 1/240 s, a processor doing
+// ~1 ms of real image work. The 60 s run is streaming_tracker_long.
+constexpr double kMaxP99LatencyMs = 4.17;  // one frame period at 240 fps
+constexpr std::int64_t kFiveSecondsOfFrames = 5 * 240;
+
+TEST(StreamingTrackerRealtimeTest, Sustains240FpsFor5sWithoutDrops) {
+  const testing::RealtimeRun run = testing::RunRealtimeScenario(kFiveSecondsOfFrames);
+  ::testing::Test::RecordProperty("latency_p50_us",
+                                  static_cast<int>(run.camera.stats.latency_p50_ms * 1000));
+  ::testing::Test::RecordProperty("latency_p99_us",
+                                  static_cast<int>(run.camera.stats.latency_p99_ms * 1000));
+  EXPECT_EQ(run.camera.not_queued, 0);
+  EXPECT_EQ(run.camera.stats.dropped, 0);
+  EXPECT_EQ(run.camera.stats.processed, kFiveSecondsOfFrames);
+  EXPECT_EQ(run.results, kFiveSecondsOfFrames);
+  EXPECT_EQ(run.wrong_results, 0) << "the processor must really find the ball";
+  EXPECT_LE(run.camera.stats.latency_p99_ms, kMaxP99LatencyMs);
+}
+
+}  // namespace
+}  // namespace sphere
