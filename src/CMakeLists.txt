@@ -40,6 +40,8 @@ target_sources(sphere_core PRIVATE kalman_filter.cpp rts_smoother.cpp patch_samp
 target_sources(sphere_core PRIVATE engine.cpp engine_config.cpp)
 
 # streaming: frame queue, frame pool, streaming tracker
+# (frame_queue.hpp and frame_result.hpp are header-only)
+target_sources(sphere_core PRIVATE frame_pool.cpp streaming_tracker.cpp video_source.cpp)
 
 # ---------------------------------------------------------------------------
 # sphere_synthetic: renders marker sequences with exact ground truth.

@@ -70,6 +70,12 @@ sphere_add_test(engine_presets SOURCES engine_presets_test.cpp
                 LIBS sphere_core sphere_synthetic sphere_evaluation LABELS regression TIMEOUT 900)
 
 # streaming: queue, pool, streaming tracker
+sphere_add_test(frame_queue SOURCES frame_queue_test.cpp LIBS sphere_core)
+sphere_add_test(frame_pool SOURCES frame_pool_test.cpp LIBS sphere_core)
+sphere_add_test(streaming_tracker SOURCES streaming_tracker_test.cpp LIBS sphere_core)
+sphere_add_test(streaming_tracker_long SOURCES streaming_tracker_long_test.cpp LIBS sphere_core
+                LABELS long TIMEOUT 600)
+sphere_add_test(video_source SOURCES video_source_test.cpp LIBS sphere_core)
 
 # calibration
 
