@@ -350,7 +350,10 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
       [&](const cv::Mat& image, std::int64_t index, double t, FrameResult* result) {
         *result = engine->Process(image, t, index);
         write_result(image, *result);
-      });
+      },
+      // The processor already wrote the result; a callback (rather than poll mode) keeps the
+      // tracking thread from waiting for a reader.
+      [](const FrameResult&) {});
   const bool interactive = !options.quiet && isatty(STDERR_FILENO);
   const std::int64_t total = source->FrameCountHint();
   double last_progress_s = 0.0;
