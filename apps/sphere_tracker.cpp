@@ -27,8 +27,8 @@
 #include "sphere/engine.hpp"
 #include "sphere/engine_config.hpp"
 #include "sphere/streaming_tracker.hpp"
-#include "sphere/trajectory_io.hpp"
 #include "sphere/tracker_app.hpp"
+#include "sphere/trajectory_io.hpp"
 #include "sphere/version.hpp"
 #include "sphere/video_source.hpp"
 

@@ -26,8 +26,8 @@ std::string Describe(const char* field, T value, const char* rule) {
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
 bool CircleInside(const Circle& c, const cv::Size& size) {
-  return std::isfinite(c.cx) && std::isfinite(c.cy) && std::isfinite(c.r) && c.r > 0 &&
-         c.cx >= 0 && c.cy >= 0 && c.cx <= size.width - 1 && c.cy <= size.height - 1;
+  return std::isfinite(c.cx) && std::isfinite(c.cy) && std::isfinite(c.r) && c.r > 0 && c.cx >= 0 &&
+         c.cy >= 0 && c.cx <= size.width - 1 && c.cy <= size.height - 1;
 }
 
 // Square search window of half-size `half` around (cx, cy), clipped to the frame.
@@ -44,6 +44,7 @@ cv::Rect SearchWindow(double cx, double cy, double half, const cv::Size& size) {
 
 void Engine::Options::Validate() const {
   detection.Validate();
+  tracking.Validate();
   filter.Validate();
   if (max_markers < 1 || max_markers > 64)
     throw std::invalid_argument(Describe("max_markers", max_markers, "in 1..64"));
@@ -60,11 +61,19 @@ void Engine::Options::Validate() const {
   if (!(max_radius_change > 0))
     throw std::invalid_argument(Describe("max_radius_change", max_radius_change, "> 0"));
   if (!(min_position_sigma_px > 0))
-    throw std::invalid_argument(
-        Describe("min_position_sigma_px", min_position_sigma_px, "> 0 px"));
+    throw std::invalid_argument(Describe("min_position_sigma_px", min_position_sigma_px, "> 0 px"));
   if (full_frame_search_interval < 1)
     throw std::invalid_argument(
         Describe("full_frame_search_interval", full_frame_search_interval, ">= 1"));
+  if (!(min_inside_fraction >= 0 && min_inside_fraction <= 1))
+    throw std::invalid_argument(Describe("min_inside_fraction", min_inside_fraction, "in 0..1"));
+  if (!(reacquire_speed_px_s > 0))
+    throw std::invalid_argument(Describe("reacquire_speed_px_s", reacquire_speed_px_s, "> 0 px/s"));
+  if (!(min_reacquire_score >= 0 && min_reacquire_score <= 1))
+    throw std::invalid_argument(Describe("min_reacquire_score", min_reacquire_score, "in 0..1"));
+  if (!(max_reacquire_radius_log_ratio > 0))
+    throw std::invalid_argument(
+        Describe("max_reacquire_radius_log_ratio", max_reacquire_radius_log_ratio, "> 0"));
   if (!(min_separation_radii > 0))
     throw std::invalid_argument(Describe("min_separation_radii", min_separation_radii, "> 0"));
 }
@@ -78,7 +87,9 @@ struct Engine::Impl {
     double quality = 0.0;
     double last_measured_time_s = 0.0;
     Circle last_measured;
-    Circle estimate;       // centre of this frame's search (tracker or prediction)
+    Circle estimate;     // centre of this frame's search (tracker or prediction)
+    Circle lost_anchor;  // where a lost marker is searched for
+    double lost_since_s = 0.0;
     cv::Rect search;       // this frame's ROI
     RtsSmoother smoother;  // with record_for_smoothing
     std::vector<std::int64_t> recorded_frames;
@@ -95,10 +106,20 @@ struct Engine::Impl {
     int found_by = -1;
   };
 
-  explicit Impl(const Options& o) : options(o), detector(o.detection) {}
+  explicit Impl(const Options& o)
+      : options(o), detector(o.detection), full_frame_detector(FullFrameOptions(o)) {}
+
+  // Full-frame searches want many candidates (every marker and what looks like one).
+  static MarkerDetector::Options FullFrameOptions(const Options& o) {
+    MarkerDetector::Options d = o.detection;
+    d.max_candidates = std::max(d.max_candidates, 4 * o.max_markers + 8);
+    d.max_refined = std::max(d.max_refined, d.max_candidates);
+    return d;
+  }
 
   Options options;
-  MarkerDetector detector;
+  MarkerDetector detector;             // search windows
+  MarkerDetector full_frame_detector;  // acquisition and re-acquisition over the whole frame
   std::vector<Track> tracks;
   cv::Size frame_size;
   int frame_type = -1;
@@ -115,6 +136,7 @@ struct Engine::Impl {
   std::vector<double> cost;
   std::vector<int> assignment;
   std::vector<int> lost_tracks;
+  std::vector<char> taken;  // candidates assigned to a followed marker this frame
   AssignmentSolver solver;
 
   CircleMeasurement MeasurementOf(const CircleCandidate& c) const {
@@ -195,95 +217,105 @@ struct Engine::Impl {
     candidates.reserve(static_cast<std::size_t>(options.max_markers) * 8 + 64);
   }
 
-  // Adds the full-frame candidates that are far enough from every active marker to `out`.
-  void FullFrameCandidates(const cv::Mat& frame, int max_count) {
-    MarkerDetector::Options unused;
-    (void)unused;
-    roi_candidates.clear();
-    detector.Detect(frame, cv::Rect(0, 0, frame_size.width, frame_size.height), std::nullopt, 0.0,
-                    &roi_candidates);
-    int kept = 0;
-    for (const CircleCandidate& c : roi_candidates) {
-      if (kept >= max_count) break;
-      bool near_active = false;
-      for (const Track& t : tracks) {
-        if (t.status == MarkerStatus::kLost) continue;
-        const Circle tc = t.filter.circle();
-        if (Distance(tc, c.circle) < options.min_separation_radii * std::max(tc.r, c.circle.r)) {
-          near_active = true;
-          break;
-        }
-      }
-      bool duplicate = false;
-      for (const Candidate& other : candidates) {
-        if (Distance(other.detection.circle, c.circle) <
-            options.min_separation_radii * std::max(other.detection.circle.r, c.circle.r)) {
-          duplicate = true;
-          break;
-        }
-      }
-      if (near_active || duplicate) continue;
-      candidates.push_back({c, -1});
-      ++kept;
+  // Share of the disc inside the image, 0..1 (sampled on a grid near the border). A circle
+  // mostly outside the frame is not measured: its fit rests on a short arc and would be a
+  // ghost as the marker leaves.
+  double InsideFraction(const Circle& c) const {
+    if (c.cx - c.r >= -0.5 && c.cy - c.r >= -0.5 && c.cx + c.r <= frame_size.width - 0.5 &&
+        c.cy + c.r <= frame_size.height - 0.5) {
+      return 1.0;
     }
+    constexpr int kGrid = 16;
+    int inside = 0, total = 0;
+    for (int i = 0; i < kGrid; ++i) {
+      for (int j = 0; j < kGrid; ++j) {
+        const double u = (i + 0.5) / kGrid * 2.0 - 1.0, v = (j + 0.5) / kGrid * 2.0 - 1.0;
+        if (u * u + v * v > 1.0) continue;
+        ++total;
+        const double x = c.cx + c.r * u, y = c.cy + c.r * v;
+        if (x >= -0.5 && y >= -0.5 && x < frame_size.width - 0.5 && y < frame_size.height - 0.5)
+          ++inside;
+      }
+    }
+    return total > 0 ? static_cast<double>(inside) / total : 0.0;
   }
 
-  void Reacquire(const cv::Mat& frame, double time_s) {
-    lost_tracks.clear();
-    for (std::size_t i = 0; i < tracks.size(); ++i) {
-      if (tracks[i].status == MarkerStatus::kLost) lost_tracks.push_back(static_cast<int>(i));
+  bool NearActiveTrack(const Circle& c) const {
+    for (const Track& t : tracks) {
+      if (t.status == MarkerStatus::kLost) continue;
+      const Circle tc = t.filter.circle();
+      if (Distance(tc, c) < options.min_separation_radii * std::max(tc.r, c.r)) return true;
     }
-    if (lost_tracks.empty()) {
-      frames_since_full_search = 0;
-      return;
-    }
-    if (++frames_since_full_search < options.full_frame_search_interval) return;
-    frames_since_full_search = 0;
+    return false;
+  }
 
-    candidates.clear();
-    const int wanted = static_cast<int>(lost_tracks.size()) * 3;
-    FullFrameCandidates(frame, wanted);
-    const int rows = static_cast<int>(lost_tracks.size());
-    const int cols = static_cast<int>(candidates.size());
-    if (cols == 0) return;
-    // Cost: distance from where the marker was last seen, in units of how far it could have
-    // gone since, plus the radius change. Identity across a loss rests on this.
-    cost.assign(static_cast<std::size_t>(rows) * cols, kForbiddenCost);
-    for (int r = 0; r < rows; ++r) {
-      const Track& t = tracks[lost_tracks[r]];
-      for (int c = 0; c < cols; ++c) {
-        const CircleCandidate& d = candidates[c].detection;
-        if (d.score < options.min_detection_score) continue;
-        const double radius_ratio = d.circle.r / std::max(1.0, t.last_measured.r);
-        if (radius_ratio > 2.5 || radius_ratio < 0.4) continue;
-        const double reach_px = 4.0 * t.last_measured.r + 0.5 * options.max_search_half_px;
-        const double distance = Distance(d.circle, t.last_measured);
-        cost[r * cols + c] = distance / reach_px + std::abs(std::log(radius_ratio)) + (1 - d.score);
+  // Adds a candidate unless the same circle is already listed (seen from another window).
+  void AddCandidate(const CircleCandidate& c, int found_by) {
+    if (InsideFraction(c.circle) < options.min_inside_fraction) return;
+    for (Candidate& other : candidates) {
+      if (Distance(other.detection.circle, c.circle) < 0.5 * std::max(c.circle.r, 1.0)) {
+        if (c.score > other.detection.score) other = {c, found_by};
+        return;
       }
     }
-    solver.Solve(cost, rows, cols, &assignment);
-    for (int r = 0; r < rows; ++r) {
-      if (assignment[r] < 0) continue;
-      const CircleCandidate& d = candidates[assignment[r]].detection;
-      StartTrack(&tracks[lost_tracks[r]], frame, d.circle, time_s, d.score);
-    }
+    candidates.push_back({c, found_by});
+  }
+
+  void DetectIn(MarkerDetector* d, const cv::Mat& frame, const cv::Rect& window,
+                const std::optional<Circle>& prior, double prior_sigma_px, int found_by) {
+    if (window.area() == 0) return;
+    roi_candidates.clear();
+    d->Detect(frame, window, prior, prior_sigma_px, &roi_candidates);
+    for (const CircleCandidate& c : roi_candidates) AddCandidate(c, found_by);
+  }
+
+  // Full-frame candidates far enough from every active marker (acquisition, re-acquisition).
+  void FullFrameCandidates(const cv::Mat& frame) {
+    DetectIn(&full_frame_detector, frame, cv::Rect(0, 0, frame_size.width, frame_size.height),
+             std::nullopt, 0.0, -1);
+  }
+
+  // How far a lost marker may be from where it was lost: it grows with the time since.
+  double ReachPx(const Track& t, double time_s) const {
+    return 2.0 * t.last_measured.r + options.reacquire_speed_px_s * (time_s - t.lost_since_s);
+  }
+
+  void MarkLost(Track* t, double time_s) {
+    t->status = MarkerStatus::kLost;
+    t->lost_since_s = time_s;
+    // Where to look for it again: the last prediction, pulled back into the frame (a marker
+    // that left comes back near where it went out).
+    const Circle p = t->filter.circle();
+    t->lost_anchor = Circle{std::clamp(p.cx, 0.0, frame_size.width - 1.0),
+                            std::clamp(p.cy, 0.0, frame_size.height - 1.0), t->last_measured.r};
   }
 
   void Step(const cv::Mat& frame, double time_s) {
     ToGray8(frame, &gray);
-    const cv::Mat& track_frame = gray;
     candidates.clear();
+    bool any_lost = false;
 
-    // 1-3: predict, track, detect in each active marker's window.
+    // 1-3: predict, track, detect in each marker's window.
     for (std::size_t i = 0; i < tracks.size(); ++i) {
       Track& t = tracks[i];
       t.filter.Predict(time_s);
-      if (t.status == MarkerStatus::kLost) continue;
+      if (t.status == MarkerStatus::kLost) {
+        // Widening search around where the marker was lost.
+        any_lost = true;
+        const double reach = ReachPx(t, time_s);
+        t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy,
+                                std::min(options.max_search_half_px, reach), frame_size);
+        DetectIn(&detector, frame, t.search, t.last_measured, std::max(reach, 1.0),
+                 static_cast<int>(i));
+        continue;
+      }
       const Circle predicted = t.filter.circle();
       const double sigma_px = t.filter.PositionSigmaPx();
       t.estimate = predicted;
-      if (options.use_tracker) {
-        const TrackResult tr = t.tracker.Update(track_frame, cv::Point2d(predicted.cx, predicted.cy));
+      // The tracker follows what it learned last frame; after a frame without a measurement it
+      // may be locked on an occluder, so a coasting marker is searched around its prediction.
+      if (options.use_tracker && t.status == MarkerStatus::kMeasured) {
+        const TrackResult tr = t.tracker.Update(gray, cv::Point2d(predicted.cx, predicted.cy));
         if (tr.status == TrackStatus::kTracking &&
             std::hypot(tr.estimate.cx - predicted.cx, tr.estimate.cy - predicted.cy) <=
                 options.search_sigmas * sigma_px + 0.5 * predicted.r) {
@@ -292,29 +324,19 @@ struct Engine::Impl {
           if (tr.estimate.r > 0) t.estimate.r = tr.estimate.r;
         }
       }
-      const double half = std::min(
-          options.max_search_half_px,
-          std::max(options.search_radius_scale * t.estimate.r,
-                   t.estimate.r + options.search_sigmas * sigma_px));
+      const double half = std::min(options.max_search_half_px,
+                                   std::max(options.search_radius_scale * t.estimate.r,
+                                            t.estimate.r + options.search_sigmas * sigma_px));
       t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
-      if (t.search.area() == 0) continue;
-      roi_candidates.clear();
-      detector.Detect(frame, t.search, t.estimate, std::max(sigma_px, 0.5), &roi_candidates);
-      for (const CircleCandidate& c : roi_candidates) {
-        // The same circle seen from two overlapping windows is one candidate.
-        bool merged = false;
-        for (Candidate& other : candidates) {
-          if (Distance(other.detection.circle, c.circle) < 0.5 * c.circle.r) {
-            if (c.score > other.detection.score) other = {c, static_cast<int>(i)};
-            merged = true;
-            break;
-          }
-        }
-        if (!merged) candidates.push_back({c, static_cast<int>(i)});
-      }
+      DetectIn(&detector, frame, t.search, t.estimate, std::max(sigma_px, 0.5),
+               static_cast<int>(i));
+    }
+    if (any_lost && ++frames_since_full_search >= options.full_frame_search_interval) {
+      frames_since_full_search = 0;
+      FullFrameCandidates(frame);
     }
 
-    // 4: assign candidates to active markers on the Mahalanobis cost.
+    // 4: assign candidates to the followed markers on the Mahalanobis cost.
     const int rows = static_cast<int>(tracks.size());
     const int cols = static_cast<int>(candidates.size());
     cost.assign(static_cast<std::size_t>(rows) * cols, kForbiddenCost);
@@ -329,10 +351,15 @@ struct Engine::Impl {
           continue;
         const CircleMeasurement m = MeasurementOf(d);
         if (!t.filter.Gate(m)) continue;
-        cost[r * cols + c] = t.filter.MahalanobisSquared(m) - 2.0 * std::log(std::max(d.score, 1e-3));
+        cost[r * cols + c] =
+            t.filter.MahalanobisSquared(m) - 2.0 * std::log(std::max(d.score, 1e-3));
       }
     }
     solver.Solve(cost, rows, cols, &assignment);
+    taken.assign(cols, 0);
+    for (int r = 0; r < rows; ++r) {
+      if (assignment[r] >= 0) taken[assignment[r]] = 1;
+    }
 
     // 5: update, coast or lose.
     for (int r = 0; r < rows; ++r) {
@@ -345,15 +372,49 @@ struct Engine::Impl {
         t.quality = d.score;
         t.last_measured = d.circle;
         t.last_measured_time_s = time_s;
-        if (options.use_tracker) t.tracker.Reseed(track_frame, d.circle);
-      } else if (time_s - t.last_measured_time_s <= options.max_coast_s) {
+        if (options.use_tracker) t.tracker.Reseed(gray, d.circle);
+      } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
+                 InsideFraction(t.filter.circle()) > 0.0) {
         t.status = MarkerStatus::kPredicted;
       } else {
-        t.status = MarkerStatus::kLost;
+        MarkLost(&t, time_s);
       }
     }
+    if (any_lost) Reacquire(time_s);
+  }
 
-    Reacquire(frame, time_s);
+  // Lost markers take the candidates nobody else took, nearest to where they were lost first.
+  // Identity across a loss rests on this cost.
+  void Reacquire(double time_s) {
+    lost_tracks.clear();
+    for (std::size_t i = 0; i < tracks.size(); ++i) {
+      // A marker lost on this very frame waits for the next one.
+      if (tracks[i].status == MarkerStatus::kLost && tracks[i].lost_since_s < time_s)
+        lost_tracks.push_back(static_cast<int>(i));
+    }
+    const int rows = static_cast<int>(lost_tracks.size());
+    const int cols = static_cast<int>(candidates.size());
+    if (rows == 0 || cols == 0) return;
+    cost.assign(static_cast<std::size_t>(rows) * cols, kForbiddenCost);
+    for (int c = 0; c < cols; ++c) {
+      const CircleCandidate& d = candidates[c].detection;
+      if (taken[c] || d.score < options.min_reacquire_score || NearActiveTrack(d.circle)) continue;
+      for (int r = 0; r < rows; ++r) {
+        const Track& t = tracks[lost_tracks[r]];
+        const double radius_ratio = d.circle.r / std::max(0.5, t.last_measured.r);
+        if (std::abs(std::log(radius_ratio)) > options.max_reacquire_radius_log_ratio) continue;
+        const double reach = ReachPx(t, time_s);
+        const double distance = Distance(d.circle, t.lost_anchor);
+        if (distance > reach) continue;
+        cost[r * cols + c] = distance / reach + std::abs(std::log(radius_ratio)) + (1.0 - d.score);
+      }
+    }
+    solver.Solve(cost, rows, cols, &assignment);
+    for (int r = 0; r < rows; ++r) {
+      if (assignment[r] < 0) continue;
+      const CircleCandidate& d = candidates[assignment[r]].detection;
+      StartTrack(&tracks[lost_tracks[r]], gray, d.circle, time_s, d.score);
+    }
   }
 };
 
@@ -371,13 +432,14 @@ void Engine::Init(const cv::Mat& frame, double time_s, const std::vector<Circle>
   m.BeginSequence(frame, time_s, first_frame_index);
   if (!ids.empty() && ids.size() != circles.size()) {
     throw std::invalid_argument("Engine::Init: " + std::to_string(ids.size()) + " ids for " +
-                                std::to_string(circles.size()) + " circles; give one id per circle");
+                                std::to_string(circles.size()) +
+                                " circles; give one id per circle");
   }
   if (circles.empty()) throw std::invalid_argument("Engine::Init: no circles to track");
   if (static_cast<int>(circles.size()) > m.options.max_markers) {
-    throw std::invalid_argument("Engine::Init: " + std::to_string(circles.size()) +
-                                " circles exceed max_markers = " +
-                                std::to_string(m.options.max_markers));
+    throw std::invalid_argument(
+        "Engine::Init: " + std::to_string(circles.size()) +
+        " circles exceed max_markers = " + std::to_string(m.options.max_markers));
   }
   for (std::size_t i = 0; i < circles.size(); ++i) {
     const Circle& c = circles[i];
@@ -418,19 +480,26 @@ int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
                     std::int64_t first_frame_index) {
   Impl& m = *impl_;
   if (count < 1 || count > m.options.max_markers) {
-    throw std::invalid_argument("Engine::Acquire: count = " + std::to_string(count) +
-                                " must be in 1..max_markers = " +
-                                std::to_string(m.options.max_markers));
+    throw std::invalid_argument(
+        "Engine::Acquire: count = " + std::to_string(count) +
+        " must be in 1..max_markers = " + std::to_string(m.options.max_markers));
   }
   m.BeginSequence(frame, time_s, first_frame_index);
   m.candidates.clear();
-  m.FullFrameCandidates(frame, count);
-  const int found = static_cast<int>(m.candidates.size());
-  for (int i = 0; i < found; ++i) {
-    m.tracks.emplace_back(i, m.options);
-    m.StartTrack(&m.tracks.back(), frame, m.candidates[i].detection.circle, time_s,
-                 m.candidates[i].detection.score);
+  m.FullFrameCandidates(frame);
+  std::stable_sort(m.candidates.begin(), m.candidates.end(),
+                   [](const Impl::Candidate& a, const Impl::Candidate& b) {
+                     return a.detection.score > b.detection.score;
+                   });
+  int found = 0;
+  for (const Impl::Candidate& c : m.candidates) {
+    if (found == count) break;
+    if (c.detection.score < m.options.min_reacquire_score) break;
+    if (m.NearActiveTrack(c.detection.circle)) continue;
+    m.tracks.emplace_back(found, m.options);
+    m.StartTrack(&m.tracks.back(), frame, c.detection.circle, time_s, c.detection.score);
     m.Record(&m.tracks.back());
+    ++found;
   }
   m.FillResult(&m.initial_result, time_s);
   m.initial_result.markers_requested = count;
@@ -438,8 +507,7 @@ int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
   return found;
 }
 
-const FrameResult& Engine::Process(const cv::Mat& frame, double time_s,
-                                   std::int64_t frame_index) {
+const FrameResult& Engine::Process(const cv::Mat& frame, double time_s, std::int64_t frame_index) {
   Impl& m = *impl_;
   m.frame_index = frame_index >= 0 ? frame_index : m.frame_index + 1;
   m.result.error.clear();

@@ -28,6 +28,10 @@ void VisitEngineOptions(Visitor& v, Engine::Options* o) {
   v.Field("engine.min_position_sigma_px", &o->min_position_sigma_px);
   v.Field("engine.full_frame_search_interval", &o->full_frame_search_interval);
   v.Field("engine.min_separation_radii", &o->min_separation_radii);
+  v.Field("engine.min_inside_fraction", &o->min_inside_fraction);
+  v.Field("engine.reacquire_speed_px_s", &o->reacquire_speed_px_s);
+  v.Field("engine.min_reacquire_score", &o->min_reacquire_score);
+  v.Field("engine.max_reacquire_radius_log_ratio", &o->max_reacquire_radius_log_ratio);
 
   MarkerDetector::Options& d = o->detection;
   v.Enum("detection.source", &d.source, DetectorSourceFromString);
@@ -177,8 +181,7 @@ class Reader {
     return true;
   }
   [[noreturn]] void Fail(const char* key, const cv::FileNode& n, const char* expected) const {
-    throw ConfigError(source_ + ": key '" + key + "' must be " + expected + ", not " +
-                      TypeName(n));
+    throw ConfigError(source_ + ": key '" + key + "' must be " + expected + ", not " + TypeName(n));
   }
   void CheckSection(const cv::FileNode& section, const std::string& prefix) const {
     for (auto it = section.begin(); it != section.end(); ++it) {
@@ -248,8 +251,9 @@ Engine::Options ParseStorage(cv::FileStorage& fs, const std::string& source_name
   Engine::Options options;
   const cv::FileNode root = fs.root();
   if (!root.isMap()) {
-    throw ConfigError(source_name + ": the config must be a map of sections (engine, detection, "
-                                    "tracking, filter)");
+    throw ConfigError(source_name +
+                      ": the config must be a map of sections (engine, detection, "
+                      "tracking, filter)");
   }
   Reader reader(root, source_name);
   VisitEngineOptions(reader, &options);

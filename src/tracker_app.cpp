@@ -89,7 +89,8 @@ void WriteFileAtomically(const std::string& path, const std::string& text) {
   const std::string tmp = path + ".tmp";
   {
     std::ofstream f(tmp, std::ios::trunc);
-    if (!f) throw std::runtime_error("cannot write " + tmp + ": check the folder exists and is writable");
+    if (!f)
+      throw std::runtime_error("cannot write " + tmp + ": check the folder exists and is writable");
     f << text;
     if (!f.flush()) throw std::runtime_error("cannot write " + tmp + ": disk full?");
   }
@@ -123,13 +124,12 @@ class OverlayWriter {
                                 : m.status == MarkerStatus::kPredicted ? cv::Scalar(0, 200, 255)
                                                                        : cv::Scalar(60, 60, 230);
       for (std::size_t i = 1; i < trail.size(); ++i) {
-        cv::line(canvas_, ToPoint(trail[i - 1]), ToPoint(trail[i]), colour, 1, cv::LINE_AA,
-                 kShift);
+        cv::line(canvas_, ToPoint(trail[i - 1]), ToPoint(trail[i]), colour, 1, cv::LINE_AA, kShift);
       }
       if (m.status == MarkerStatus::kLost) continue;
       cv::circle(canvas_, ToPoint({m.circle.cx, m.circle.cy}),
-                 static_cast<int>(std::lround(m.circle.r * (1 << kShift))), colour, 1,
-                 cv::LINE_AA, kShift);
+                 static_cast<int>(std::lround(m.circle.r * (1 << kShift))), colour, 1, cv::LINE_AA,
+                 kShift);
       cv::putText(canvas_, std::to_string(m.id),
                   cv::Point(static_cast<int>(m.circle.cx + m.circle.r + 2),
                             static_cast<int>(m.circle.cy - m.circle.r)),
@@ -188,7 +188,8 @@ std::vector<Circle> ParseInitCircles(const std::string& text) {
       try {
         std::size_t used = 0;
         values[n] = std::stod(field, &used);
-        if (field.find_first_not_of(" \t", used) != std::string::npos) throw std::invalid_argument("");
+        if (field.find_first_not_of(" \t", used) != std::string::npos)
+          throw std::invalid_argument("");
       } catch (const std::exception&) {
         throw std::invalid_argument("--init: circle " + std::to_string(index) + " (\"" + item +
                                     "\"): \"" + field + "\" is not a number; expected x,y,r");
@@ -200,13 +201,14 @@ std::vector<Circle> ParseInitCircles(const std::string& text) {
                                   "\") must have exactly three numbers x,y,r");
     }
     if (!(values[2] > 0)) {
-      throw std::invalid_argument("--init: circle " + std::to_string(index) +
-                                  " has radius " + field + "; it must be > 0");
+      throw std::invalid_argument("--init: circle " + std::to_string(index) + " has radius " +
+                                  field + "; it must be > 0");
     }
     circles.push_back(Circle{values[0], values[1], values[2]});
     ++index;
   }
-  if (circles.empty()) throw std::invalid_argument("--init: no circle given; expected \"x,y,r;x,y,r\"");
+  if (circles.empty())
+    throw std::invalid_argument("--init: no circle given; expected \"x,y,r;x,y,r\"");
   return circles;
 }
 
@@ -256,7 +258,8 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
     return kExitBadInput;
   }
 
-  const std::string csv_path = options.out_csv.empty() ? DefaultCsvPath(options.input) : options.out_csv;
+  const std::string csv_path =
+      options.out_csv.empty() ? DefaultCsvPath(options.input) : options.out_csv;
   std::unique_ptr<TrajectoryCsvWriter> csv;
   std::unique_ptr<OverlayWriter> overlay;
   std::unique_ptr<Engine> engine;
@@ -370,7 +373,8 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
       if (status == VideoSource::ReadStatus::kEnd) break;
       if (status != VideoSource::ReadStatus::kFrame) {
         input_problems.push_back(message);
-        if (!options.quiet) std::cerr << (interactive ? "\n" : "") << "sphere_tracker: warning: " << message << "\n";
+        if (!options.quiet)
+          std::cerr << (interactive ? "\n" : "") << "sphere_tracker: warning: " << message << "\n";
         if (status == VideoSource::ReadStatus::kSizeChanged) continue;
         continue;
       }

@@ -68,6 +68,8 @@ sphere_add_test(kcf_tracker SOURCES kcf_tracker_test.cpp LIBS sphere_core)
 sphere_add_test(engine SOURCES engine_test.cpp LIBS sphere_core sphere_synthetic sphere_evaluation)
 sphere_add_test(engine_presets SOURCES engine_presets_test.cpp
                 LIBS sphere_core sphere_synthetic sphere_evaluation LABELS regression TIMEOUT 900)
+sphere_add_test(engine_vs_peers SOURCES engine_vs_peers_test.cpp
+                LIBS sphere_core sphere_synthetic sphere_evaluation LABELS regression TIMEOUT 900)
 
 # streaming: queue, pool, streaming tracker
 sphere_add_test(frame_queue SOURCES frame_queue_test.cpp LIBS sphere_core)

@@ -75,7 +75,8 @@ std::vector<Reappearance> Reappearances(const std::vector<GroundTruthRow>& truth
         auto it = by_key.find({id, list[j]->frame});
         if (it == by_key.end()) continue;
         const TrajectoryRow& r = *it->second;
-        const double e = std::hypot(r.circle.cx - list[j]->circle.cx, r.circle.cy - list[j]->circle.cy);
+        const double e =
+            std::hypot(r.circle.cx - list[j]->circle.cx, r.circle.cy - list[j]->circle.cy);
         if (r.status == MarkerStatus::kMeasured && e <= list[j]->circle.r) {
           rep.frames_to_measure = list[j]->frame - rep.frame;
           break;
@@ -105,8 +106,11 @@ TEST_P(EnginePresetTest, MeetsTheAccuracyTargets) {
     EXPECT_LE(m.median_error_px, kMaxMedianErrorPx);
   }
   EXPECT_LE(m.ghost_rate, kMaxGhostRate);
-  if (preset == "athlete") EXPECT_EQ(m.identity_switches, 0);
-  for (const MarkerMetrics& mm : m.markers) EXPECT_EQ(mm.output_id, mm.gt_id) << "marker " << mm.gt_id;
+  if (preset == "athlete") {
+    EXPECT_EQ(m.identity_switches, 0);
+  }
+  for (const MarkerMetrics& mm : m.markers)
+    EXPECT_EQ(mm.output_id, mm.gt_id) << "marker " << mm.gt_id;
 
   const std::vector<Reappearance> reps = Reappearances(seq.truth, run.rows);
   for (const Reappearance& r : reps) {
@@ -120,8 +124,8 @@ TEST_P(EnginePresetTest, MeetsTheAccuracyTargets) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Presets, EnginePresetTest,
-                         ::testing::Values("athlete", "approach", "occlusion", "fast",
-                                           "brightness", "distractors", "exits", "lowlight"),
+                         ::testing::Values("athlete", "approach", "occlusion", "fast", "brightness",
+                                           "distractors", "exits", "lowlight"),
                          [](const auto& info) { return info.param; });
 
 }  // namespace

@@ -34,7 +34,7 @@ class Engine {
   struct Options {
     MarkerDetector::Options detection;
     MarkerTracker::Options tracking;
-    KalmanFilter::Options filter;
+    KalmanFilter::Options filter = DefaultFilterOptions();
 
     // Run the KCF + LK tracker to centre the search ROI (the thesis's estimated ROI). Off, the
     // Kalman prediction alone centres it: faster, and enough when the motion is smooth.
@@ -49,10 +49,22 @@ class Engine {
     double min_position_sigma_px = 0.15;  // px, floor of a measurement's position sigma, > 0
     int full_frame_search_interval = 4;   // frames between full-frame searches while any marker
                                           // is lost, >= 1
-    double min_separation_radii = 1.0;  // new markers must be this many radii apart, > 0
-    bool record_for_smoothing = false;  // keep per-frame filter states for SmoothedTrajectory()
+    double min_separation_radii = 1.0;    // new markers must be this many radii apart, > 0
+    double min_inside_fraction = 0.5;     // 0..1, share of a disc in the frame to be measured
+    double reacquire_speed_px_s = 2400;   // px/s, > 0: how fast a lost marker's search grows
+    double min_reacquire_score = 0.5;     // 0..1, weakest candidate that may (re)acquire
+    double max_reacquire_radius_log_ratio = 0.5;  // > 0, |ln(r_new / r_lost)| allowed
+    bool record_for_smoothing = false;    // keep per-frame filter states for SmoothedTrajectory()
 
     void Validate() const;
+
+    // The filter's defaults for 240 fps human motion: before the first measurement the
+    // velocity is unknown up to ~20 px/frame (a wrist in the push phase).
+    static KalmanFilter::Options DefaultFilterOptions() {
+      KalmanFilter::Options o;
+      o.initial_velocity_sigma_px_s = 4800.0;
+      return o;
+    }
   };
 
   // Throws std::invalid_argument naming the field when `options` is invalid.
@@ -72,8 +84,7 @@ class Engine {
   // starts tracking them with ids 0..found-1. Returns how many were found; the first result of
   // Process reports markers_requested and markers_found. Throws std::invalid_argument for an
   // unusable frame or count outside 1..max_markers.
-  int Acquire(const cv::Mat& frame, double time_s, int count,
-              std::int64_t first_frame_index = 0);
+  int Acquire(const cv::Mat& frame, double time_s, int count, std::int64_t first_frame_index = 0);
 
   // Processes the next frame. The result is valid until the next call. Never throws for a bad
   // frame: a frame of another size or type than the first, or a timestamp not after the

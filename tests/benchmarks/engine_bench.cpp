@@ -80,7 +80,10 @@ void BM_FullFrameAcquisition(benchmark::State& state) {
   }
   state.counters["budget_ms"] = 5.0;
 }
-BENCHMARK(BM_FullFrameAcquisition)->Unit(benchmark::kMillisecond)->Repetitions(5)->ReportAggregatesOnly(true);
+BENCHMARK(BM_FullFrameAcquisition)
+    ->Unit(benchmark::kMillisecond)
+    ->Repetitions(5)
+    ->ReportAggregatesOnly(true);
 
 }  // namespace
 }  // namespace sphere

@@ -13,8 +13,8 @@
 namespace sphere::testing {
 
 struct RenderedSequence {
-  std::vector<cv::Mat> frames;       // BGR
-  std::vector<double> times_s;       // timestamp of each frame
+  std::vector<cv::Mat> frames;        // BGR
+  std::vector<double> times_s;        // timestamp of each frame
   std::vector<GroundTruthRow> truth;  // all frames
   double fps = 240.0;
 
