@@ -58,6 +58,13 @@ void Engine::Options::Validate() const {
     throw std::invalid_argument(Describe("max_coast_s", max_coast_s, ">= 0 s"));
   if (!(min_detection_score >= 0 && min_detection_score <= 1))
     throw std::invalid_argument(Describe("min_detection_score", min_detection_score, "in 0..1"));
+  if (!(appearance_tolerance >= 0))
+    throw std::invalid_argument(Describe("appearance_tolerance", appearance_tolerance, ">= 0"));
+  if (!(min_appearance_tolerance >= 0))
+    throw std::invalid_argument(
+        Describe("min_appearance_tolerance", min_appearance_tolerance, ">= 0 gray levels"));
+  if (!(coast_drift_px_s > 0))
+    throw std::invalid_argument(Describe("coast_drift_px_s", coast_drift_px_s, "> 0 px/s"));
   if (!(max_radius_change > 0))
     throw std::invalid_argument(Describe("max_radius_change", max_radius_change, "> 0"));
   if (!(min_position_sigma_px > 0))
@@ -69,6 +76,9 @@ void Engine::Options::Validate() const {
     throw std::invalid_argument(Describe("min_inside_fraction", min_inside_fraction, "in 0..1"));
   if (!(reacquire_speed_px_s > 0))
     throw std::invalid_argument(Describe("reacquire_speed_px_s", reacquire_speed_px_s, "> 0 px/s"));
+  if (!(max_reacquire_distance_px > 0))
+    throw std::invalid_argument(
+        Describe("max_reacquire_distance_px", max_reacquire_distance_px, "> 0 px"));
   if (!(min_reacquire_score >= 0 && min_reacquire_score <= 1))
     throw std::invalid_argument(Describe("min_reacquire_score", min_reacquire_score, "in 0..1"));
   if (!(max_reacquire_radius_log_ratio > 0))
@@ -87,8 +97,9 @@ struct Engine::Impl {
     double quality = 0.0;
     double last_measured_time_s = 0.0;
     Circle last_measured;
-    Circle estimate;     // centre of this frame's search (tracker or prediction)
-    Circle lost_anchor;  // where a lost marker is searched for
+    Circle estimate;           // centre of this frame's search (tracker or prediction)
+    Circle lost_anchor;        // where a lost marker is searched for
+    double appearance = -1.0;  // running mean gray of the inner disc; -1 = unknown
     double lost_since_s = 0.0;
     cv::Rect search;       // this frame's ROI
     RtsSmoother smoother;  // with record_for_smoothing
@@ -139,15 +150,49 @@ struct Engine::Impl {
   std::vector<char> taken;  // candidates assigned to a followed marker this frame
   AssignmentSolver solver;
 
-  CircleMeasurement MeasurementOf(const CircleCandidate& c) const {
+  // `expected_r` is the marker's filtered radius. A detection much smaller or larger is most
+  // likely a partly hidden or merged disc whose centre is biased, so it is trusted less
+  // rather than allowed to bend the velocity.
+  CircleMeasurement MeasurementOf(const CircleCandidate& c, double expected_r) const {
     CircleMeasurement m;
     m.circle = c.circle;
     // A refined fit's residual says how well the edge agrees with a circle; unrefined
     // candidates are trusted less.
-    const double residual = c.refined ? c.fit_residual_px : 0.1 * c.circle.r + 1.0;
-    m.position_sigma_px = std::max(options.min_position_sigma_px, residual);
-    m.radius_sigma_px = std::max(options.min_position_sigma_px, residual);
+    double sigma = c.refined ? c.fit_residual_px : 0.1 * c.circle.r + 1.0;
+    const double relative_radius_change =
+        std::abs(c.circle.r - expected_r) / std::max(expected_r, 1.0);
+    sigma *= 1.0 + 10.0 * std::max(0.0, relative_radius_change - 0.08);
+    m.position_sigma_px = std::max(options.min_position_sigma_px, sigma);
+    m.radius_sigma_px = m.position_sigma_px;
     return m;
+  }
+
+  // Mean gray level over the inner disc (the marker's look, robust to its edge and shadow).
+  static double DiscMean(const cv::Mat& image, const Circle& c) {
+    constexpr int kGrid = 5;
+    double sum = 0.0;
+    int n = 0;
+    for (int i = 0; i < kGrid; ++i) {
+      for (int j = 0; j < kGrid; ++j) {
+        const double u = (i / (kGrid - 1.0)) * 2.0 - 1.0, v = (j / (kGrid - 1.0)) * 2.0 - 1.0;
+        if (u * u + v * v > 1.0) continue;
+        const int x = static_cast<int>(std::lround(c.cx + 0.6 * c.r * u));
+        const int y = static_cast<int>(std::lround(c.cy + 0.6 * c.r * v));
+        if (x < 0 || y < 0 || x >= image.cols || y >= image.rows) continue;
+        sum += image.at<unsigned char>(y, x);
+        ++n;
+      }
+    }
+    return n > 0 ? sum / n : -1.0;
+  }
+
+  // After a gap, a candidate must also look like the marker did: other balls and bolts of
+  // the same size differ in brightness.
+  bool LooksLike(const Track& t, const CircleCandidate& c) const {
+    if (t.appearance < 0) return true;
+    const double mean = DiscMean(gray, c.circle);
+    return std::abs(mean - t.appearance) <=
+           std::max(options.min_appearance_tolerance, options.appearance_tolerance * t.appearance);
   }
 
   void StartTrack(Track* track, const cv::Mat& frame, const Circle& circle, double time_s,
@@ -163,6 +208,7 @@ struct Engine::Impl {
     track->quality = quality;
     track->last_measured = circle;
     track->last_measured_time_s = time_s;
+    track->appearance = DiscMean(gray, circle);
   }
 
   void FillResult(FrameResult* out, double time_s) const {
@@ -182,6 +228,8 @@ struct Engine::Impl {
         s.vx_px_s = s.vy_px_s = 0.0;
       } else {
         s.circle = t.filter.circle();
+        // The radius velocity is not extrapolated through a gap: a marker keeps its size.
+        if (t.status == MarkerStatus::kPredicted) s.circle.r = t.last_measured.r;
         const Eigen::Vector2d v = t.filter.velocity_px_s();
         s.vx_px_s = v.x();
         s.vy_px_s = v.y();
@@ -211,6 +259,7 @@ struct Engine::Impl {
     frame_size = frame.size();
     frame_type = frame.type();
     frame_index = first_frame_index;
+    ToGray8(frame, &gray);
     last_time_s = time_s;
     tracks.clear();
     tracks.reserve(static_cast<std::size_t>(options.max_markers));
@@ -277,7 +326,9 @@ struct Engine::Impl {
 
   // How far a lost marker may be from where it was lost: it grows with the time since.
   double ReachPx(const Track& t, double time_s) const {
-    return 2.0 * t.last_measured.r + options.reacquire_speed_px_s * (time_s - t.lost_since_s);
+    return std::min(
+        options.max_reacquire_distance_px,
+        2.0 * t.last_measured.r + options.reacquire_speed_px_s * (time_s - t.lost_since_s));
   }
 
   void MarkLost(Track* t, double time_s) {
@@ -343,13 +394,22 @@ struct Engine::Impl {
     for (int r = 0; r < rows; ++r) {
       const Track& t = tracks[r];
       if (t.status == MarkerStatus::kLost) continue;
-      const double predicted_r = t.filter.circle().r;
+      // A coasting marker is about to be measured again after a gap: only a candidate of its
+      // own size, near where it can have drifted to, may take it (distractors wait nearby).
+      const bool coasting = t.status == MarkerStatus::kPredicted;
+      const double reference_r = coasting ? t.last_measured.r : t.filter.circle().r;
+      const double coast_s = time_s - t.last_measured_time_s;
+      const double max_drift_px = reference_r + options.coast_drift_px_s * coast_s;
+      const Circle predicted = t.filter.circle();
+      const double min_score = coasting ? options.min_reacquire_score : options.min_detection_score;
       for (int c = 0; c < cols; ++c) {
         const CircleCandidate& d = candidates[c].detection;
-        if (d.score < options.min_detection_score) continue;
-        if (std::abs(d.circle.r - predicted_r) > options.max_radius_change * predicted_r + 1.0)
+        if (d.score < min_score) continue;
+        if (std::abs(d.circle.r - reference_r) > options.max_radius_change * reference_r + 0.75)
           continue;
-        const CircleMeasurement m = MeasurementOf(d);
+        if (coasting && (Distance(d.circle, predicted) > max_drift_px || !LooksLike(t, d)))
+          continue;
+        const CircleMeasurement m = MeasurementOf(d, predicted.r);
         if (!t.filter.Gate(m)) continue;
         cost[r * cols + c] =
             t.filter.MahalanobisSquared(m) - 2.0 * std::log(std::max(d.score, 1e-3));
@@ -367,7 +427,9 @@ struct Engine::Impl {
       if (t.status == MarkerStatus::kLost) continue;
       if (assignment[r] >= 0) {
         const CircleCandidate& d = candidates[assignment[r]].detection;
-        t.filter.Update(MeasurementOf(d));
+        t.filter.Update(MeasurementOf(d, t.filter.circle().r));
+        const double mean = DiscMean(gray, d.circle);
+        if (mean >= 0) t.appearance = t.appearance < 0 ? mean : 0.9 * t.appearance + 0.1 * mean;
         t.status = MarkerStatus::kMeasured;
         t.quality = d.score;
         t.last_measured = d.circle;
@@ -403,6 +465,7 @@ struct Engine::Impl {
         const Track& t = tracks[lost_tracks[r]];
         const double radius_ratio = d.circle.r / std::max(0.5, t.last_measured.r);
         if (std::abs(std::log(radius_ratio)) > options.max_reacquire_radius_log_ratio) continue;
+        if (!LooksLike(t, d)) continue;
         const double reach = ReachPx(t, time_s);
         const double distance = Distance(d.circle, t.lost_anchor);
         if (distance > reach) continue;

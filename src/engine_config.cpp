@@ -25,11 +25,15 @@ void VisitEngineOptions(Visitor& v, Engine::Options* o) {
   v.Field("engine.max_coast_s", &o->max_coast_s);
   v.Field("engine.min_detection_score", &o->min_detection_score);
   v.Field("engine.max_radius_change", &o->max_radius_change);
+  v.Field("engine.coast_drift_px_s", &o->coast_drift_px_s);
+  v.Field("engine.appearance_tolerance", &o->appearance_tolerance);
+  v.Field("engine.min_appearance_tolerance", &o->min_appearance_tolerance);
   v.Field("engine.min_position_sigma_px", &o->min_position_sigma_px);
   v.Field("engine.full_frame_search_interval", &o->full_frame_search_interval);
   v.Field("engine.min_separation_radii", &o->min_separation_radii);
   v.Field("engine.min_inside_fraction", &o->min_inside_fraction);
   v.Field("engine.reacquire_speed_px_s", &o->reacquire_speed_px_s);
+  v.Field("engine.max_reacquire_distance_px", &o->max_reacquire_distance_px);
   v.Field("engine.min_reacquire_score", &o->min_reacquire_score);
   v.Field("engine.max_reacquire_radius_log_ratio", &o->max_reacquire_radius_log_ratio);
 

@@ -39,22 +39,30 @@ class Engine {
     // Run the KCF + LK tracker to centre the search ROI (the thesis's estimated ROI). Off, the
     // Kalman prediction alone centres it: faster, and enough when the motion is smooth.
     bool use_tracker = true;
-    int max_markers = 6;               // markers acquired automatically, 1..64
-    double search_sigmas = 4.0;        // ROI half-size covers this many position sigmas, > 0
-    double search_radius_scale = 1.8;  // ROI half-size is at least this times the radius, >= 1
-    double max_search_half_px = 160;   // px, cap of the widening search of a coasting marker, > 0
-    double max_coast_s = 0.25;         // s, longest coast on the prediction before `lost`, >= 0
-    double min_detection_score = 0.3;  // 0..1, weakest candidate that may update a marker
-    double max_radius_change = 0.35;   // relative radius change a measurement may bring, > 0
-    double min_position_sigma_px = 0.15;  // px, floor of a measurement's position sigma, > 0
-    int full_frame_search_interval = 4;   // frames between full-frame searches while any marker
-                                          // is lost, >= 1
-    double min_separation_radii = 1.0;    // new markers must be this many radii apart, > 0
-    double min_inside_fraction = 0.5;     // 0..1, share of a disc in the frame to be measured
-    double reacquire_speed_px_s = 2400;   // px/s, > 0: how fast a lost marker's search grows
-    double min_reacquire_score = 0.5;     // 0..1, weakest candidate that may (re)acquire
+    int max_markers = 6;                // markers acquired automatically, 1..64
+    double search_sigmas = 4.0;         // ROI half-size covers this many position sigmas, > 0
+    double search_radius_scale = 1.8;   // ROI half-size is at least this times the radius, >= 1
+    double max_search_half_px = 160;    // px, cap of the widening search of a coasting marker, > 0
+    double max_coast_s = 0.25;          // s, longest coast on the prediction before `lost`, >= 0
+    double min_detection_score = 0.3;   // 0..1, weakest candidate that may update a marker
+    double appearance_tolerance = 0.3;  // >= 0, relative change of a marker's mean gray
+                                        // level allowed across a gap
+    double min_appearance_tolerance = 12;  // gray levels, >= 0, floor of that tolerance
+    double coast_drift_px_s = 800;         // px/s, > 0: how far from its prediction a coasting
+                                           // marker may be found again, per second of coast
+    double max_radius_change = 0.2;        // relative radius change a measurement may bring, > 0
+    double min_position_sigma_px = 0.15;   // px, floor of a measurement's position sigma, > 0
+    int full_frame_search_interval = 4;    // frames between full-frame searches while any marker
+                                           // is lost, >= 1
+    double min_separation_radii = 1.0;     // new markers must be this many radii apart, > 0
+    double min_inside_fraction = 0.5;      // 0..1, share of a disc in the frame to be measured
+    double reacquire_speed_px_s = 2400;    // px/s, > 0: how fast a lost marker's search grows
+    // px, > 0: a lost marker is taken back only this close to where it was lost; farther, a
+    // look-alike (another ball, a bolt) is more likely than the marker itself.
+    double max_reacquire_distance_px = 200;
+    double min_reacquire_score = 0.5;             // 0..1, weakest candidate that may (re)acquire
     double max_reacquire_radius_log_ratio = 0.5;  // > 0, |ln(r_new / r_lost)| allowed
-    bool record_for_smoothing = false;    // keep per-frame filter states for SmoothedTrajectory()
+    bool record_for_smoothing = false;  // keep per-frame filter states for SmoothedTrajectory()
 
     void Validate() const;
 
