@@ -122,11 +122,16 @@ SceneOptions AthleteOptions(int frame_count, std::uint64_t seed) {
   for (MarkerSpec& m : o.markers) {
     const double gray = rng.uniform(0.55, 0.68);
     m.albedo_bgr = cv::Vec3d(gray + rng.uniform(-0.02, 0.02), gray, gray - rng.uniform(0.0, 0.03));
-    m.specular = rng.uniform(0.2, 0.45);
-    m.shininess = rng.uniform(15.0, 40.0);
+    // Matte plastic: a weak, broad highlight.
+    m.specular = rng.uniform(0.08, 0.25);
+    m.shininess = rng.uniform(6.0, 20.0);
+    m.surface_texture = rng.uniform(0.03, 0.1);
   }
   // Clothing on the arms and trunk, under the markers.
-  const cv::Vec3d shirt(rng.uniform(0.08, 0.2), rng.uniform(0.08, 0.2), rng.uniform(0.08, 0.2));
+  // A sports shirt: usually dark gray or navy, sometimes a lighter colour.
+  const double cloth = rng.uniform(0.0, 1.0) < 0.6 ? rng.uniform(0.1, 0.2) : rng.uniform(0.2, 0.4);
+  const cv::Vec3d shirt(cloth * rng.uniform(0.9, 1.4), cloth * rng.uniform(0.85, 1.1),
+                        cloth * rng.uniform(0.8, 1.1));
   const cv::Vec3d far_shirt = shirt * 0.7;
   o.limbs.push_back(LimbSpec{1, 3, {}, 30.0, far_shirt});
   o.limbs.push_back(LimbSpec{3, 5, {}, 24.0, far_shirt});
@@ -150,8 +155,9 @@ SceneOptions AthleteOptions(int frame_count, std::uint64_t seed) {
       Circle{hub.x + far_shift.x, hub.y + far_shift.y, wheel_r * far_scale});
   o.clutter.wheel_rims.push_back(Circle{hub.x, hub.y, wheel_r});
   o.clutter.ring_count = 0;
+  const double wall = rng.uniform(0.16, 0.26);
   o.clutter.base_bgr =
-      cv::Vec3d(rng.uniform(0.16, 0.24), rng.uniform(0.16, 0.23), rng.uniform(0.15, 0.22));
+      cv::Vec3d(wall * rng.uniform(0.92, 1.02), wall, wall * rng.uniform(1.0, 1.08));
   o.clutter.bolt_count = 12;
   o.clutter.ball_count = 3;
   o.clutter.line_count = 8;

@@ -91,10 +91,36 @@ struct Material {
   cv::Vec3d albedo{0.6, 0.6, 0.6};
   double specular = 0.35;
   double shininess = 25.0;
+  double surface_texture = 0.0;  // relative albedo variation
+  std::uint64_t texture_seed = 0;
 };
 
 Material MaterialOf(const MarkerSpec& marker) {
-  return Material{marker.albedo_bgr, marker.specular, marker.shininess};
+  return Material{marker.albedo_bgr, marker.specular, marker.shininess, marker.surface_texture,
+                  Hash(static_cast<std::uint64_t>(marker.id), 0x5EEDull)};
+}
+
+double LatticeValue(std::int64_t ix, std::int64_t iy, std::uint64_t seed) {
+  const std::uint64_t h =
+      Hash(static_cast<std::uint64_t>(ix), static_cast<std::uint64_t>(iy), seed);
+  return static_cast<double>(h >> 11) * (2.0 / 9007199254740992.0) - 1.0;
+}
+
+// Smooth value noise in [-1, 1] with unit feature size: blotches of paint, dirt, fabric.
+double ValueNoise(double x, double y, std::uint64_t seed) {
+  const double fx = std::floor(x);
+  const double fy = std::floor(y);
+  const auto ix = static_cast<std::int64_t>(fx);
+  const auto iy = static_cast<std::int64_t>(fy);
+  double u = x - fx;
+  double v = y - fy;
+  u = u * u * (3.0 - 2.0 * u);
+  v = v * v * (3.0 - 2.0 * v);
+  const double a = LatticeValue(ix, iy, seed);
+  const double b = LatticeValue(ix + 1, iy, seed);
+  const double c = LatticeValue(ix, iy + 1, seed);
+  const double d = LatticeValue(ix + 1, iy + 1, seed);
+  return (a + (b - a) * u) + ((c + (d - c) * u) - (a + (b - a) * u)) * v;
 }
 
 cv::Rect CircleBox(const Circle& c, double margin) {
@@ -107,8 +133,16 @@ cv::Rect CircleBox(const Circle& c, double margin) {
 
 // Radiance of the sphere surface seen at offset (dx, dy) from its centre.
 cv::Vec3f SphereColor(double dx, double dy, double r, const Material& m, const Light& light) {
+  // Surface markings (scuffs, seams, print) in the sphere's own frame, so they move with it.
+  double texture = 1.0;
+  if (m.surface_texture > 0.0) {
+    const double cell = std::max(1.5, 0.3 * r);
+    texture = 1.0 + m.surface_texture * (0.7 * ValueNoise(dx / cell, dy / cell, m.texture_seed) +
+                                         0.3 * ValueNoise(dx / (0.3 * cell), dy / (0.3 * cell),
+                                                          m.texture_seed + 1));
+  }
   if (!light.shading) {
-    return cv::Vec3f(m.albedo * ((light.ambient + light.diffuse) * light.brightness));
+    return cv::Vec3f(m.albedo * (texture * (light.ambient + light.diffuse) * light.brightness));
   }
   double nx = dx / r;
   double ny = dy / r;
@@ -127,7 +161,7 @@ cv::Vec3f SphereColor(double dx, double dy, double r, const Material& m, const L
     const double n_dot_h = nx * light.half[0] + ny * light.half[1] + nz * light.half[2];
     if (n_dot_h > 0.0) highlight = m.specular * std::pow(n_dot_h, m.shininess);
   }
-  return cv::Vec3f((m.albedo * lambert + cv::Vec3d::all(highlight)) * light.brightness);
+  return cv::Vec3f((m.albedo * (lambert * texture) + cv::Vec3d::all(highlight)) * light.brightness);
 }
 
 // Share of pixel (x, y) covered by the disc: the edge is treated as locally straight and the
@@ -269,8 +303,8 @@ struct Capsule {
 };
 
 // A shaded cylinder seen from the side between two points, with round ends.
-cv::Rect DrawLimb(const Capsule& capsule, const cv::Vec3d& reflectance, const Light& light,
-                  cv::Mat* frame) {
+cv::Rect DrawLimb(const Capsule& capsule, const cv::Vec3d& reflectance, std::uint64_t seed,
+                  const Light& light, cv::Mat* frame) {
   const cv::Rect image(0, 0, frame->cols, frame->rows);
   const double margin = capsule.half_width + 1.0;
   const int x0 = static_cast<int>(std::floor(std::min(capsule.a.x, capsule.b.x) - margin));
@@ -280,6 +314,7 @@ cv::Rect DrawLimb(const Capsule& capsule, const cv::Vec3d& reflectance, const Li
   const cv::Rect box = cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1) & image;
   const cv::Point2d ab = capsule.b - capsule.a;
   const double len2 = std::max(ab.dot(ab), 1e-9);
+  const double length = std::sqrt(len2);
   for (int y = box.y; y < box.y + box.height; ++y) {
     cv::Vec3f* row = frame->ptr<cv::Vec3f>(y);
     for (int x = box.x; x < box.x + box.width; ++x) {
@@ -296,7 +331,11 @@ cv::Rect DrawLimb(const Capsule& capsule, const cv::Vec3d& reflectance, const Li
       const double lambert =
           light.shading ? light.ambient + light.diffuse * std::max(0.0, normal.dot(light.to_light))
                         : light.ambient + light.diffuse;
-      const cv::Vec3f color(reflectance * (lambert * light.brightness));
+      // Fabric folds and seams, fixed to the limb: along (t * length) and across (signed).
+      const double across = (off.x * -ab.y + off.y * ab.x) / length;
+      const double fabric = 1.0 + 0.12 * ValueNoise(t * length / 9.0, across / 5.0, seed) +
+                            0.05 * ValueNoise(t * length / 2.5, across / 2.0, seed + 7);
+      const cv::Vec3f color(reflectance * (lambert * fabric * light.brightness));
       row[x] = row[x] * static_cast<float>(1.0 - coverage) + color * static_cast<float>(coverage);
     }
   }
@@ -567,11 +606,14 @@ cv::Point Fixed(double x, double y) {
 }
 int FixedLength(double v) { return cv::saturate_cast<int>(v * (1 << kShift)); }
 
+// A gray with a slight tint (most things in a gym or lab), sometimes a moderately coloured one.
 cv::Vec3d MutedColor(cv::RNG& rng, double lo, double hi) {
   const double gray = rng.uniform(lo, hi);
-  const double tint = rng.uniform(0.0, 1.0) < 0.5 ? 0.04 : 0.15;
+  const double saturation = rng.uniform(0.0, 1.0) < 0.7 ? 0.06 : 0.3;
   cv::Vec3d c;
-  for (int k = 0; k < 3; ++k) c[k] = std::clamp(gray + rng.uniform(-tint, tint), 0.0, 1.0);
+  for (int k = 0; k < 3; ++k) {
+    c[k] = std::clamp(gray * (1.0 + rng.uniform(-saturation, saturation)), 0.0, 1.0);
+  }
   return c;
 }
 
@@ -680,7 +722,8 @@ cv::Mat RenderBackground(const SceneOptions& options) {
     balls.push_back({Circle{rng.uniform(0.0, 1.0) * size.width, rng.uniform(0.0, 1.0) * size.height,
                             rng.uniform(4.0, 35.0)},
                      Material{gray ? MutedColor(rng, 0.3, 0.85) : MutedColor(rng, 0.2, 0.7),
-                              rng.uniform(0.1, 0.6), rng.uniform(8.0, 60.0)}});
+                              rng.uniform(0.1, 0.6), rng.uniform(8.0, 60.0), rng.uniform(0.0, 0.3),
+                              static_cast<std::uint64_t>(i) + 1000u}});
   }
   for (int i = 0; i < clutter.bolt_count; ++i) {
     balls.push_back(
@@ -733,7 +776,7 @@ cv::Mat RenderBackground(const SceneOptions& options) {
       const float pool =
           static_cast<float>(0.7 + 0.45 * std::exp(-d2 / (2.0 * lamp_sigma * lamp_sigma)));
       const float t = amp * tex[x];
-      const float c = 0.25f * amp * chr[x];
+      const float c = 0.1f * amp * chr[x];
       cv::Vec3f v = row[x];
       v[0] = std::max(0.0f, v[0] + t + c);
       v[1] = std::max(0.0f, v[1] + t);
@@ -782,7 +825,9 @@ void RenderFrame(const SceneOptions& options, const cv::Mat& background,
 
   circles.clear();
   for (const MarkerSpec& marker : options.markers) circles.push_back(marker.At(t));
+  std::uint64_t limb_seed = Hash(options.seed, 0x11B5ull);
   for (const LimbSpec& limb : options.limbs) {
+    ++limb_seed;
     auto centre_of = [&](int id) {
       for (std::size_t i = 0; i < options.markers.size(); ++i) {
         if (options.markers[i].id == id) return cv::Point2d(circles[i].cx, circles[i].cy);
@@ -792,7 +837,7 @@ void RenderFrame(const SceneOptions& options, const cv::Mat& background,
     const cv::Point2d a = centre_of(limb.from_marker_id);
     const cv::Point2d b = limb.to_marker_id >= 0 ? centre_of(limb.to_marker_id) : limb.to_point_px;
     const cv::Rect box =
-        DrawLimb(Capsule{a, b, 0.5 * limb.width_px}, limb.color_bgr, light, &radiance);
+        DrawLimb(Capsule{a, b, 0.5 * limb.width_px}, limb.color_bgr, limb_seed, light, &radiance);
     if (!box.empty()) touched.push_back(box);
   }
   for (const MarkerSpec& ball : options.distractor_balls) {

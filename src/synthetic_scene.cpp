@@ -54,6 +54,7 @@ void ValidateMarker(const std::string& field, const MarkerSpec& marker, double d
   CheckColor(field + ".albedo_bgr", marker.albedo_bgr);
   CheckRange(field + ".specular", marker.specular, 0.0, 2.0);
   CheckRange(field + ".shininess", marker.shininess, 1.0, 500.0);
+  CheckRange(field + ".surface_texture", marker.surface_texture, 0.0, 0.5);
   if (marker.motion == MotionKind::kLinear) {
     if (!(marker.start.r > 0.0)) Fail(field + ".start.r", Str(marker.start.r), "> 0");
     if (!std::isfinite(marker.start.cx) || !std::isfinite(marker.start.cy)) {
@@ -312,6 +313,8 @@ void DisableEffects(SceneOptions* options) {
   options->clutter.enabled = false;
   options->gain = 1.0;
   options->gain_end.reset();
+  for (MarkerSpec& marker : options->markers) marker.surface_texture = 0.0;
+  for (MarkerSpec& ball : options->distractor_balls) ball.surface_texture = 0.0;
 }
 
 SceneRenderer::SceneRenderer(SceneOptions options) : options_(std::move(options)) {

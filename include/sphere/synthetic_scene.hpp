@@ -68,6 +68,7 @@ struct MarkerSpec {
   cv::Vec3d albedo_bgr{0.60, 0.59, 0.57};                // reflectance per channel, 0..1
   double specular = 0.35;                                // specular highlight strength, 0..2
   double shininess = 25.0;                               // Phong exponent, 1..500
+  double surface_texture = 0.06;  // relative albedo variation (scuffs, seams, print), 0..0.5
 
   // The true circle at time t_s (s).
   Circle At(double t_s) const;
@@ -168,8 +169,8 @@ struct SceneOptions {
   void Validate() const;
 };
 
-// Switches every effect off: flat unshaded discs, no shadow, blur, noise, flicker, clutter
-// (background base_bgr), gain 1. Markers, occluders and distractors are kept.
+// Switches every effect off: flat unshaded untextured discs, no shadow, blur, noise, flicker,
+// clutter (background base_bgr), gain 1. Markers, occluders and distractors are kept.
 void DisableEffects(SceneOptions* options);
 
 // Named presets: "athlete", "approach", "occlusion", "fast", "brightness", "distractors",
