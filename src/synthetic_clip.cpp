@@ -1,4 +1,5 @@
 // Writing synthetic clips to disk and round-tripping frames through real codecs.
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdio>
@@ -62,6 +63,9 @@ void WriteClip(const SceneRenderer& renderer, const std::string& video_path,
   for (int i = 0; i < renderer.FrameCount(); ++i) {
     renderer.Render(i, &frame, &truth);
     writer.write(frame);
+    // Render reports markers in draw order; files are easier to read by id.
+    std::sort(truth.begin(), truth.end(),
+              [](const GroundTruthRow& a, const GroundTruthRow& b) { return a.id < b.id; });
     for (const GroundTruthRow& row : truth) {
       csv << row.frame << ',' << row.id << ',' << std::setprecision(6) << row.circle.cx << ','
           << row.circle.cy << ',' << row.circle.r << ',' << std::setprecision(4) << row.visible
