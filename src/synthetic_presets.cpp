@@ -163,6 +163,8 @@ SceneOptions AthleteOptions(int frame_count, std::uint64_t seed) {
   o.clutter.line_count = 8;
   o.clutter.rectangle_count = 6;
   o.lighting.direction = cv::Vec3d(rng.uniform(-0.6, 0.2), rng.uniform(-0.8, -0.4), 0.7);
+  // The camera's exposure is not locked to the mains: some clips alternate strongly, some less.
+  o.flicker.phase_rad = rng.uniform(-0.7, 0.7);
   return o;
 }
 
@@ -293,7 +295,6 @@ SceneOptions PresetOptions(std::string_view preset, int frame_count, std::uint64
     o.clutter.bolt_count = 40;
     o.clutter.ball_count = 12;
     o.clutter.ring_count = 4;
-    const double duration_s = Duration(frame_count, o.fps);
     // Loose balls rolling through the scene, gray like the markers.
     for (int k = 0; k < 3; ++k) {
       const cv::Point2d start(rng.uniform(0.0, 848.0), rng.uniform(0.0, 480.0));
@@ -302,7 +303,6 @@ SceneOptions PresetOptions(std::string_view preset, int frame_count, std::uint64
           MarkerSpec::Linear(100 + k, Circle{start.x, start.y, rng.uniform(8.0, 18.0)}, velocity);
       const double gray = rng.uniform(0.45, 0.75);
       ball.albedo_bgr = cv::Vec3d(gray, gray, gray);
-      (void)duration_s;
       o.distractor_balls.push_back(ball);
     }
     return o;

@@ -382,7 +382,8 @@ cv::Rect DrawOccluder(const OccluderSpec& o, double mid_s, const SceneOptions& o
   const double cos_a = std::cos(angle);
   const double sin_a = std::sin(angle);
   const cv::Vec3f color(o.color_bgr * (light.FlatFactor() * light.brightness));
-  std::vector<cv::Point2d> centres;
+  thread_local std::vector<cv::Point2d> centres;
+  centres.clear();
   for (int i = 0; i < samples; ++i) {
     centres.push_back(OccluderCentre(o, SampleTime(mid_s, exposure_s, i, samples)));
   }
@@ -491,12 +492,14 @@ double VisibleShare(const SceneOptions& options, const std::vector<Circle>& circ
   return inside > 0 ? static_cast<double>(seen) / inside : 0.0;
 }
 
-// Blurs each touched region by the lens PSF and appends the regions it wrote to `written`.
+// Blurs each touched region by the lens PSF and appends the regions it wrote to `written`
+// (`touched` is used as scratch).
 // Overlapping regions are merged first so no pixel is blurred twice in one frame. (Background
 // pixels inside a region are blurred a second time: sigma 0.6 becomes 0.85 there, which is
 // below what the 8-bit output shows.)
-void ApplyOpticalBlur(double sigma_px, std::vector<cv::Rect> regions, cv::Mat* frame,
+void ApplyOpticalBlur(double sigma_px, std::vector<cv::Rect>* touched, cv::Mat* frame,
                       std::vector<cv::Rect>* written) {
+  std::vector<cv::Rect>& regions = *touched;
   if (sigma_px <= 0.0) {
     written->insert(written->end(), regions.begin(), regions.end());
     return;
@@ -852,7 +855,7 @@ void RenderFrame(const SceneOptions& options, const cv::Mat& background,
     const cv::Rect box = DrawOccluder(occluder, t, options, light, &acc, &radiance);
     if (!box.empty()) touched.push_back(box);
   }
-  ApplyOpticalBlur(options.camera.optical_blur_sigma_px, touched, &radiance, &dirty);
+  ApplyOpticalBlur(options.camera.optical_blur_sigma_px, &touched, &radiance, &dirty);
   bgr->create(options.frame_size, CV_8UC3);
   ApplyCamera(options, frame_index, t, radiance, bgr);
 

@@ -38,6 +38,16 @@ sphere_add_test(types SOURCES types_test.cpp LIBS sphere_core)
 
 # synthetic renderer
 sphere_add_test(synthetic SOURCES synthetic_scene_test.cpp LIBS sphere_synthetic)
+if(TARGET sphere_synth)
+  add_test(NAME synthetic/sphere_synth_writes_clip_and_truth
+    COMMAND sphere_synth --preset exits --frames 8 --png-frame 3 --format mkv
+            -o ${CMAKE_CURRENT_BINARY_DIR}/synth_out)
+  add_test(NAME synthetic/sphere_synth_rejects_unknown_preset
+    COMMAND sphere_synth --preset no_such_preset --frames 2 -o ${CMAKE_CURRENT_BINARY_DIR}/synth_out)
+  set_tests_properties(synthetic/sphere_synth_rejects_unknown_preset PROPERTIES WILL_FAIL TRUE)
+  set_tests_properties(synthetic/sphere_synth_writes_clip_and_truth
+    synthetic/sphere_synth_rejects_unknown_preset PROPERTIES LABELS unit TIMEOUT 120)
+endif()
 
 # metrics and scorer
 
