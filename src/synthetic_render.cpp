@@ -35,32 +35,41 @@ std::uint64_t Hash(std::uint64_t a, std::uint64_t b, std::uint64_t c = 0) {
   return SplitMix64(SplitMix64(SplitMix64(a) ^ b) ^ c);
 }
 
-// Approximately standard normal numbers, fast enough for a full frame per call: each is the
-// sum of four 8-bit uniforms (Irwin-Hall), two per xorshift64* draw. The tails stop at
-// +-3.46 sigma, which an 8-bit camera's noise histogram does not show; cv::RNG::gaussian was
-// most of the frame time.
-class FastNormal {
+// Approximately standard normal numbers for a whole row at a time: each is the sum of the four
+// bytes of one xorshift32 draw (Irwin-Hall), from kLanes independent generators side by side so
+// the compiler vectorises the loop. The tails stop at +-3.46 sigma, which an 8-bit camera's
+// noise histogram does not show; cv::RNG::gaussian per pixel was most of the frame time.
+// (xorshift: Marsaglia 2003.)
+class FastNormalRow {
  public:
-  explicit FastNormal(std::uint64_t seed) : state_(seed | 1u) {}
-  // Two independent samples.
-  void NextPair(float* a, float* b) {
-    state_ ^= state_ >> 12;
-    state_ ^= state_ << 25;
-    state_ ^= state_ >> 27;
-    const std::uint64_t x = state_ * 0x2545F4914F6CDD1Dull;
-    // Pairwise byte sums, then 16-bit sums: bytes 0..3 -> low half, 4..7 -> high half.
-    const std::uint64_t pairs = (x & 0x00FF00FF00FF00FFull) + ((x >> 8) & 0x00FF00FF00FF00FFull);
-    const std::uint64_t quads =
-        (pairs & 0x0000FFFF0000FFFFull) + ((pairs >> 16) & 0x0000FFFF0000FFFFull);
-    *a = (static_cast<float>(quads & 0xFFFFFFFFull) - kMean) * kInvSigma;
-    *b = (static_cast<float>(quads >> 32) - kMean) * kInvSigma;
+  static constexpr int kLanes = 8;
+  explicit FastNormalRow(std::uint64_t seed) {
+    for (int l = 0; l < kLanes; ++l) {
+      const std::uint64_t h = SplitMix64(seed + static_cast<std::uint64_t>(l));
+      state_[l] = static_cast<std::uint32_t>(h ^ (h >> 32)) | 1u;
+    }
+  }
+  // Fills out[0..count) with samples; count is a multiple of kLanes.
+  void Fill(float* out, int count) {
+    for (int i = 0; i < count; i += kLanes) {
+      for (int l = 0; l < kLanes; ++l) {
+        std::uint32_t x = state_[l];
+        x ^= x << 13;
+        x ^= x >> 17;
+        x ^= x << 5;
+        state_[l] = x;
+        const std::uint32_t pairs = (x & 0x00FF00FFu) + ((x >> 8) & 0x00FF00FFu);
+        const std::uint32_t sum = (pairs & 0xFFFFu) + (pairs >> 16);
+        out[i + l] = (static_cast<float>(static_cast<std::int32_t>(sum)) - kMean) * kInvSigma;
+      }
+    }
   }
 
  private:
   // Four uniforms on 0..255: mean 4 * 127.5, variance 4 * (256^2 - 1) / 12.
   static constexpr float kMean = 510.0f;
   static constexpr float kInvSigma = 1.0f / 147.80054f;
-  std::uint64_t state_;
+  std::uint32_t state_[kLanes];
 };
 
 struct Light {
@@ -101,8 +110,9 @@ Material MaterialOf(const MarkerSpec& marker) {
 }
 
 double LatticeValue(std::int64_t ix, std::int64_t iy, std::uint64_t seed) {
-  const std::uint64_t h =
-      Hash(static_cast<std::uint64_t>(ix), static_cast<std::uint64_t>(iy), seed);
+  // One mixing round is plenty for texture (Hash's three were a quarter of the frame time).
+  const std::uint64_t h = SplitMix64(static_cast<std::uint64_t>(ix) * 0x9E3779B97F4A7C15ull ^
+                                     static_cast<std::uint64_t>(iy) * 0xC2B2AE3D27D4EB4Full ^ seed);
   return static_cast<double>(h >> 11) * (2.0 / 9007199254740992.0) - 1.0;
 }
 
@@ -333,8 +343,7 @@ cv::Rect DrawLimb(const Capsule& capsule, const cv::Vec3d& reflectance, std::uin
                         : light.ambient + light.diffuse;
       // Fabric folds and seams, fixed to the limb: along (t * length) and across (signed).
       const double across = (off.x * -ab.y + off.y * ab.x) / length;
-      const double fabric = 1.0 + 0.12 * ValueNoise(t * length / 9.0, across / 5.0, seed) +
-                            0.05 * ValueNoise(t * length / 2.5, across / 2.0, seed + 7);
+      const double fabric = 1.0 + 0.14 * ValueNoise(t * length / 7.0, across / 4.0, seed);
       const cv::Vec3f color(reflectance * (lambert * fabric * light.brightness));
       row[x] = row[x] * static_cast<float>(1.0 - coverage) + color * static_cast<float>(coverage);
     }
@@ -565,31 +574,33 @@ void ApplyCamera(const SceneOptions& options, int frame_index, double mid_s,
   const int cols3 = radiance.cols * 3;
   const std::uint64_t frame_key =
       Hash(options.seed, static_cast<std::uint64_t>(frame_index), 0xC0FFEEull);
+  const int padded =
+      (cols3 + FastNormalRow::kLanes - 1) / FastNormalRow::kLanes * FastNormalRow::kLanes;
   cv::parallel_for_(cv::Range(0, kNoiseStripes), [&](const cv::Range& range) {
+    thread_local std::vector<float> noise_row;
+    thread_local std::vector<float> value_row;
+    noise_row.resize(static_cast<std::size_t>(padded));
+    value_row.resize(static_cast<std::size_t>(cols3));
     for (int stripe = range.start; stripe < range.end; ++stripe) {
-      FastNormal normal(Hash(frame_key, static_cast<std::uint64_t>(stripe)));
+      FastNormalRow normal(Hash(frame_key, static_cast<std::uint64_t>(stripe)));
       const int y0 = rows * stripe / kNoiseStripes;
       const int y1 = rows * (stripe + 1) / kNoiseStripes;
       for (int y = y0; y < y1; ++y) {
         const float* src = radiance.ptr<float>(y);
-        std::uint8_t* dst = bgr->ptr<std::uint8_t>(y);
-        if (!noise) {
-          for (int i = 0; i < cols3; ++i) dst[i] = cv::saturate_cast<std::uint8_t>(src[i] * scale);
-          continue;
-        }
-        for (int i = 0; i < cols3; i += 2) {
-          float n0 = 0.0f;
-          float n1 = 0.0f;
-          normal.NextPair(&n0, &n1);
-          const float s0 = src[i] * scale;
-          dst[i] = cv::saturate_cast<std::uint8_t>(
-              s0 + n0 * std::sqrt(std::max(s0, 0.0f) * inv_electrons + read_var));
-          if (i + 1 < cols3) {
-            const float s1 = src[i + 1] * scale;
-            dst[i + 1] = cv::saturate_cast<std::uint8_t>(
-                s1 + n1 * std::sqrt(std::max(s1, 0.0f) * inv_electrons + read_var));
+        float* value = value_row.data();
+        if (noise) {
+          normal.Fill(noise_row.data(), padded);
+          const float* n = noise_row.data();
+          for (int i = 0; i < cols3; ++i) {
+            const float v = src[i] * scale;
+            value[i] = v + n[i] * std::sqrt(std::max(v, 0.0f) * inv_electrons + read_var);
           }
+        } else {
+          for (int i = 0; i < cols3; ++i) value[i] = src[i] * scale;
         }
+        // Rounds and clips to 0..255 like the sensor's ADC.
+        cv::Mat(1, cols3, CV_32F, value)
+            .convertTo(cv::Mat(1, cols3, CV_8U, bgr->ptr<std::uint8_t>(y)), CV_8U);
       }
     }
   });
