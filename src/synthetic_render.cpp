@@ -335,7 +335,9 @@ cv::Rect DrawLimb(const Capsule& capsule, const cv::Vec3d& reflectance, std::uin
       const double coverage = std::clamp(capsule.half_width - d + 0.5, 0.0, 1.0);
       if (coverage <= 0.0) continue;
       // Cylinder normal: across the limb in the image plane, bulging towards the camera.
-      const double s = std::min(d / capsule.half_width, 1.0);
+      // Capped short of the silhouette: cloth is not a perfect cylinder, and a grazing normal
+      // on the 1 px edge band would draw a bright aliased rim.
+      const double s = std::min(d / capsule.half_width, 0.9);
       const double inv_d = d > 1e-9 ? 1.0 / d : 0.0;
       const cv::Vec3d normal(off.x * inv_d * s, off.y * inv_d * s, std::sqrt(1.0 - s * s));
       const double lambert =
