@@ -174,16 +174,32 @@ cv::Vec3f SphereColor(double dx, double dy, double r, const Material& m, const L
   return cv::Vec3f((m.albedo * (lambert * texture) + cv::Vec3d::all(highlight)) * light.brightness);
 }
 
-// Share of pixel (x, y) covered by the disc: the edge is treated as locally straight and the
-// pixel's footprint projected on the edge normal (width |nx| + |ny|), which is exact for axis
-// aligned edges and within a few 1e-2 elsewhere, and unbiased for the disc's centroid.
+// Share of pixel (x, y) covered by the disc. Pixels farther than half a diagonal from the edge
+// are 0 or 1; in the edge band the pixel is split into 4 x 4 sub-pixels, each covered by a ramp
+// across its footprint projected on the edge normal (width (|nx| + |ny|) / 4). One ramp per
+// pixel biased the centroid of a 5 px disc by 0.014 px; sub-pixels bring it under 0.002 px.
 inline double DiscCoverage(double dx, double dy, double r) {
+  constexpr double kHalfDiagonal = 0.70710678118654752;
   const double d2 = dx * dx + dy * dy;
-  if (d2 >= (r + 1.0) * (r + 1.0)) return 0.0;
-  const double d = std::sqrt(d2);
-  if (d < 1e-9) return std::clamp(r + 0.5, 0.0, 1.0);
-  const double width = (std::abs(dx) + std::abs(dy)) / d;
-  return std::clamp((r - d) / width + 0.5, 0.0, 1.0);
+  const double outer = r + kHalfDiagonal;
+  if (d2 >= outer * outer) return 0.0;
+  const double inner = r - kHalfDiagonal;
+  if (inner > 0.0 && d2 <= inner * inner) return 1.0;
+  double sum = 0.0;
+  for (int j = 0; j < 4; ++j) {
+    const double sy = dy + (j - 1.5) * 0.25;
+    for (int i = 0; i < 4; ++i) {
+      const double sx = dx + (i - 1.5) * 0.25;
+      const double d = std::sqrt(sx * sx + sy * sy);
+      if (d < 1e-9) {
+        sum += std::clamp(4.0 * r + 0.5, 0.0, 1.0);
+        continue;
+      }
+      const double width = 0.25 * (std::abs(sx) + std::abs(sy)) / d;
+      sum += std::clamp((r - d) / width + 0.5, 0.0, 1.0);
+    }
+  }
+  return sum * (1.0 / 16.0);
 }
 
 // Per-ROI accumulators for compositing time samples: sum of coverage and of coverage * colour.

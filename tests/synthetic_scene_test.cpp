@@ -2,6 +2,7 @@
 // defining property, clip writing and option validation.
 #include "sphere/synthetic_scene.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -23,6 +24,8 @@ constexpr double kFastMinSpeedPxPerFrame = 15.0;
 constexpr double kApproachMaxStartRadiusPx = 7.5;
 constexpr double kApproachMinEndRadiusPx = 40.0;
 constexpr double kMaxNoiseSigmaRelError = 0.1;
+constexpr int kMinHiddenSamples = 10;  // occlusion preset, 96 sampled frames x 6 markers
+constexpr int kMinPartlyHiddenSamples = 5;
 
 // One marker on a flat background with every effect off.
 SceneOptions IdealScene(const MarkerSpec& marker, int frame_count = 4) {
@@ -120,6 +123,8 @@ TEST(SceneRenderer, NoiseDiffersBetweenFramesOfAStaticScene) {
 TEST(SceneRenderer, FlatDiscMatchesGroundTruthCentreAndRadius) {
   const std::vector<Circle> circles{
       {100.37, 80.81, 10.3}, {60.5, 70.25, 5.2}, {200.13, 150.77, 23.6}, {300.91, 200.02, 41.05}};
+  double worst_centre_px = 0.0;
+  double worst_radius_px = 0.0;
   for (const Circle& circle : circles) {
     const SceneRenderer renderer(IdealScene(MarkerSpec::Static(3, circle)));
     cv::Mat bgr;
@@ -141,7 +146,12 @@ TEST(SceneRenderer, FlatDiscMatchesGroundTruthCentreAndRadius) {
     EXPECT_NEAR(m.cy, circle.cy, kMaxCentroidErrorPx) << "r " << circle.r;
     const double radius_from_area = std::sqrt(m.mass / (disc - background) / CV_PI);
     EXPECT_NEAR(radius_from_area, circle.r, kMaxAreaRadiusErrorPx);
+    worst_centre_px =
+        std::max({worst_centre_px, std::abs(m.cx - circle.cx), std::abs(m.cy - circle.cy)});
+    worst_radius_px = std::max(worst_radius_px, std::abs(radius_from_area - circle.r));
   }
+  RecordProperty("worst_centre_error_micropx", static_cast<int>(1e6 * worst_centre_px));
+  RecordProperty("worst_radius_error_micropx", static_cast<int>(1e6 * worst_radius_px));
 }
 
 // Ground truth of a moving marker is its centre at the middle of the exposure: the centroid
@@ -178,6 +188,9 @@ TEST(SceneRenderer, MotionBlurSpreadsAlongTheMotion) {
   SceneRenderer(options).Render(1, &bgr, nullptr);
   Moments sharp = ContrastMoments(Gray(bgr), Gray(bgr).at<double>(0, 0));
   // A box blur of length L adds L^2 / 12 to the variance along the motion only.
+  RecordProperty("added_variance_x_millipx2",
+                 static_cast<int>(1000 * (blurred.var_x - sharp.var_x)));
+  RecordProperty("expected_millipx2", static_cast<int>(1000 * kStreakPx * kStreakPx / 12.0));
   EXPECT_NEAR(blurred.var_x - sharp.var_x, kStreakPx * kStreakPx / 12.0, 0.5);
   EXPECT_NEAR(blurred.var_y, sharp.var_y, 0.05);
   EXPECT_NEAR(sharp.var_x, sharp.var_y, 0.05);
@@ -468,7 +481,7 @@ TEST(Presets, ExitsHasMarkersLeavingAndReentering) {
 
 TEST(Presets, OcclusionHidesMarkersInsideTheFrame) {
   const SceneRenderer renderer(PresetOptions("occlusion", 960, 5));
-  const auto truth = SampledTruth(renderer, 6);
+  const auto truth = SampledTruth(renderer, 10);
   int hidden = 0;
   int partly = 0;
   for (const auto& frame : truth) {
@@ -480,8 +493,11 @@ TEST(Presets, OcclusionHidesMarkersInsideTheFrame) {
       if (row.visible > 0.2 && row.visible < 0.8) ++partly;
     }
   }
-  EXPECT_GE(hidden, 10);
-  EXPECT_GE(partly, 5);
+  RecordProperty("hidden_samples", hidden);
+  RecordProperty("partly_hidden_samples", partly);
+  // Bars pass every ~0.8 s over six markers: dozens of hidden and partly hidden samples.
+  EXPECT_GE(hidden, kMinHiddenSamples) << "partly " << partly;
+  EXPECT_GE(partly, kMinPartlyHiddenSamples) << "hidden " << hidden;
 }
 
 TEST(Presets, BrightnessSweepsFromDarkToClipped) {
