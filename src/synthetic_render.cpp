@@ -328,21 +328,26 @@ struct Capsule {
   double half_width = 15.0;
 };
 
-// A shaded cylinder seen from the side between two points, with round ends.
-cv::Rect DrawLimb(const Capsule& capsule, const cv::Vec3d& reflectance, std::uint64_t seed,
-                  const Light& light, cv::Mat* frame) {
-  const cv::Rect image(0, 0, frame->cols, frame->rows);
+cv::Rect CapsuleBox(const Capsule& capsule) {
   const double margin = capsule.half_width + 1.0;
   const int x0 = static_cast<int>(std::floor(std::min(capsule.a.x, capsule.b.x) - margin));
   const int y0 = static_cast<int>(std::floor(std::min(capsule.a.y, capsule.b.y) - margin));
   const int x1 = static_cast<int>(std::ceil(std::max(capsule.a.x, capsule.b.x) + margin));
   const int y1 = static_cast<int>(std::ceil(std::max(capsule.a.y, capsule.b.y) + margin));
-  const cv::Rect box = cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1) & image;
+  return cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1);
+}
+
+// A shaded cylinder seen from the side between two points, with round ends, accumulated as
+// one time sample.
+void AccumulateLimb(const Capsule& capsule, const cv::Vec3d& reflectance, std::uint64_t seed,
+                    const Light& light, Accumulator* acc) {
+  const cv::Rect box = CapsuleBox(capsule) & acc->roi;
   const cv::Point2d ab = capsule.b - capsule.a;
   const double len2 = std::max(ab.dot(ab), 1e-9);
   const double length = std::sqrt(len2);
   for (int y = box.y; y < box.y + box.height; ++y) {
-    cv::Vec3f* row = frame->ptr<cv::Vec3f>(y);
+    float* cov = acc->coverage.ptr<float>(y - acc->roi.y);
+    cv::Vec3f* col = acc->color.ptr<cv::Vec3f>(y - acc->roi.y);
     for (int x = box.x; x < box.x + box.width; ++x) {
       const cv::Point2d p(x - capsule.a.x, y - capsule.a.y);
       const double t = std::clamp(p.dot(ab) / len2, 0.0, 1.0);
@@ -363,10 +368,11 @@ cv::Rect DrawLimb(const Capsule& capsule, const cv::Vec3d& reflectance, std::uin
       const double across = (off.x * -ab.y + off.y * ab.x) / length;
       const double fabric = 1.0 + 0.14 * ValueNoise(t * length / 7.0, across / 4.0, seed);
       const cv::Vec3f color(reflectance * (lambert * fabric * light.brightness));
-      row[x] = row[x] * static_cast<float>(1.0 - coverage) + color * static_cast<float>(coverage);
+      const int i = x - acc->roi.x;
+      cov[i] += static_cast<float>(coverage);
+      col[i] += color * static_cast<float>(coverage);
     }
   }
-  return box;
 }
 
 // Coverage of a pixel by a rotated rectangle, separable approximation of the box filter.
@@ -857,20 +863,46 @@ void RenderFrame(const SceneOptions& options, const cv::Mat& background,
 
   circles.clear();
   for (const MarkerSpec& marker : options.markers) circles.push_back(marker.At(t));
+  // Limbs are blurred over the exposure like the markers they join, with a coarser time step:
+  // their edges are long and soft, and they cover many pixels.
+  constexpr double kLimbBlurStepPx = 1.0;
+  const double exposure_s = options.camera.exposure_s;
   std::uint64_t limb_seed = Hash(options.seed, 0x11B5ull);
+  const cv::Rect image(0, 0, radiance.cols, radiance.rows);
   for (const LimbSpec& limb : options.limbs) {
     ++limb_seed;
-    auto centre_of = [&](int id) {
-      for (std::size_t i = 0; i < options.markers.size(); ++i) {
-        if (options.markers[i].id == id) return cv::Point2d(circles[i].cx, circles[i].cy);
+    auto end_at = [&](int id, double time_s) {
+      for (const MarkerSpec& marker : options.markers) {
+        if (marker.id == id) {
+          const Circle c = marker.At(time_s);
+          return cv::Point2d(c.cx, c.cy);
+        }
       }
       return cv::Point2d(0.0, 0.0);
     };
-    const cv::Point2d a = centre_of(limb.from_marker_id);
-    const cv::Point2d b = limb.to_marker_id >= 0 ? centre_of(limb.to_marker_id) : limb.to_point_px;
-    const cv::Rect box =
-        DrawLimb(Capsule{a, b, 0.5 * limb.width_px}, limb.color_bgr, limb_seed, light, &radiance);
-    if (!box.empty()) touched.push_back(box);
+    auto capsule_at = [&](double time_s) {
+      const cv::Point2d a = end_at(limb.from_marker_id, time_s);
+      const cv::Point2d b =
+          limb.to_marker_id >= 0 ? end_at(limb.to_marker_id, time_s) : limb.to_point_px;
+      return Capsule{a, b, 0.5 * limb.width_px};
+    };
+    const Capsule first = capsule_at(t - 0.5 * exposure_s);
+    const Capsule last = capsule_at(t + 0.5 * exposure_s);
+    const double travel_px = std::max(cv::norm(last.a - first.a), cv::norm(last.b - first.b));
+    int samples = 1;
+    if (options.camera.motion_blur && exposure_s > 0.0) {
+      samples = std::clamp(1 + static_cast<int>(std::ceil(travel_px / kLimbBlurStepPx)), 1,
+                           options.camera.blur_subsamples);
+    }
+    const cv::Rect box = (CapsuleBox(first) | CapsuleBox(last)) & image;
+    if (box.empty()) continue;
+    acc.Reset(box);
+    for (int i = 0; i < samples; ++i) {
+      AccumulateLimb(capsule_at(SampleTime(t, exposure_s, i, samples)), limb.color_bgr, limb_seed,
+                     light, &acc);
+    }
+    acc.CompositeOnto(&radiance, samples);
+    touched.push_back(box);
   }
   for (const MarkerSpec& ball : options.distractor_balls) {
     const cv::Rect box = DrawMovingSphere(ball, t, options, light, &acc, &radiance);
