@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 
 #include <Eigen/Dense>
 
@@ -44,6 +46,9 @@ void CircleRefiner::Options::Validate() const {
   }
   if (!(psf_sigma_px >= 0 && psf_sigma_px <= 5)) {
     ThrowOption(f("psf_sigma_px").c_str(), psf_sigma_px, "must be in 0..5");
+  }
+  if (!(max_edge_sigma_px > 0 && max_edge_sigma_px <= 10)) {
+    ThrowOption(f("max_edge_sigma_px").c_str(), max_edge_sigma_px, "must be in (0, 10]");
   }
   if (!(min_edge_contrast >= 0)) {
     ThrowOption(f("min_edge_contrast").c_str(), min_edge_contrast, "must be >= 0");
@@ -139,6 +144,20 @@ void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, do
     const double d = deriv(k), a = std::abs(deriv(k - 1)), c = std::abs(deriv(k + 1));
     const double b = std::abs(d);
     if (b < min_slope || b < a || b < c || b < 0.3 * strongest) continue;
+    // Sharpness: the step across the peak against its slope. A ramp much wider than the blur
+    // (the shading's terminator, a soft shadow) is not a rim.
+    const int gap = 2 * half;
+    if (k - gap - half >= 0 && k + gap + half < n) {
+      double inner = 0, outer = 0;
+      for (int j = 0; j <= half; ++j) {
+        inner += profile_[static_cast<std::size_t>(k - gap - j)];
+        outer += profile_[static_cast<std::size_t>(k + gap + j)];
+      }
+      const double step_height = std::abs(outer - inner) / (half + 1);
+      if (step_height / (b * std::sqrt(2.0 * CV_PI)) > 1.25 * options_.max_edge_sigma_px) {
+        continue;
+      }
+    }
     double offset = 0;
     const double denom = a - 2 * b + c;
     if (denom < 0) offset = std::clamp(0.5 * (a - c) / denom, -0.5, 0.5);
@@ -206,6 +225,11 @@ bool CircleRefiner::ShadedProfileEdge(const cv::Mat& gray, double cx, double cy,
     const double beta = (s * stg - st * sg) / det;
     const double alpha = (sg - beta * st) / s;
     if (!(beta * c < 0)) return false;  // the profile must fall from inside to outside level
+    // A rim is as sharp as the blur; the terminator of the shading or a soft shadow is a far
+    // wider ramp that a sloped-step model would otherwise happily call an edge.
+    const double width_px = std::abs(c) / (std::abs(beta) * std::sqrt(2.0 * CV_PI));
+    if (std::getenv("DBGW")) std::printf("width %.2f c %.1f\n", width_px, c);
+    if (width_px > options_.max_edge_sigma_px) return false;
     const double shift = std::clamp(-alpha / beta, -gap, gap);
     r += shift;
     if (std::abs(shift) < 0.02) break;

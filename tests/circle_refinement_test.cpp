@@ -107,9 +107,10 @@ TEST(CircleRefinerTest, SubPixelOnNoisyClutter) {
   EXPECT_LT(st.median_radius, kMaxMedianRadiusErrorPx);
 }
 
-// One frame per trial from the project's renderer: a static gray marker (r 6..45) on clutter,
-// everything on (shading, specular, contact shadow, lens blur, noise), light from one side at
-// a random azimuth, optionally through H.264.
+// Frames from the project's renderer: short clips of one gray marker approaching the camera
+// (r 6 -> 45 px over the clip) and drifting slowly, on clutter, with everything on (shading,
+// specular, contact shadow, lens blur, noise), lit from one side at a random azimuth per clip,
+// optionally through H.264 (a real clip, so the encoder predicts across frames as on camera).
 struct RenderedTrial {
   cv::Mat gray;
   Circle truth;
@@ -117,53 +118,52 @@ struct RenderedTrial {
   double light_x = 0, light_y = 0;  // unit in-plane direction towards the light
 };
 
-std::vector<RenderedTrial> RenderTrials(int count, bool h264, std::uint64_t seed) {
-  constexpr int kSize = 160;
-  constexpr int kShotFrames = 6;
+std::vector<RenderedTrial> RenderTrials(int clips, int frames_per_clip, bool h264,
+                                        std::uint64_t seed) {
+  const cv::Size size(320, 240);
   cv::RNG rng(seed);
   std::vector<RenderedTrial> trials;
-  std::vector<cv::Mat> frames;
-  for (int i = 0; i < count; ++i) {
+  const double spread = std::getenv("SPREAD") ? std::atof(std::getenv("SPREAD")) : 0.25;
+  for (int clip = 0; clip < clips; ++clip) {
     synth::SceneOptions scene;
-    scene.frame_size = cv::Size(kSize, kSize);
-    scene.frame_count = kShotFrames;
-    scene.seed = seed * 1000 + static_cast<std::uint64_t>(i);
-    scene.flicker.enabled = false;
-    const double r = rng.uniform(6.0, 45.0);
-    const Circle truth{kSize / 2.0 + rng.uniform(-3.0, 3.0), kSize / 2.0 + rng.uniform(-3.0, 3.0),
-                       r};
-    scene.markers.push_back(synth::MarkerSpec::Static(0, truth));
+    scene.frame_size = size;
+    scene.frame_count = frames_per_clip;
+    scene.seed = seed * 1000 + static_cast<std::uint64_t>(clip);
+    const double duration_s = frames_per_clip / scene.fps;
+    const Circle start{size.width / 2.0 + rng.uniform(-20.0, 20.0),
+                       size.height / 2.0 + rng.uniform(-15.0, 15.0), 6.0};
+    synth::MarkerSpec marker = synth::MarkerSpec::Approach(0, start, 45.0, duration_s);
+    scene.markers.push_back(marker);
     const double azimuth = rng.uniform(0.0, 2 * CV_PI);
     // From one side: mostly in the image plane, some towards the camera.
     scene.lighting.direction = cv::Vec3d(0.8 * std::cos(azimuth), 0.8 * std::sin(azimuth), 0.6);
     synth::SceneRenderer renderer(scene);
-    cv::Mat bgr;
-    std::vector<GroundTruthRow> gt;
-    // A short static shot per trial, so the encoder sees a video (temporal prediction) rather
-    // than a slide show of unrelated images; the last frame of each shot is measured.
-    for (int f = 0; f < kShotFrames; ++f) {
+    std::vector<cv::Mat> frames;
+    std::vector<RenderedTrial> clip_trials;
+    for (int f = 0; f < frames_per_clip; ++f) {
+      cv::Mat bgr;
+      std::vector<GroundTruthRow> gt;
       renderer.Render(f, &bgr, &gt);
-      if (f + 1 < kShotFrames) frames.push_back(bgr.clone());
+      frames.push_back(bgr);
+      RenderedTrial t;
+      t.truth = gt[0].circle;
+      t.light_x = std::cos(azimuth);
+      t.light_y = std::sin(azimuth);
+      t.seed = t.truth;
+      t.seed.cx += rng.uniform(-spread, spread) * t.truth.r;
+      t.seed.cy += rng.uniform(-spread, spread) * t.truth.r;
+      t.seed.r *= rng.uniform(1 - spread, 1 + spread);
+      clip_trials.push_back(t);
     }
-    RenderedTrial t;
-    t.truth = gt[0].circle;
-    t.light_x = std::cos(azimuth);
-    t.light_y = std::sin(azimuth);
-    t.seed = t.truth;
-    const double spread = std::getenv("SPREAD") ? std::atof(std::getenv("SPREAD")) : 0.25;
-    t.seed.cx += rng.uniform(-spread, spread) * r;
-    t.seed.cy += rng.uniform(-spread, spread) * r;
-    t.seed.r *= rng.uniform(1 - spread, 1 + spread);
-    frames.push_back(bgr);
-    trials.push_back(t);
-  }
-  if (h264) {
-    std::vector<cv::Mat> decoded;
-    synth::RoundTripThroughCodec(frames, 240.0, synth::Codec::kH264, &decoded);
-    frames = decoded;
-  }
-  for (std::size_t i = 0; i < trials.size(); ++i) {
-    cv::cvtColor(frames[(i + 1) * kShotFrames - 1], trials[i].gray, cv::COLOR_BGR2GRAY);
+    if (h264) {
+      std::vector<cv::Mat> decoded;
+      synth::RoundTripThroughCodec(frames, scene.fps, synth::Codec::kH264, &decoded);
+      frames = decoded;
+    }
+    for (std::size_t i = 0; i < clip_trials.size() && i < frames.size(); ++i) {
+      cv::cvtColor(frames[i], clip_trials[i].gray, cv::COLOR_BGR2GRAY);
+      trials.push_back(clip_trials[i]);
+    }
   }
   return trials;
 }
@@ -173,9 +173,26 @@ ErrorStats RefineTrials(const std::vector<RenderedTrial>& trials, EdgeLocator lo
   options.edge_locator = locator;
   CircleRefiner refiner(options);
   std::vector<double> errors, along, radius_errors;
+  double bin_sum[8] = {};
+  int bin_n[8] = {};
   for (const RenderedTrial& t : trials) {
     RefinedCircle fit;
     const bool ok = refiner.Refine(t.gray, t.seed, &fit);
+    if (std::getenv("DBGBINS")) {
+      std::vector<cv::Point2d> pts;
+      refiner.LastEdgePoints(&pts);
+      for (const auto& p : pts) {
+        const double dx = p.x - t.truth.cx, dy = p.y - t.truth.cy;
+        const double res = std::hypot(dx, dy) - t.truth.r;
+        if (std::abs(res) > 1.5) continue;
+        double a = std::atan2(dy, dx) - std::atan2(t.light_y, t.light_x);
+        while (a < -CV_PI) a += 2 * CV_PI;
+        while (a >= CV_PI) a -= 2 * CV_PI;
+        const int b = std::clamp(static_cast<int>((a + CV_PI) / (CV_PI / 4)), 0, 7);
+        bin_sum[b] += res;
+        ++bin_n[b];
+      }
+    }
     const double ex = fit.circle.cx - t.truth.cx, ey = fit.circle.cy - t.truth.cy;
     errors.push_back(ok ? std::hypot(ex, ey) : 1e3);
     along.push_back(ex * t.light_x + ey * t.light_y);
@@ -213,6 +230,14 @@ ErrorStats RefineTrials(const std::vector<RenderedTrial>& trials, EdgeLocator lo
       }
     }
   }
+  if (std::getenv("DBGBINS")) {
+    std::printf("%s: mean radial edge error vs truth by angle from the light (deg), count\n",
+                ToString(locator));
+    for (int b = 0; b < 8; ++b) {
+      std::printf("  %4d: %+.3f px (%d)\n", b * 45 - 180 + 22, bin_sum[b] / std::max(1, bin_n[b]),
+                  bin_n[b]);
+    }
+  }
   ErrorStats st;
   st.median = Quantile(errors, 0.5);
   st.p95 = Quantile(errors, 0.95);
@@ -225,7 +250,7 @@ TEST(CircleRefinerTest, RendererShadingBiasMeasuredAndRemoved) {
   // Clean frames (no codec): the plain gradient-peak fit's centre shifts toward the lit side.
   constexpr double kMinPlainBiasPx = 0.1;
   constexpr double kMaxModelBiasPx = 0.05;
-  const std::vector<RenderedTrial> trials = RenderTrials(40, false, 3);
+  const std::vector<RenderedTrial> trials = RenderTrials(4, 20, false, 3);
   const ErrorStats plain = RefineTrials(trials, EdgeLocator::kGradientPeak);
   const ErrorStats model = RefineTrials(trials, EdgeLocator::kShadedProfile);
   std::printf(
@@ -240,8 +265,13 @@ TEST(CircleRefinerTest, RendererGrayMarkerH264) {
   constexpr double kMaxMedianCentreErrorPx = 0.25;
   constexpr double kMaxP95CentreErrorPx = 0.75;
   constexpr double kMaxMedianRadiusErrorPx = 0.3;
-  const std::vector<RenderedTrial> trials = RenderTrials(60, !std::getenv("NOCODEC"), 4);
+  const std::vector<RenderedTrial> trials = RenderTrials(4, 30, !std::getenv("NOCODEC"), 4);
   const ErrorStats st = RefineTrials(trials, EdgeLocator::kShadedProfile);
+  if (std::getenv("DBG")) {
+    const ErrorStats p = RefineTrials(trials, EdgeLocator::kGradientPeak);
+    std::printf("plain on H.264: median %.3f p95 %.3f bias %.3f radius %.3f px\n", p.median, p.p95,
+                p.mean_along_light, p.median_radius);
+  }
   std::printf("renderer, H.264: median %.3f p95 %.3f bias %.3f radius %.3f px\n", st.median, st.p95,
               st.mean_along_light, st.median_radius);
   EXPECT_LT(st.median, kMaxMedianCentreErrorPx);

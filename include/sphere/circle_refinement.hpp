@@ -54,6 +54,8 @@ class CircleRefiner {
                                          // widened to 0.15 r for big circles, capped at 8 px
     double psf_sigma_px = 0.8;           // px, 0..5, expected blur; sets the model's step width and
                                          // corrects the blurred disc's inward 50 % contour shift
+    double max_edge_sigma_px = 2.0;  // px, (0, 10]: a wider transition (Gaussian sigma) is
+                                     // shading or a soft shadow, not the rim (final pass)
     double min_edge_contrast = 6;        // gray levels, >= 0, weaker steps are not edges
     int passes = 3;                      // 2..6, band-narrowing passes (the last uses edge_locator)
     int max_iterations = 15;             // 1..100, IRLS iterations per fit
