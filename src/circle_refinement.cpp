@@ -2,8 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
 
 #include <Eigen/Dense>
 
@@ -68,11 +66,20 @@ void CircleRefiner::Options::Validate() const {
 CircleRefiner::CircleRefiner(const Options& options) : options_(options) {
   options_.Validate();
   rays_.resize(static_cast<std::size_t>(options_.radial_samples));
+  for (int i = 0; i < options_.radial_samples; ++i) {
+    const double angle = 2.0 * CV_PI * (i + 0.5) / options_.radial_samples;
+    directions_.emplace_back(std::cos(angle), std::sin(angle));
+  }
   scratch_.reserve(rays_.size() * kMaxEdges);
+  widths_.reserve(rays_.size());
+  BuildLimbTables();  // now, not in the first frame's budget
   profile_.reserve(256);
 }
 
 namespace {
+// std::hypot guards against overflow at a large cost; pixel distances cannot overflow.
+inline double Dist(double dx, double dy) { return std::sqrt(dx * dx + dy * dy); }
+
 // Bilinear sample of an 8-bit gray image; false outside [0, cols-1] x [0, rows-1].
 inline bool Sample(const cv::Mat& gray, double x, double y, double* value) {
   if (!(x >= 0 && y >= 0 && x <= gray.cols - 1 && y <= gray.rows - 1)) return false;
@@ -113,11 +120,38 @@ bool FitLine(const std::vector<double>& profile, int k0, int k1, double t0, doub
 bool CircleRefiner::SampleRay(const cv::Mat& gray, double cx, double cy, double dx, double dy,
                               double rho0, double rho1) {
   profile_.clear();
-  const double step = options_.sample_step_px;
-  for (double rho = rho0; rho <= rho1 + 1e-9; rho += step) {
-    double v = 0;
-    if (!Sample(gray, cx + rho * dx, cy + rho * dy, &v)) break;
-    profile_.push_back(v);
+  const double step = ray_step_px_;
+  const int count = static_cast<int>(std::floor((rho1 - rho0) / step + 1e-9)) + 1;
+  if (count <= 0) return false;
+  const double x0 = cx + rho0 * dx, y0 = cy + rho0 * dy;
+  const double x1 = cx + (rho0 + (count - 1) * step) * dx;
+  const double y1 = cy + (rho0 + (count - 1) * step) * dy;
+  const bool inside = std::min(x0, x1) >= 0 && std::min(y0, y1) >= 0 &&
+                      std::max(x0, x1) < gray.cols - 1 && std::max(y0, y1) < gray.rows - 1;
+  if (!inside) {
+    // Near the border: stop at the first sample outside.
+    for (int k = 0; k < count; ++k) {
+      double v = 0;
+      const double rho = rho0 + k * step;
+      if (!Sample(gray, cx + rho * dx, cy + rho * dy, &v)) break;
+      profile_.push_back(v);
+    }
+    return profile_.size() >= 7;
+  }
+  // Whole segment inside: bilinear interpolation without bounds checks.
+  const std::uint8_t* base = gray.ptr<std::uint8_t>(0);
+  const std::size_t stride = gray.step[0];
+  const double sx = step * dx, sy = step * dy;
+  double x = x0, y = y0;
+  profile_.resize(static_cast<std::size_t>(count));
+  double* out = profile_.data();
+  for (int k = 0; k < count; ++k, x += sx, y += sy) {
+    const int xi = static_cast<int>(x), yi = static_cast<int>(y);
+    const double fx = x - xi, fy = y - yi;
+    const std::uint8_t* p = base + static_cast<std::size_t>(yi) * stride + xi;
+    const double top = p[0] + fx * (p[1] - p[0]);
+    const double bottom = p[stride] + fx * (p[stride + 1] - p[stride]);
+    out[k] = top + fy * (bottom - top);
   }
   return profile_.size() >= 7;
 }
@@ -128,7 +162,7 @@ void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, do
   ray->active = -1;
   // Derivative over +-1 px (two samples at the default step): noise of a 1-sample difference
   // would dominate on H.264 frames.
-  const double step = options_.sample_step_px;
+  const double step = ray_step_px_;
   const int half = std::max(1, static_cast<int>(std::lround(1.0 / step)));
   const int n = static_cast<int>(profile_.size());
   auto deriv = [&](int k) {
@@ -181,7 +215,8 @@ void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, do
 }
 
 bool CircleRefiner::ShadedProfileEdge(const cv::Mat& gray, double cx, double cy, double dx,
-                                      double dy, double rho_guess, double* rho, double* contrast) {
+                                      double dy, double rho_guess, double* rho, double* contrast,
+                                      double* width_out) {
   const double step = options_.sample_step_px;
   const double sigma = std::max(0.4, options_.psf_sigma_px);
   // Samples nearer the edge than `gap` belong to the blurred transition, not to a side.
@@ -228,13 +263,150 @@ bool CircleRefiner::ShadedProfileEdge(const cv::Mat& gray, double cx, double cy,
     // A rim is as sharp as the blur; the terminator of the shading or a soft shadow is a far
     // wider ramp that a sloped-step model would otherwise happily call an edge.
     const double width_px = std::abs(c) / (std::abs(beta) * std::sqrt(2.0 * CV_PI));
-    if (std::getenv("DBGW")) std::printf("width %.2f c %.1f\n", width_px, c);
     if (width_px > options_.max_edge_sigma_px) return false;
+    *width_out = width_px;
     const double shift = std::clamp(-alpha / beta, -gap, gap);
     r += shift;
     if (std::abs(shift) < 0.02) break;
   }
   *rho = r;
+  *contrast = c;
+  return true;
+}
+
+namespace {
+// Tables of the PSF-blurred basis of the limb model, as functions of s = (t - edge) / sigma:
+//   ramp(s) = integral over v < 0 of v phi(s - v) dv       = s Phi(-s) - phi(s)
+//   root(s) = integral over v < 0 of sqrt(-v) phi(s - v) dv (numerical)
+// with phi, Phi the standard normal density and distribution. Built once.
+struct LimbTables {
+  static constexpr double kRange = 24.0;
+  static constexpr double kStep = 0.01;
+  static constexpr int kSize = static_cast<int>(2 * kRange / kStep) + 1;
+  std::vector<double> cdf_inside, ramp, root;  // cdf_inside(s) = Phi(-s)
+  LimbTables() : cdf_inside(kSize), ramp(kSize), root(kSize) {
+    const double inv_sqrt_2pi = 1.0 / std::sqrt(2.0 * CV_PI);
+    for (int i = 0; i < kSize; ++i) {
+      const double s = -kRange + i * kStep;
+      const double phi = inv_sqrt_2pi * std::exp(-0.5 * s * s);
+      const double big_phi = 0.5 * std::erfc(s / std::sqrt(2.0));
+      cdf_inside[static_cast<std::size_t>(i)] = big_phi;
+      ramp[static_cast<std::size_t>(i)] = s * big_phi - phi;
+      // sqrt(x) phi(s + x) over x >= 0, with x = y^2: 2 y^2 phi(s + y^2) dy.
+      const double y_max = std::sqrt(std::max(0.0, -s) + 9.0);
+      constexpr int kNodes = 600;
+      const double h = y_max / kNodes;
+      double sum = 0;
+      for (int k = 0; k <= kNodes; ++k) {
+        const double y = k * h;
+        const double x = s + y * y;
+        const double f = 2 * y * y * inv_sqrt_2pi * std::exp(-0.5 * x * x);
+        sum += (k == 0 || k == kNodes) ? 0.5 * f : f;
+      }
+      root[static_cast<std::size_t>(i)] = sum * h;
+    }
+  }
+  // Linear interpolation; beyond the range the asymptotes (deep inside: Phi -> 1,
+  // ramp -> s, root -> sqrt(-s); far outside: 0).
+  void Eval(double s, double* inside, double* ramp_in, double* root_in) const {
+    if (s <= -kRange) {
+      *inside = 1;
+      *ramp_in = s;
+      *root_in = std::sqrt(-s);
+      return;
+    }
+    if (s >= kRange) {
+      *inside = *ramp_in = *root_in = 0;
+      return;
+    }
+    const double x = (s + kRange) / kStep;
+    const int i = std::min(static_cast<int>(x), kSize - 2);
+    const double f = x - i;
+    const auto k = static_cast<std::size_t>(i);
+    *inside = cdf_inside[k] + f * (cdf_inside[k + 1] - cdf_inside[k]);
+    *ramp_in = ramp[k] + f * (ramp[k + 1] - ramp[k]);
+    *root_in = root[k] + f * (root[k + 1] - root[k]);
+  }
+};
+
+const LimbTables& Tables() {
+  static const LimbTables tables;
+  return tables;
+}
+}  // namespace
+
+void CircleRefiner::BuildLimbTables() { Tables(); }
+
+double CircleRefiner::LimbModelCost(double edge_t, double sigma_px, double t0,
+                                    double* contrast) const {
+  // Unblurred profile across the rim at offset u = t - edge_t along the ray:
+  //   inside  (u < 0): a_in + b_in u + c_in sqrt(-u)   the shaded sphere; the root term is the
+  //                                                     Lambert limb, n_z ~ sqrt(2 (r - rho) / r)
+  //   outside (u > 0): a_out + b_out u                 background or the contact shadow
+  // blurred by a Gaussian PSF of sigma_px. Linear in (a, b, c) for a given edge_t, so the cost
+  // of edge_t is a 5-parameter linear least squares (variable projection, Golub and Pereyra
+  // 1973). A plain edge locator sees the limb's steep darkening as part of the step and puts
+  // the edge inside the disc, most on the sides where the diffuse term fades.
+  const LimbTables& tables = Tables();
+  Eigen::Matrix<double, 5, 5> ata = Eigen::Matrix<double, 5, 5>::Zero();
+  Eigen::Matrix<double, 5, 1> atb = Eigen::Matrix<double, 5, 1>::Zero();
+  double btb = 0;
+  const double step = options_.sample_step_px;
+  const double inv_sigma = 1.0 / sigma_px;
+  const double sqrt_sigma = std::sqrt(sigma_px);
+  const int n = static_cast<int>(profile_.size());
+  for (int k = 0; k < n; ++k) {
+    const double t = t0 + k * step;
+    const double s = (t - edge_t) * inv_sigma;
+    double inside = 0, ramp_in = 0, root_in = 0;
+    tables.Eval(s, &inside, &ramp_in, &root_in);
+    // Columns: a_in, b_in, c_in, a_out, b_out (b_out's blurred ramp is sigma (s - ramp_in)).
+    Eigen::Matrix<double, 5, 1> row;
+    row << inside, sigma_px * ramp_in, sqrt_sigma * root_in, 1.0 - inside,
+        sigma_px * (s - ramp_in);
+    const double v = profile_[static_cast<std::size_t>(k)];
+    ata.noalias() += row * row.transpose();
+    atb.noalias() += v * row;
+    btb += v * v;
+  }
+  ata.diagonal().array() += 1e-9;
+  const Eigen::Matrix<double, 5, 1> coef = ata.ldlt().solve(atb);
+  *contrast = coef(0) - coef(3);
+  return btb - 2.0 * coef.dot(atb) + coef.dot(ata * coef);
+}
+
+bool CircleRefiner::LimbModelEdge(const cv::Mat& gray, double cx, double cy, double dx,
+                                  double dy, double sigma_px, double* rho, double* contrast) {
+  const double half_width = std::clamp(std::max(options_.profile_half_width_px, 0.15 * *rho),
+                                       3.0 * sigma_px + 1.0, 8.0);
+  const double inner = std::max(0.5, *rho - half_width);
+  const double t0 = inner - *rho;
+  if (!SampleRay(gray, cx, cy, dx, dy, inner, *rho + half_width)) return false;
+  if (profile_.size() < 9) return false;
+  // Newton steps on the cost of the edge offset, with central differences.
+  double edge = 0, c = 0;
+  constexpr double kDelta = 0.15;
+  const double max_shift = std::max(1.0, 1.5 * sigma_px);
+  for (int it = 0; it < 3; ++it) {
+    double c_minus = 0, c_plus = 0;
+    const double f0 = LimbModelCost(edge, sigma_px, t0, &c);
+    const double fm = LimbModelCost(edge - kDelta, sigma_px, t0, &c_minus);
+    const double fp = LimbModelCost(edge + kDelta, sigma_px, t0, &c_plus);
+    const double curvature = fp - 2 * f0 + fm;
+    double shift = 0;
+    if (curvature > 1e-12) {
+      shift = -0.5 * kDelta * (fp - fm) / curvature;
+    } else {
+      shift = fp < fm ? kDelta : -kDelta;  // not convex here: walk downhill
+    }
+    shift = std::clamp(shift, -0.75, 0.75);
+    edge += shift;
+    if (std::abs(edge) > max_shift) return false;
+    if (std::abs(shift) < 0.01) break;
+  }
+  LimbModelCost(edge, sigma_px, t0, &c);
+  if (std::abs(c) < options_.min_edge_contrast) return false;
+  *rho += edge;
   *contrast = c;
   return true;
 }
@@ -247,13 +419,13 @@ bool CircleThrough(double x1, double y1, double x2, double y2, double x3, double
   if (std::abs(d) < 1e-9) return false;
   const double b2 = bx * bx + by * by, c2 = cx * cx + cy * cy;
   const double ux = (cy * b2 - by * c2) / d, uy = (bx * c2 - cx * b2) / d;
-  *c = Circle{x1 + ux, y1 + uy, std::hypot(ux, uy)};
+  *c = Circle{x1 + ux, y1 + uy, Dist(ux, uy)};
   return true;
 }
 
 bool Plausible(const Circle& c, const Circle& initial) {
   return c.r >= 0.4 * initial.r && c.r <= 2.0 * initial.r + 2.0 &&
-         std::hypot(c.cx - initial.cx, c.cy - initial.cy) <= initial.r + 2.0;
+         Dist(c.cx - initial.cx, c.cy - initial.cy) <= initial.r + 2.0;
 }
 }  // namespace
 
@@ -269,7 +441,7 @@ Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initia
       double best = 1.0;
       for (int j = 0; j < ray.count; ++j) {
         const double res =
-            (std::hypot(ray.edges[j].x - c.cx, ray.edges[j].y - c.cy) - c.r) / tolerance_px;
+            (Dist(ray.edges[j].x - c.cx, ray.edges[j].y - c.cy) - c.r) / tolerance_px;
         best = std::min(best, res * res);
       }
       total += best;
@@ -285,7 +457,7 @@ Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initia
     state = state * 1664525u + 1013904223u;
     return static_cast<int>((state >> 8) % static_cast<std::uint32_t>(n));
   };
-  constexpr int kTriplets = 32;
+  constexpr int kTriplets = 24;
   for (int t = 0; t < kTriplets; ++t) {
     const int i = next();
     const int j = (i + n / 6 + next() % std::max(1, n / 3)) % n;
@@ -309,7 +481,8 @@ Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initia
   return best;
 }
 
-bool CircleRefiner::FitCircle(const Circle& initial, Circle* circle, double* rms, bool* converged) {
+bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Circle* circle,
+                              double* rms, bool* converged) {
   Circle c = *circle;
   auto select = [&](const Circle& cc) {
     // Each ray uses its hypothesis nearest the circle (ICP-like association).
@@ -318,7 +491,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, Circle* circle, double* rms
       double best = 1e300;
       for (int j = 0; j < ray.count; ++j) {
         const double res =
-            std::abs(std::hypot(ray.edges[j].x - cc.cx, ray.edges[j].y - cc.cy) - cc.r);
+            std::abs(Dist(ray.edges[j].x - cc.cx, ray.edges[j].y - cc.cy) - cc.r);
         if (res < best) {
           best = res;
           ray.active = j;
@@ -328,7 +501,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, Circle* circle, double* rms
   };
   auto residual = [&](const Ray& ray, const Circle& cc) {
     const EdgePoint& p = ray.edges[ray.active];
-    return std::hypot(p.x - cc.cx, p.y - cc.cy) - cc.r;
+    return Dist(p.x - cc.cx, p.y - cc.cy) - cc.r;
   };
   auto median_abs_residual = [&](const Circle& cc) {
     scratch_.clear();
@@ -348,7 +521,8 @@ bool CircleRefiner::FitCircle(const Circle& initial, Circle* circle, double* rms
   double scale = 0;
   for (int it = 0; it < options_.max_iterations; ++it) {
     select(c);
-    scale = std::max(kMadToSigma * median_abs_residual(c), scale_floor);
+    // The robust scale settles within a few iterations; the median costs more than the rest.
+    if (it < 3) scale = std::max(kMadToSigma * median_abs_residual(c), scale_floor);
     const double cutoff = kTukeyC * scale;
     Eigen::Matrix3d jtj = Eigen::Matrix3d::Zero();
     Eigen::Vector3d jtr = Eigen::Vector3d::Zero();
@@ -357,7 +531,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, Circle* circle, double* rms
       if (ray.active < 0) continue;
       const EdgePoint& p = ray.edges[ray.active];
       const double ex = p.x - c.cx, ey = p.y - c.cy;
-      const double d = std::hypot(ex, ey);
+      const double d = Dist(ex, ey);
       if (d < 1e-9) continue;
       const double res = d - c.r;
       if (std::abs(res) >= cutoff) continue;
@@ -369,6 +543,12 @@ bool CircleRefiner::FitCircle(const Circle& initial, Circle* circle, double* rms
       ++used;
     }
     if (used < 5) return false;
+    if (radius_sigma_px > 0) {
+      // In units of one unit-weight edge point of the current robust scale.
+      const double k = (scale * scale) / (radius_sigma_px * radius_sigma_px);
+      jtj(2, 2) += k;
+      jtr(2) += k * (c.r - initial.r);
+    }
     const Eigen::Vector3d delta = jtj.ldlt().solve(-jtr);
     if (!delta.allFinite()) return false;
     c.cx += delta(0);
@@ -398,7 +578,8 @@ bool CircleRefiner::FitCircle(const Circle& initial, Circle* circle, double* rms
   return true;
 }
 
-bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, RefinedCircle* out) {
+bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double radius_sigma_px,
+                           RefinedCircle* out) {
   *out = RefinedCircle{};
   out->circle = initial;
   if (gray.empty() || gray.type() != CV_8UC1 || !(initial.r > 0)) return false;
@@ -420,15 +601,20 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, RefinedCi
     }
     band_lo = std::max(band_lo, 1.0);
     int with_edges = 0;
+    widths_.clear();
+    // The first, wide search only needs to land within a pixel or so: sample it coarser.
+    ray_step_px_ = pass == 0 ? std::max(options_.sample_step_px, std::min(1.0, 0.1 * c.r))
+                             : options_.sample_step_px;
     for (int i = 0; i < n; ++i) {
-      const double angle = 2.0 * CV_PI * (i + 0.5) / n;
-      const double dx = std::cos(angle), dy = std::sin(angle);
+      const double dx = directions_[static_cast<std::size_t>(i)].x;
+      const double dy = directions_[static_cast<std::size_t>(i)].y;
       Ray& ray = rays_[static_cast<std::size_t>(i)];
       ray.count = 0;
       ray.active = -1;
       if (model) {
-        double rho = 0, contrast = 0;
-        if (!ShadedProfileEdge(gray, c.cx, c.cy, dx, dy, c.r, &rho, &contrast)) continue;
+        double rho = 0, contrast = 0, width = 0;
+        if (!ShadedProfileEdge(gray, c.cx, c.cy, dx, dy, c.r, &rho, &contrast, &width)) continue;
+        widths_.push_back(width);
         // Inverse-variance weighting of the edge location (its variance ~ 1 / contrast^2),
         // capped so that a few very strong rays cannot outvote the rest.
         const double ref = std::max(24.0, 4.0 * options_.min_edge_contrast);
@@ -441,23 +627,50 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, RefinedCi
       with_edges += ray.count > 0;
     }
     if (with_edges < 5) return false;
+    if (model) {
+      // The crossing's transition width measures this frame's blur (lens, motion, codec).
+      auto mid = widths_.begin() + static_cast<std::ptrdiff_t>(widths_.size() / 2);
+      std::nth_element(widths_.begin(), mid, widths_.end());
+      last_sigma_px_ = std::clamp(*mid, 0.3, options_.max_edge_sigma_px);
+    }
+    if (model && options_.limb_model) {
+      const double sigma = last_sigma_px_;
+      for (int i = 0; i < n; ++i) {
+        Ray& ray = rays_[static_cast<std::size_t>(i)];
+        if (ray.count == 0) continue;
+        const double dx = directions_[static_cast<std::size_t>(i)].x;
+        const double dy = directions_[static_cast<std::size_t>(i)].y;
+        EdgePoint& e = ray.edges[0];
+        double rho = (e.x - c.cx) * dx + (e.y - c.cy) * dy;
+        double contrast = e.contrast;
+        if (!LimbModelEdge(gray, c.cx, c.cy, dx, dy, sigma, &rho, &contrast)) {
+          ray.count = 0;
+          continue;
+        }
+        e.x = c.cx + rho * dx;
+        e.y = c.cy + rho * dy;
+        e.contrast = contrast;
+      }
+    }
     Circle fitted = c;
-    if (pass < 2) {
+    if (pass < 1) {
       const double tolerance = pass == 0 ? std::max(1.0, 0.06 * c.r) : std::max(0.6, 0.03 * c.r);
       fitted = ConsensusStart(c, initial, tolerance);
     }
-    if (!FitCircle(initial, &fitted, &rms, &converged)) return false;
+    if (!FitCircle(initial, radius_sigma_px, &fitted, &rms, &converged)) return false;
     c = fitted;
   }
   // The 50 % contour (and gradient ridge) of a blurred disc lies sigma^2 / (2 r) inside it.
-  const double sigma = options_.psf_sigma_px;
+  const double sigma = options_.edge_locator == EdgeLocator::kShadedProfile
+                           ? last_sigma_px_
+                           : options_.psf_sigma_px;
   c.r += sigma * sigma / (2.0 * c.r);
   int support = 0;
   double contrast_sum = 0;
   for (const Ray& ray : rays_) {
     if (ray.active < 0) continue;
     const EdgePoint& p = ray.edges[ray.active];
-    if (std::abs(std::hypot(p.x - c.cx, p.y - c.cy) - c.r) > inlier_px_ + 0.1) continue;
+    if (std::abs(Dist(p.x - c.cx, p.y - c.cy) - c.r) > inlier_px_ + 0.1) continue;
     ++support;
     contrast_sum += std::abs(p.contrast);
   }

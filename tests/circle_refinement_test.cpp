@@ -43,6 +43,8 @@ ErrorStats RunDrawn(EdgeLocator locator, int trials, double noise, bool clutter,
     s.circle.cy = size / 2.0 + rng.uniform(-0.5, 0.5);
     const double angle = rng.uniform(0.0, 2 * CV_PI);
     s.light = cv::Vec3d(0.85 * std::cos(angle), 0.85 * std::sin(angle), 0.5);
+    if (std::getenv("FLAT")) s.ambient = 1.0;
+    if (std::getenv("NOSHADOW")) s.shadow_strength = 0.0;
     if (clutter) {
       test_scenes::DrawClutter(&bgr, size, size, 110, false, &rng);
     } else {
@@ -108,7 +110,7 @@ TEST(CircleRefinerTest, SubPixelOnNoisyClutter) {
 }
 
 // Frames from the project's renderer: short clips of one gray marker approaching the camera
-// (r 6 -> 45 px over the clip) and drifting slowly, on clutter, with everything on (shading,
+// (r 6..45 px, stratified over the clips) drifting slowly, on clutter, with everything on (shading,
 // specular, contact shadow, lens blur, noise), lit from one side at a random azimuth per clip,
 // optionally through H.264 (a real clip, so the encoder predicts across frames as on camera).
 struct RenderedTrial {
@@ -117,6 +119,9 @@ struct RenderedTrial {
   Circle seed;
   double light_x = 0, light_y = 0;  // unit in-plane direction towards the light
 };
+
+constexpr double kMinRadiusPx = 6.0;
+constexpr double kMaxRadiusPx = 45.0;
 
 std::vector<RenderedTrial> RenderTrials(int clips, int frames_per_clip, bool h264,
                                         std::uint64_t seed) {
@@ -129,10 +134,13 @@ std::vector<RenderedTrial> RenderTrials(int clips, int frames_per_clip, bool h26
     scene.frame_size = size;
     scene.frame_count = frames_per_clip;
     scene.seed = seed * 1000 + static_cast<std::uint64_t>(clip);
-    const double duration_s = frames_per_clip / scene.fps;
+    // Radius uniform over the clips, r 6..45 px; a slow drift (0.1 px/frame).
+    const double radius = kMinRadiusPx + (kMaxRadiusPx - kMinRadiusPx) * (clip + rng.uniform(0.0, 1.0)) / clips;
     const Circle start{size.width / 2.0 + rng.uniform(-20.0, 20.0),
-                       size.height / 2.0 + rng.uniform(-15.0, 15.0), 6.0};
-    synth::MarkerSpec marker = synth::MarkerSpec::Approach(0, start, 45.0, duration_s);
+                       size.height / 2.0 + rng.uniform(-15.0, 15.0), radius};
+    const double heading = rng.uniform(0.0, 2 * CV_PI);
+    synth::MarkerSpec marker = synth::MarkerSpec::Linear(
+        0, start, {24.0 * std::cos(heading), 24.0 * std::sin(heading)});
     scene.markers.push_back(marker);
     const double azimuth = rng.uniform(0.0, 2 * CV_PI);
     // From one side: mostly in the image plane, some towards the camera.
@@ -158,6 +166,23 @@ std::vector<RenderedTrial> RenderTrials(int clips, int frames_per_clip, bool h26
     if (h264) {
       std::vector<cv::Mat> decoded;
       synth::RoundTripThroughCodec(frames, scene.fps, synth::Codec::kH264, &decoded);
+      if (std::getenv("DBGCODEC") && clip == 0) {
+        for (int f : {2, 5, 7}) {
+          const Circle& c = clip_trials[static_cast<std::size_t>(f)].truth;
+          const cv::Rect box(static_cast<int>(c.cx - 2 * c.r), static_cast<int>(c.cy - 2 * c.r),
+                             static_cast<int>(4 * c.r), static_cast<int>(4 * c.r));
+          cv::Mat a, b, both;
+          cv::resize(frames[static_cast<std::size_t>(f)](box), a, cv::Size(320, 320), 0, 0,
+                     cv::INTER_NEAREST);
+          cv::resize(decoded[static_cast<std::size_t>(f)](box), b, cv::Size(320, 320), 0, 0,
+                     cv::INTER_NEAREST);
+          cv::hconcat(a, b, both);
+          cv::imwrite("/tmp/codec_" + std::to_string(f) + ".png", both);
+          std::printf("codec psnr in box %.1f dB\n",
+                      cv::PSNR(frames[static_cast<std::size_t>(f)](box),
+                               decoded[static_cast<std::size_t>(f)](box)));
+        }
+      }
       frames = decoded;
     }
     for (std::size_t i = 0; i < clip_trials.size() && i < frames.size(); ++i) {
@@ -177,7 +202,8 @@ ErrorStats RefineTrials(const std::vector<RenderedTrial>& trials, EdgeLocator lo
   int bin_n[8] = {};
   for (const RenderedTrial& t : trials) {
     RefinedCircle fit;
-    const bool ok = refiner.Refine(t.gray, t.seed, &fit);
+    const double rs = std::getenv("RSIG") ? std::atof(std::getenv("RSIG")) * t.seed.r : 0.0;
+    const bool ok = refiner.Refine(t.gray, t.seed, rs, &fit);
     if (std::getenv("DBGBINS")) {
       std::vector<cv::Point2d> pts;
       refiner.LastEdgePoints(&pts);
@@ -250,7 +276,7 @@ TEST(CircleRefinerTest, RendererShadingBiasMeasuredAndRemoved) {
   // Clean frames (no codec): the plain gradient-peak fit's centre shifts toward the lit side.
   constexpr double kMinPlainBiasPx = 0.1;
   constexpr double kMaxModelBiasPx = 0.05;
-  const std::vector<RenderedTrial> trials = RenderTrials(4, 20, false, 3);
+  const std::vector<RenderedTrial> trials = RenderTrials(12, 4, false, 3);
   const ErrorStats plain = RefineTrials(trials, EdgeLocator::kGradientPeak);
   const ErrorStats model = RefineTrials(trials, EdgeLocator::kShadedProfile);
   std::printf(
@@ -265,7 +291,7 @@ TEST(CircleRefinerTest, RendererGrayMarkerH264) {
   constexpr double kMaxMedianCentreErrorPx = 0.25;
   constexpr double kMaxP95CentreErrorPx = 0.75;
   constexpr double kMaxMedianRadiusErrorPx = 0.3;
-  const std::vector<RenderedTrial> trials = RenderTrials(4, 30, !std::getenv("NOCODEC"), 4);
+  const std::vector<RenderedTrial> trials = RenderTrials(16, 8, !std::getenv("NOCODEC"), 4);
   const ErrorStats st = RefineTrials(trials, EdgeLocator::kShadedProfile);
   if (std::getenv("DBG")) {
     const ErrorStats p = RefineTrials(trials, EdgeLocator::kGradientPeak);

@@ -54,11 +54,12 @@ class CircleRefiner {
                                          // widened to 0.15 r for big circles, capped at 8 px
     double psf_sigma_px = 0.8;           // px, 0..5, expected blur; sets the model's step width and
                                          // corrects the blurred disc's inward 50 % contour shift
-    double max_edge_sigma_px = 2.0;  // px, (0, 10]: a wider transition (Gaussian sigma) is
+    bool limb_model = false;  // kShadedProfile: refine each crossing with the blurred limb model
+    double max_edge_sigma_px = 1.5;  // px, (0, 10]: a wider transition (Gaussian sigma) is
                                      // shading or a soft shadow, not the rim (final pass)
     double min_edge_contrast = 6;        // gray levels, >= 0, weaker steps are not edges
     int passes = 3;                      // 2..6, band-narrowing passes (the last uses edge_locator)
-    int max_iterations = 15;             // 1..100, IRLS iterations per fit
+    int max_iterations = 10;             // 1..100, IRLS iterations per fit
     double min_inlier_px = 0.6;          // px, > 0, floor of the robust scale for inliers
     double min_edge_support = 0.3;       // 0..1, Refine fails below this share of supporting rays
     void Validate() const;
@@ -70,7 +71,15 @@ class CircleRefiner {
   // centre). `gray` is 8-bit single channel, in the coordinates of `initial`. Returns false
   // (and leaves a best-effort `out`) when no consistent circle is found. Works on an arc of
   // 180 degrees or more (half-occluded marker): unsupported rays are outliers, not pulls.
-  bool Refine(const cv::Mat& gray, const Circle& initial, RefinedCircle* out);
+  bool Refine(const cv::Mat& gray, const Circle& initial, RefinedCircle* out) {
+    return Refine(gray, initial, 0.0, out);
+  }
+  // As above, with a Gaussian prior on the radius: initial.r with 1-sigma `radius_sigma_px`
+  // (<= 0: none). Why: when the dark limb meets a background of the same brightness (or the
+  // codec wipes it), only the lit arc is seen, and an arc of ~180 degrees fixes the centre only
+  // as well as the radius is known; a tracker knows the radius from previous frames.
+  bool Refine(const cv::Mat& gray, const Circle& initial, double radius_sigma_px,
+              RefinedCircle* out);
 
   // Diagnostics: the edge points the last Refine's final fit used, in `gray` coordinates.
   void LastEdgePoints(std::vector<cv::Point2d>* points) const;
@@ -95,17 +104,29 @@ class CircleRefiner {
   // Local maxima of |d profile / d rho| into `ray` (strongest first), rho relative to rho0.
   void GradientPeaks(double cx, double cy, double dx, double dy, double rho0, int max_edges,
                      Ray* ray) const;
+  // Half-contrast crossing of a blurred step with linear sides; `width_px` is the apparent
+  // Gaussian sigma of the transition.
   bool ShadedProfileEdge(const cv::Mat& gray, double cx, double cy, double dx, double dy,
-                         double rho_guess, double* rho, double* contrast);
+                         double rho_guess, double* rho, double* contrast, double* width_px);
+  // Least-squares fit of the PSF-blurred limb model (see the .cpp) along one ray, from
+  // `rho_guess`; updates rho and contrast.
+  bool LimbModelEdge(const cv::Mat& gray, double cx, double cy, double dx, double dy,
+                     double sigma_px, double* rho, double* contrast);
+  static void BuildLimbTables();
+  double LimbModelCost(double edge_t, double sigma_px, double t0, double* contrast) const;
   // Consensus start (best of the current circle and circles through ray triplets).
   Circle ConsensusStart(const Circle& current, const Circle& initial, double tolerance_px);
-  bool FitCircle(const Circle& initial, Circle* circle, double* rms, bool* converged);
+  bool FitCircle(const Circle& initial, double radius_sigma_px, Circle* circle, double* rms,
+                 bool* converged);
 
   Options options_;
   std::vector<double> profile_;  // samples along the current ray
   std::vector<Ray> rays_;
-  std::vector<double> scratch_;
+  std::vector<cv::Point2d> directions_;  // unit ray directions
+  double ray_step_px_ = 0.5;             // sample spacing of the current pass
+  std::vector<double> scratch_, widths_;
   double inlier_px_ = 0;  // inlier threshold of the last FitCircle
+  double last_sigma_px_ = 0.8;  // blur estimated by the last model pass
 };
 
 }  // namespace sphere

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "../detector_test_scenes.hpp"
 #include "sphere/marker_detector.hpp"
@@ -72,4 +73,21 @@ BENCHMARK(BM_FullFrame848x480)
     ->Repetitions(5)
     ->ReportAggregatesOnly(true);
 
+}  // namespace
+
+namespace {
+void BM_RefineOnly(benchmark::State& state) {
+  const double r = static_cast<double>(state.range(0));
+  const sphere::Circle truth{60.3, 60.6, r};
+  const cv::Mat frame = Scene(120, 120, {truth});
+  cv::Mat gray;
+  cv::cvtColor(frame, gray, cv::COLOR_BGR2GRAY);
+  sphere::CircleRefiner refiner{sphere::CircleRefiner::Options{}};
+  sphere::RefinedCircle out;
+  const sphere::Circle seed{truth.cx + 0.8, truth.cy - 0.6, r * 1.03};
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(refiner.Refine(gray, seed, &out));
+  }
+}
+BENCHMARK(BM_RefineOnly)->Arg(6)->Arg(20)->Arg(45)->Unit(benchmark::kMicrosecond);
 }  // namespace
