@@ -178,9 +178,8 @@ HsvDetector::HsvDetector(const Options& options) : options_(options) {
   }
 }
 
-void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
-                         std::vector<CircleCandidate>* out) {
-  internal::CheckFrameAndRoi("HsvDetector::Detect", frame, roi);
+void HsvDetector::ComputeMask(const cv::Mat& frame, const cv::Rect& roi) {
+  internal::CheckFrameAndRoi("HsvDetector::ComputeMask", frame, roi);
   roi_ = roi;
   const int scale = options_.downscale;
   const cv::Mat view = frame(roi);
@@ -221,6 +220,13 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       cv::bitwise_or(raw_mask_, mask_, raw_mask_);
     }
   }
+}
+
+void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
+                         std::vector<CircleCandidate>* out) {
+  internal::CheckFrameAndRoi("HsvDetector::Detect", frame, roi);
+  ComputeMask(frame, roi);
+  const int scale = options_.downscale;
   if (!kernel_.empty()) {
     // Opening removes speckle from noise and texture; closing fills specular holes.
     cv::morphologyEx(raw_mask_, tmp_mask_, cv::MORPH_OPEN, kernel_);

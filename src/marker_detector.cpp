@@ -57,6 +57,12 @@ void MarkerDetector::Options::Validate() const {
   if (!(residual_scale_px > 0)) {
     ThrowOption(f("residual_scale_px").c_str(), residual_scale_px, "must be > 0");
   }
+  if (!(early_accept_score >= 0 && early_accept_score <= 1)) {
+    ThrowOption(f("early_accept_score").c_str(), early_accept_score, "must be in 0..1");
+  }
+  if (!(prior_radius_sigma_ratio > 0)) {
+    ThrowOption(f("prior_radius_sigma_ratio").c_str(), prior_radius_sigma_ratio, "must be > 0");
+  }
   if (full_frame_downscale < 1 || full_frame_downscale > 8) {
     ThrowOption(f("full_frame_downscale").c_str(), full_frame_downscale, "must be in 1..8");
   }
@@ -118,6 +124,39 @@ double MarkerDetector::Score(const CircleCandidate& c, const std::optional<Circl
   return weights > 0 ? sum / weights : 0.0;
 }
 
+bool MarkerDetector::RefineCandidate(const CircleCandidate& raw, const cv::Rect& region,
+                                     double radius_sigma_px, HsvDetector* hsv,
+                                     const std::optional<Circle>& prior, double prior_sigma_px,
+                                     CircleCandidate* out) {
+  Circle local = raw.circle;
+  local.cx -= region.x;
+  local.cy -= region.y;
+  RefinedCircle fit;
+  if (!refiner_.Refine(gray_, local, radius_sigma_px, &fit)) return false;
+  *out = raw;
+  out->circle = fit.circle;
+  out->circle.cx += region.x;
+  out->circle.cy += region.y;
+  out->edge_support = fit.edge_support;
+  out->fit_residual_px = fit.fit_residual_px;
+  out->refined = true;
+  if (hsv != nullptr) out->colour_score = hsv->ColourScore(out->circle);
+  out->score = Score(*out, prior, prior_sigma_px, hsv != nullptr);
+  return true;
+}
+
+void MarkerDetector::PrepareGray(const cv::Mat& frame, const cv::Rect& roi, double max_radius_px) {
+  // Gray copy of the roi plus a margin: a disc found near the roi border is refined whole.
+  const int margin = static_cast<int>(std::ceil(1.5 * max_radius_px)) + 4;
+  const cv::Rect region =
+      cv::Rect(roi.x - margin, roi.y - margin, roi.width + 2 * margin, roi.height + 2 * margin) &
+      cv::Rect(0, 0, frame.cols, frame.rows);
+  if (region == gray_region_ && !gray_.empty() && gray_source_ == frame.data) return;
+  ToGray8(frame(region), &gray_);
+  gray_region_ = region;
+  gray_source_ = frame.data;
+}
+
 void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
                             const std::optional<Circle>& prior, double prior_sigma_px,
                             std::vector<CircleCandidate>* out) {
@@ -125,16 +164,30 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   out->clear();
   raw_.clear();
   refined_.clear();
+  gray_source_ = nullptr;  // a new frame may reuse the old one's buffer
   const bool full = roi.area() >= options_.full_frame_min_pixels;
   HsvDetector& hsv = full ? full_hsv_ : roi_hsv_;
   HoughDetector& hough = full ? full_hough_ : roi_hough_;
   const bool use_hsv = options_.source != DetectorSource::kHough;
   const bool use_hough = options_.source != DetectorSource::kHsv;
+  const bool have_prior = prior && prior->r > 0;
+  const double radius_sigma = have_prior ? options_.prior_radius_sigma_ratio * prior->r : 0.0;
 
-  if (!full && prior && options_.seed_from_prior && prior->r > 0) {
-    CircleCandidate seed;
+  // ROI mode, fast path: the tracker's prediction is usually right, and one refinement from
+  // it costs a fraction of running both detectors. Accept it alone when it scores well.
+  if (!full && have_prior && options_.seed_from_prior) {
+    if (use_hsv) hsv.ComputeMask(frame, roi);
+    PrepareGray(frame, roi, prior->r);
+    CircleCandidate seed, refined;
     seed.circle = *prior;
-    raw_.push_back(seed);
+    if (RefineCandidate(seed, gray_region_, radius_sigma, use_hsv ? &hsv : nullptr, prior,
+                        prior_sigma_px, &refined)) {
+      if (refined.score >= options_.early_accept_score) {
+        out->push_back(refined);
+        return;
+      }
+      if (refined.score >= options_.min_score) refined_.push_back(refined);
+    }
   }
   if (use_hsv) hsv.Detect(frame, roi, &raw_);
   if (use_hough) {
@@ -151,40 +204,28 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       }
       return false;
     };
-    raw_.erase(
-        std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(), duplicate),
-        raw_.end());
+    raw_.erase(std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(),
+                              duplicate),
+               raw_.end());
   }
   if (raw_.size() > static_cast<std::size_t>(options_.max_refined)) {
     raw_.resize(static_cast<std::size_t>(options_.max_refined));
   }
-  if (raw_.empty()) return;
-
-  // Gray copy of the roi plus a margin: a disc found near the roi border is refined whole.
-  double max_r = 0;
-  for (const CircleCandidate& c : raw_) max_r = std::max(max_r, c.circle.r);
-  const int margin = static_cast<int>(std::ceil(1.5 * max_r)) + 4;
-  const cv::Rect region =
-      cv::Rect(roi.x - margin, roi.y - margin, roi.width + 2 * margin, roi.height + 2 * margin) &
-      cv::Rect(0, 0, frame.cols, frame.rows);
-  ToGray8(frame(region), &gray_);
-
-  for (const CircleCandidate& raw : raw_) {
-    Circle local = raw.circle;
-    local.cx -= region.x;
-    local.cy -= region.y;
-    RefinedCircle fit;
-    if (!refiner_.Refine(gray_, local, &fit)) continue;
-    CircleCandidate c = raw;
-    c.circle = fit.circle;
-    c.circle.cx += region.x;
-    c.circle.cy += region.y;
-    c.edge_support = fit.edge_support;
-    c.fit_residual_px = fit.fit_residual_px;
-    c.refined = true;
-    if (use_hsv) c.colour_score = hsv.ColourScore(c.circle);
-    c.score = Score(c, prior, prior_sigma_px, use_hsv);
-    if (c.score >= options_.min_score) refined_.push_back(c);
+  if (!raw_.empty()) {
+    double max_r = have_prior ? prior->r : 0.0;
+    for (const CircleCandidate& c : raw_) max_r = std::max(max_r, c.circle.r);
+    PrepareGray(frame, roi, max_r);
+    for (const CircleCandidate& raw : raw_) {
+      CircleCandidate c;
+      // A size prior only where the candidate agrees with the expected size.
+      const double rs =
+          have_prior && std::abs(raw.circle.r - prior->r) < 0.3 * prior->r ? radius_sigma : 0.0;
+      if (!RefineCandidate(raw, gray_region_, rs, use_hsv ? &hsv : nullptr, prior,
+                           prior_sigma_px, &c)) {
+        continue;
+      }
+      if (c.score >= options_.min_score) refined_.push_back(c);
+    }
   }
   std::sort(refined_.begin(), refined_.end(),
             [](const CircleCandidate& a, const CircleCandidate& b) { return a.score > b.score; });

@@ -59,6 +59,10 @@ class HsvDetector {
   // Throws std::invalid_argument for an empty or unusable frame or an roi not inside the frame.
   void Detect(const cv::Mat& frame, const cv::Rect& roi, std::vector<CircleCandidate>* out);
 
+  // Only the signature mask of `roi` (no morphology, no components): enough for ColourScore.
+  // Same frame and roi rules as Detect.
+  void ComputeMask(const cv::Mat& frame, const cv::Rect& roi);
+
   // Share (0..1) of the pixels of `circle`'s disc, inside the last Detect's roi, that matched
   // the signature (before morphology). 0 when the disc misses that roi.
   double ColourScore(const Circle& circle) const;

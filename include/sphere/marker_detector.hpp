@@ -1,6 +1,8 @@
 // The combined detector: HSV and/or Hough candidates, sub-pixel refinement, scoring.
 #pragma once
 
+#include <cstdint>
+#include <cstdint>
 #include <optional>
 #include <string_view>
 #include <vector>
@@ -36,6 +38,10 @@ class MarkerDetector {
     double size_sigma_ratio = 0.25;      // > 0, 1-sigma radius tolerance as a share of prior r
     double residual_scale_px = 0.75;     // px, > 0, fit residual halving the edge term
     bool seed_from_prior = true;         // ROI mode: also refine from the prior circle itself
+    double early_accept_score = 0.6;   // 0..1, ROI mode: a prior-seeded fit scoring this much
+                                       // is returned alone, without running the detectors
+    double prior_radius_sigma_ratio = 0.08;  // > 0, 1-sigma of the prior radius handed to the
+                                             // refinement, as a share of prior r
     int full_frame_downscale = 2;        // 1..8, shrink factor for HSV and Hough when the roi is
                                          // larger than full_frame_min_pixels
     int full_frame_min_pixels = 160000;  // px^2, >= 1, roi area that counts as full frame
@@ -59,12 +65,18 @@ class MarkerDetector {
  private:
   double Score(const CircleCandidate& c, const std::optional<Circle>& prior, double prior_sigma_px,
                bool have_colour) const;
+  void PrepareGray(const cv::Mat& frame, const cv::Rect& roi, double max_radius_px);
+  bool RefineCandidate(const CircleCandidate& raw, const cv::Rect& region, double radius_sigma_px,
+                       HsvDetector* hsv, const std::optional<Circle>& prior,
+                       double prior_sigma_px, CircleCandidate* out);
 
   Options options_;
   HsvDetector roi_hsv_, full_hsv_;
   HoughDetector roi_hough_, full_hough_;
   CircleRefiner refiner_;
-  cv::Mat gray_;
+  cv::Mat gray_;               // gray copy of gray_region_ of the current frame
+  cv::Rect gray_region_;
+  const std::uint8_t* gray_source_ = nullptr;
   std::vector<CircleCandidate> raw_, refined_;
 };
 

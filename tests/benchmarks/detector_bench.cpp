@@ -41,6 +41,9 @@ void BM_RoiDetectAndRefine(benchmark::State& state) {
     benchmark::DoNotOptimize(out.data());
   }
   state.counters["found"] = static_cast<double>(out.size());
+  state.counters["score"] = out.empty() ? 0.0 : out[0].score;
+  state.counters["edge_support"] = out.empty() ? 0.0 : out[0].edge_support;
+  state.counters["colour"] = out.empty() ? 0.0 : out[0].colour_score;
   state.counters["budget_ms"] = 0.15;
 }
 BENCHMARK(BM_RoiDetectAndRefine)
