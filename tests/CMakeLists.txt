@@ -45,7 +45,7 @@ sphere_add_test(synthetic SOURCES synthetic_scene_test.cpp LIBS sphere_synthetic
 sphere_add_test(hsv_detector SOURCES hsv_detector_test.cpp LIBS sphere_core)
 sphere_add_test(hough_detector SOURCES hough_detector_test.cpp LIBS sphere_core)
 sphere_add_test(circle_refinement SOURCES circle_refinement_test.cpp LIBS sphere_synthetic)
-sphere_add_test(marker_detector SOURCES marker_detector_test.cpp LIBS sphere_core
+sphere_add_test(marker_detector SOURCES marker_detector_test.cpp LIBS sphere_synthetic
   LABELS "unit;regression;real")
 
 # trackers and filter

@@ -9,6 +9,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "detector_renderer_trials.hpp"
 #include "detector_test_scenes.hpp"
 #include "sphere/synthetic_scene.hpp"
 
@@ -16,6 +17,8 @@ namespace sphere {
 namespace {
 
 using test_scenes::DrawnSphere;
+using test_scenes::RenderedTrial;
+using test_scenes::RenderTrials;
 
 struct ErrorStats {
   double median = 0, p95 = 0, mean_along_light = 0, median_radius = 0;
@@ -109,89 +112,8 @@ TEST(CircleRefinerTest, SubPixelOnNoisyClutter) {
   EXPECT_LT(st.median_radius, kMaxMedianRadiusErrorPx);
 }
 
-// Frames from the project's renderer: short clips of one gray marker approaching the camera
-// (r 6..45 px, stratified over the clips) drifting slowly, on clutter, with everything on (shading,
-// specular, contact shadow, lens blur, noise), lit from one side at a random azimuth per clip,
-// optionally through H.264 (a real clip, so the encoder predicts across frames as on camera).
-struct RenderedTrial {
-  cv::Mat gray;
-  Circle truth;
-  Circle seed;
-  double light_x = 0, light_y = 0;  // unit in-plane direction towards the light
-};
 
-constexpr double kMinRadiusPx = 6.0;
-constexpr double kMaxRadiusPx = 45.0;
-
-std::vector<RenderedTrial> RenderTrials(int clips, int frames_per_clip, bool h264,
-                                        std::uint64_t seed) {
-  const cv::Size size(320, 240);
-  cv::RNG rng(seed);
-  std::vector<RenderedTrial> trials;
-  const double spread = std::getenv("SPREAD") ? std::atof(std::getenv("SPREAD")) : 0.25;
-  for (int clip = 0; clip < clips; ++clip) {
-    synth::SceneOptions scene;
-    scene.frame_size = size;
-    scene.frame_count = frames_per_clip;
-    scene.seed = seed * 1000 + static_cast<std::uint64_t>(clip);
-    // Radius uniform over the clips, r 6..45 px; a slow drift (0.1 px/frame).
-    const double radius = kMinRadiusPx + (kMaxRadiusPx - kMinRadiusPx) * (clip + rng.uniform(0.0, 1.0)) / clips;
-    const Circle start{size.width / 2.0 + rng.uniform(-20.0, 20.0),
-                       size.height / 2.0 + rng.uniform(-15.0, 15.0), radius};
-    const double heading = rng.uniform(0.0, 2 * CV_PI);
-    synth::MarkerSpec marker = synth::MarkerSpec::Linear(
-        0, start, {24.0 * std::cos(heading), 24.0 * std::sin(heading)});
-    scene.markers.push_back(marker);
-    const double azimuth = rng.uniform(0.0, 2 * CV_PI);
-    // From one side: mostly in the image plane, some towards the camera.
-    scene.lighting.direction = cv::Vec3d(0.8 * std::cos(azimuth), 0.8 * std::sin(azimuth), 0.6);
-    synth::SceneRenderer renderer(scene);
-    std::vector<cv::Mat> frames;
-    std::vector<RenderedTrial> clip_trials;
-    for (int f = 0; f < frames_per_clip; ++f) {
-      cv::Mat bgr;
-      std::vector<GroundTruthRow> gt;
-      renderer.Render(f, &bgr, &gt);
-      frames.push_back(bgr);
-      RenderedTrial t;
-      t.truth = gt[0].circle;
-      t.light_x = std::cos(azimuth);
-      t.light_y = std::sin(azimuth);
-      t.seed = t.truth;
-      t.seed.cx += rng.uniform(-spread, spread) * t.truth.r;
-      t.seed.cy += rng.uniform(-spread, spread) * t.truth.r;
-      t.seed.r *= rng.uniform(1 - spread, 1 + spread);
-      clip_trials.push_back(t);
-    }
-    if (h264) {
-      std::vector<cv::Mat> decoded;
-      synth::RoundTripThroughCodec(frames, scene.fps, synth::Codec::kH264, &decoded);
-      if (std::getenv("DBGCODEC") && clip == 0) {
-        for (int f : {2, 5, 7}) {
-          const Circle& c = clip_trials[static_cast<std::size_t>(f)].truth;
-          const cv::Rect box(static_cast<int>(c.cx - 2 * c.r), static_cast<int>(c.cy - 2 * c.r),
-                             static_cast<int>(4 * c.r), static_cast<int>(4 * c.r));
-          cv::Mat a, b, both;
-          cv::resize(frames[static_cast<std::size_t>(f)](box), a, cv::Size(320, 320), 0, 0,
-                     cv::INTER_NEAREST);
-          cv::resize(decoded[static_cast<std::size_t>(f)](box), b, cv::Size(320, 320), 0, 0,
-                     cv::INTER_NEAREST);
-          cv::hconcat(a, b, both);
-          cv::imwrite("/tmp/codec_" + std::to_string(f) + ".png", both);
-          std::printf("codec psnr in box %.1f dB\n",
-                      cv::PSNR(frames[static_cast<std::size_t>(f)](box),
-                               decoded[static_cast<std::size_t>(f)](box)));
-        }
-      }
-      frames = decoded;
-    }
-    for (std::size_t i = 0; i < clip_trials.size() && i < frames.size(); ++i) {
-      cv::cvtColor(frames[i], clip_trials[i].gray, cv::COLOR_BGR2GRAY);
-      trials.push_back(clip_trials[i]);
-    }
-  }
-  return trials;
-}
+double Spread() { return std::getenv("SPREAD") ? std::atof(std::getenv("SPREAD")) : 0.25; }
 
 ErrorStats RefineTrials(const std::vector<RenderedTrial>& trials, EdgeLocator locator) {
   CircleRefiner::Options options;
@@ -276,7 +198,7 @@ TEST(CircleRefinerTest, RendererShadingBiasMeasuredAndRemoved) {
   // Clean frames (no codec): the plain gradient-peak fit's centre shifts toward the lit side.
   constexpr double kMinPlainBiasPx = 0.1;
   constexpr double kMaxModelBiasPx = 0.05;
-  const std::vector<RenderedTrial> trials = RenderTrials(12, 4, false, 3);
+  const std::vector<RenderedTrial> trials = RenderTrials(12, 4, false, 3, Spread());
   const ErrorStats plain = RefineTrials(trials, EdgeLocator::kGradientPeak);
   const ErrorStats model = RefineTrials(trials, EdgeLocator::kShadedProfile);
   std::printf(
@@ -291,7 +213,7 @@ TEST(CircleRefinerTest, RendererGrayMarkerH264) {
   constexpr double kMaxMedianCentreErrorPx = 0.25;
   constexpr double kMaxP95CentreErrorPx = 0.75;
   constexpr double kMaxMedianRadiusErrorPx = 0.3;
-  const std::vector<RenderedTrial> trials = RenderTrials(16, 8, !std::getenv("NOCODEC"), 4);
+  const std::vector<RenderedTrial> trials = RenderTrials(16, 8, !std::getenv("NOCODEC"), 4, Spread());
   const ErrorStats st = RefineTrials(trials, EdgeLocator::kShadedProfile);
   if (std::getenv("DBG")) {
     const ErrorStats p = RefineTrials(trials, EdgeLocator::kGradientPeak);

@@ -6,7 +6,19 @@
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <string>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "detector_renderer_trials.hpp"
 #include "detector_test_scenes.hpp"
+#include "sphere/synthetic_scene.hpp"
 
 namespace sphere {
 namespace {
@@ -59,6 +71,299 @@ TEST(MarkerDetectorTest, RoiModeWithPriorOnDrawnSphere) {
   EXPECT_LT(std::hypot(out[0].circle.cx - s.circle.cx, out[0].circle.cy - s.circle.cy),
             kMaxCentreErrorPx);
   EXPECT_GT(out[0].score, 0.5);
+}
+
+
+double Quantile(std::vector<double> v, double q) {
+  std::sort(v.begin(), v.end());
+  return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1) + 0.5)];
+}
+
+// A tracker's prediction: the true circle plus Gaussian position noise and a few % of radius.
+Circle Prior(const Circle& truth, double sigma_px, cv::RNG* rng) {
+  return Circle{truth.cx + rng->gaussian(sigma_px), truth.cy + rng->gaussian(sigma_px),
+                truth.r * (1.0 + rng->gaussian(0.03))};
+}
+
+cv::Rect SearchWindow(const Circle& prior, double sigma_px, cv::Size frame) {
+  const int half = static_cast<int>(std::ceil(1.3 * prior.r + 3 * sigma_px)) + 2;
+  return cv::Rect(static_cast<int>(prior.cx) - half, static_cast<int>(prior.cy) - half, 2 * half,
+                  2 * half) &
+         cv::Rect(0, 0, frame.width, frame.height);
+}
+
+// Issue 4, "single gray marker": r 6..45 on clutter, light from one side with the marker's
+// shadow, noise and H.264; ROI mode with a tracker-like prior.
+TEST(MarkerDetectorAcceptance, SingleGrayMarkerH264RoiMode) {
+  constexpr double kMaxMedianCentreErrorPx = 0.25;
+  constexpr double kMaxP95CentreErrorPx = 0.75;
+  constexpr double kMaxMedianRadiusErrorPx = 0.3;
+  constexpr double kPriorSigmaPx = 1.0;
+  const std::vector<test_scenes::RenderedTrial> trials = test_scenes::RenderTrials(16, 8, true, 21);
+  MarkerDetector detector{MarkerDetector::Options{}};
+  cv::RNG rng(5);
+  std::vector<double> centre, radius;
+  std::vector<CircleCandidate> out;
+  for (const test_scenes::RenderedTrial& t : trials) {
+    const Circle prior = Prior(t.truth, kPriorSigmaPx, &rng);
+    detector.Detect(t.gray, SearchWindow(prior, kPriorSigmaPx, t.gray.size()), prior,
+                    kPriorSigmaPx, &out);
+    if (out.empty()) {
+      centre.push_back(1e3);
+      radius.push_back(1e3);
+      continue;
+    }
+    centre.push_back(std::hypot(out[0].circle.cx - t.truth.cx, out[0].circle.cy - t.truth.cy));
+    radius.push_back(std::abs(out[0].circle.r - t.truth.r));
+  }
+  const double median = Quantile(centre, 0.5), p95 = Quantile(centre, 0.95);
+  const double median_r = Quantile(radius, 0.5);
+  std::printf("single gray marker, H.264, %zu frames: centre median %.3f p95 %.3f px, radius "
+              "median %.3f px\n",
+              trials.size(), median, p95, median_r);
+  EXPECT_LE(median, kMaxMedianCentreErrorPx);
+  EXPECT_LE(p95, kMaxP95CentreErrorPx);
+  EXPECT_LE(median_r, kMaxMedianRadiusErrorPx);
+}
+
+// Issue 4, "brightness": gain swept 0.15 -> 2.3 over a clip; ROI-mode detection rate.
+TEST(MarkerDetectorAcceptance, BrightnessSweepRoiDetectionRate) {
+  constexpr double kMinDetectionRate = 0.99;
+  constexpr double kMaxDetectionErrorPx = 1.5;  // a detection is a circle this close to truth
+  constexpr double kPriorSigmaPx = 1.0;
+  constexpr int kFrames = 120;
+  synth::SceneOptions scene;
+  scene.frame_size = cv::Size(424, 240);
+  scene.frame_count = kFrames;
+  scene.seed = 77;
+  scene.gain = 0.15;
+  scene.gain_end = 2.3;
+  scene.markers.push_back(synth::MarkerSpec::Linear(0, {80, 120, 12}, {600, 40}));
+  scene.markers.push_back(synth::MarkerSpec::Linear(1, {340, 60, 20}, {-500, 150}));
+  synth::SceneRenderer renderer(scene);
+  MarkerDetector detector{MarkerDetector::Options{}};
+  cv::RNG rng(8);
+  int detected = 0, total = 0;
+  cv::Mat bgr;
+  std::vector<GroundTruthRow> truth;
+  std::vector<CircleCandidate> out;
+  for (int f = 0; f < kFrames; ++f) {
+    renderer.Render(f, &bgr, &truth);
+    for (const GroundTruthRow& row : truth) {
+      if (row.visible < 0.99) continue;
+      const Circle prior = Prior(row.circle, kPriorSigmaPx, &rng);
+      detector.Detect(bgr, SearchWindow(prior, kPriorSigmaPx, bgr.size()), prior, kPriorSigmaPx,
+                      &out);
+      ++total;
+      if (!out.empty() && std::hypot(out[0].circle.cx - row.circle.cx,
+                                     out[0].circle.cy - row.circle.cy) <= kMaxDetectionErrorPx) {
+        ++detected;
+      }
+    }
+  }
+  const double rate = static_cast<double>(detected) / std::max(1, total);
+  std::printf("brightness 0.15..2.3: ROI detection rate %.4f (%d / %d)\n", rate, detected, total);
+  EXPECT_GE(rate, kMinDetectionRate);
+}
+
+// Issue 4, "half-occluded marker": a bar covers half of the disc.
+TEST(MarkerDetectorAcceptance, HalfOccludedMarker) {
+  constexpr double kMaxCentreErrorPx = 1.0;
+  constexpr double kPriorSigmaPx = 1.0;
+  MarkerDetector detector{MarkerDetector::Options{}};
+  cv::RNG rng(12);
+  int frames = 0;
+  std::vector<double> errors;
+  for (int trial = 0; trial < 12; ++trial) {
+    synth::SceneOptions scene;
+    scene.frame_size = cv::Size(240, 200);
+    scene.frame_count = 1;
+    scene.seed = 300 + static_cast<std::uint64_t>(trial);
+    const double r = rng.uniform(8.0, 30.0);
+    const Circle c{120.4 + rng.uniform(-3.0, 3.0), 100.2 + rng.uniform(-3.0, 3.0), r};
+    scene.markers.push_back(synth::MarkerSpec::Static(0, c));
+    // A bar whose edge passes through the centre, at a random angle.
+    const double angle = rng.uniform(0.0, 180.0);
+    const double a = angle * CV_PI / 180.0;
+    synth::OccluderSpec bar;
+    bar.size_px = cv::Size2d(200, 400);
+    bar.angle_deg = angle;
+    bar.start_px = cv::Point2d(c.cx + 100 * std::cos(a), c.cy + 100 * std::sin(a));
+    scene.occluders.push_back(bar);
+    synth::SceneRenderer renderer(scene);
+    cv::Mat bgr;
+    std::vector<GroundTruthRow> truth;
+    renderer.Render(0, &bgr, &truth);
+    const Circle prior = Prior(truth[0].circle, kPriorSigmaPx, &rng);
+    std::vector<CircleCandidate> out;
+    detector.Detect(bgr, SearchWindow(prior, kPriorSigmaPx, bgr.size()), prior, kPriorSigmaPx,
+                    &out);
+    ++frames;
+    const double e = out.empty() ? 1e3
+                                 : std::hypot(out[0].circle.cx - truth[0].circle.cx,
+                                              out[0].circle.cy - truth[0].circle.cy);
+    errors.push_back(e);
+    EXPECT_LE(e, kMaxCentreErrorPx) << "trial " << trial << " r=" << r << " visible "
+                                    << truth[0].visible;
+  }
+  std::printf("half occluded: %d frames, median %.3f max %.3f px\n", frames,
+              Quantile(errors, 0.5), Quantile(errors, 1.0));
+}
+
+// Issue 4, "full frame": 6 gray markers and 10 coloured distractor balls; gray signature given.
+TEST(MarkerDetectorAcceptance, FullFrameSixMarkersTenDistractors) {
+  constexpr double kMaxMatchPx = 3.0;
+  constexpr double kMaxFalsePositivesPerFrame = 1.0;
+  constexpr int kFrames = 8;
+  synth::SceneOptions scene;
+  scene.frame_count = kFrames;
+  scene.seed = 5;
+  scene.clutter.ball_count = 0;  // the distractors below are the only other balls
+  cv::RNG rng(4);
+  for (int i = 0; i < 6; ++i) {
+    const Circle c{90.0 + 130.0 * i + rng.uniform(-10.0, 10.0), 140.0 + 200.0 * (i % 2),
+                   rng.uniform(8.0, 20.0)};
+    scene.markers.push_back(
+        synth::MarkerSpec::Linear(i, c, {rng.uniform(-300.0, 300.0), rng.uniform(-300.0, 300.0)}));
+  }
+  const std::vector<cv::Vec3d> colours{{0.1, 0.2, 0.8}, {0.1, 0.7, 0.2}, {0.8, 0.3, 0.1},
+                                       {0.1, 0.6, 0.7}, {0.7, 0.1, 0.6}};
+  for (int i = 0; i < 10; ++i) {
+    synth::MarkerSpec d = synth::MarkerSpec::Static(
+        100 + i, Circle{rng.uniform(40.0, 808.0), rng.uniform(40.0, 440.0), rng.uniform(8.0, 20.0)});
+    d.albedo_bgr = colours[static_cast<std::size_t>(i) % colours.size()];
+    scene.distractor_balls.push_back(d);
+  }
+  synth::SceneRenderer renderer(scene);
+  MarkerDetector::Options options;
+  options.max_candidates = 20;
+  options.hsv.signature = HsvSignature{0, 179, 0, 60, 40, 255};  // gray marker
+  options.hsv.min_radius_px = 6;
+  options.hsv.max_radius_px = 30;
+  options.hough.min_radius_px = 6;
+  options.hough.max_radius_px = 30;
+  MarkerDetector detector(options);
+  int found = 0, expected = 0, false_positives = 0;
+  cv::Mat bgr;
+  std::vector<GroundTruthRow> truth;
+  std::vector<CircleCandidate> out;
+  for (int f = 0; f < kFrames; ++f) {
+    renderer.Render(f, &bgr, &truth);
+    detector.Detect(bgr, cv::Rect(0, 0, bgr.cols, bgr.rows), std::nullopt, 0, &out);
+    for (const GroundTruthRow& row : truth) {
+      if (row.visible < 0.5) continue;
+      ++expected;
+      for (const CircleCandidate& c : out) {
+        if (std::hypot(c.circle.cx - row.circle.cx, c.circle.cy - row.circle.cy) <= kMaxMatchPx) {
+          ++found;
+          break;
+        }
+      }
+    }
+    for (const CircleCandidate& c : out) {
+      bool matched = false;
+      for (const GroundTruthRow& row : truth) {
+        matched |= std::hypot(c.circle.cx - row.circle.cx, c.circle.cy - row.circle.cy) <=
+                   std::max(kMaxMatchPx, 0.5 * row.circle.r);
+      }
+      false_positives += !matched;
+    }
+  }
+  const double fp_rate = static_cast<double>(false_positives) / kFrames;
+  std::printf("full frame: found %d / %d markers, %.2f false positives per frame\n", found,
+              expected, fp_rate);
+  EXPECT_EQ(found, expected);
+  EXPECT_LE(fp_rate, kMaxFalsePositivesPerFrame);
+}
+
+// Issue 4, "real balls": ../shared/data/real/av1, signatures learned from labelled discs of
+// the first frames (one per ball colour), full-frame detection on every frame.
+TEST(MarkerDetectorAcceptance, RealBallsAv1) {
+  constexpr double kMinRecall = 0.85;
+  constexpr double kMatchPx = 3.0;
+  constexpr int kLearnFrames = 10;
+  const std::filesystem::path dir = std::filesystem::path(SPHERE_REAL_DATA_DIR) / "av1";
+  if (!std::filesystem::exists(dir / "gt.csv")) GTEST_SKIP() << "no real data at " << dir;
+  std::map<int, std::vector<Circle>> by_frame;
+  std::map<int, std::vector<std::pair<int, Circle>>> by_id;  // id -> (frame, circle)
+  {
+    std::ifstream csv(dir / "gt.csv");
+    std::string line;
+    std::getline(csv, line);
+    while (std::getline(csv, line)) {
+      std::stringstream ss(line);
+      std::string field;
+      std::vector<double> v;
+      while (std::getline(ss, field, ',')) v.push_back(std::stod(field));
+      if (v.size() < 5) continue;
+      const Circle c{v[2], v[3], v[4]};
+      by_frame[static_cast<int>(v[0])].push_back(c);
+      by_id[static_cast<int>(v[1])].push_back({static_cast<int>(v[0]), c});
+    }
+  }
+  auto load = [&](int f) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "%06d.jpg", f);
+    return cv::imread((dir / "frames" / name).string(), cv::IMREAD_COLOR);
+  };
+  // One signature per labelled ball, from its discs in the first frames (shrunk to 0.6 r: the
+  // nominal r = 12 is not measured).
+  MarkerDetector::Options options;
+  options.max_candidates = 30;
+  options.hsv.min_radius_px = 5;
+  options.hsv.max_radius_px = 30;
+  options.hough.min_radius_px = 6;
+  options.hough.max_radius_px = 25;
+  options.source = DetectorSource::kHsv;
+  bool first = true;
+  for (const auto& [id, labels] : by_id) {
+    std::vector<cv::Mat> frames;
+    std::vector<std::vector<Circle>> circles;
+    for (const auto& [f, c] : labels) {
+      if (f >= kLearnFrames) continue;
+      frames.push_back(load(f));
+      circles.push_back({Circle{c.cx, c.cy, 0.75 * c.r}});
+    }
+    if (frames.empty()) continue;
+    const HsvSignature sig = EstimateSignature(frames, circles, 0.9);
+    if (first) {
+      options.hsv.signature = sig;
+      first = false;
+    } else {
+      options.hsv.extra_signatures.push_back(sig);
+    }
+  }
+  MarkerDetector detector(options);
+  int labelled = 0, recalled = 0, outputs = 0, correct = 0;
+  std::vector<CircleCandidate> out;
+  for (const auto& [f, circles] : by_frame) {
+    const cv::Mat frame = load(f);
+    ASSERT_FALSE(frame.empty());
+    detector.Detect(frame, cv::Rect(0, 0, frame.cols, frame.rows), std::nullopt, 0, &out);
+    for (const Circle& c : circles) {
+      ++labelled;
+      for (const CircleCandidate& k : out) {
+        if (std::hypot(k.circle.cx - c.cx, k.circle.cy - c.cy) <= kMatchPx) {
+          ++recalled;
+          break;
+        }
+      }
+    }
+    for (const CircleCandidate& k : out) {
+      ++outputs;
+      for (const Circle& c : circles) {
+        if (std::hypot(k.circle.cx - c.cx, k.circle.cy - c.cy) <= kMatchPx) {
+          ++correct;
+          break;
+        }
+      }
+    }
+  }
+  const double recall = static_cast<double>(recalled) / std::max(1, labelled);
+  const double precision = static_cast<double>(correct) / std::max(1, outputs);
+  std::printf("real av1: recall %.3f (%d / %d) at <= %.0f px, precision %.3f (%d / %d)\n", recall,
+              recalled, labelled, kMatchPx, precision, correct, outputs);
+  EXPECT_GE(recall, kMinRecall);
 }
 
 }  // namespace
