@@ -202,7 +202,9 @@ void HsvDetector::ComputeMask(const cv::Mat& frame, const cv::Rect& roi) {
                cv::INTER_AREA);
     src = &small_;
   }
+  src_view_ = *src;  // a header: the pixels stay owned by the frame or bgr_/small_
   if (gray) {
+    hsv_.release();
     // Only V is observable on a gray frame: V of a gray pixel is its value.
     auto band = [&](const HsvSignature& s, cv::Mat* m) {
       cv::inRange(*src, cv::Scalar(s.val_min), cv::Scalar(s.val_max), *m);
@@ -226,13 +228,33 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
                          std::vector<CircleCandidate>* out) {
   internal::CheckFrameAndRoi("HsvDetector::Detect", frame, roi);
   ComputeMask(frame, roi);
+  if (options_.extra_signatures.empty()) {
+    ComponentsOf(raw_mask_, roi, out);
+    return;
+  }
+  // Each signature on its own: a marker of one colour touching a surface of another's colour
+  // (a white ball on a white table next to an orange one) must not merge into one blob.
+  const bool gray = hsv_.empty() || frame.channels() == 1;
+  for (std::size_t k = 0; k <= options_.extra_signatures.size(); ++k) {
+    const HsvSignature& sig = k == 0 ? options_.signature : options_.extra_signatures[k - 1];
+    if (gray) {
+      cv::inRange(src_view_, cv::Scalar(sig.val_min), cv::Scalar(sig.val_max), sig_mask_);
+    } else {
+      SignatureMask(hsv_, sig, &sig_mask_, &tmp_mask_);
+    }
+    ComponentsOf(sig_mask_, roi, out);
+  }
+}
+
+void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
+                               std::vector<CircleCandidate>* out) {
   const int scale = options_.downscale;
   if (!kernel_.empty()) {
     // Opening removes speckle from noise and texture; closing fills specular holes.
-    cv::morphologyEx(raw_mask_, tmp_mask_, cv::MORPH_OPEN, kernel_);
+    cv::morphologyEx(raw, tmp_mask_, cv::MORPH_OPEN, kernel_);
     cv::morphologyEx(tmp_mask_, mask_, cv::MORPH_CLOSE, kernel_);
   } else {
-    raw_mask_.copyTo(mask_);
+    raw.copyTo(mask_);
   }
   const int n = cv::connectedComponentsWithStats(mask_, labels_, stats_, centroids_, 8, CV_32S);
   order_.clear();

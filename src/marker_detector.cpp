@@ -222,7 +222,13 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
           have_prior && std::abs(raw.circle.r - prior->r) < 0.3 * prior->r ? radius_sigma : 0.0;
       if (!RefineCandidate(raw, gray_region_, rs, use_hsv ? &hsv : nullptr, prior,
                            prior_sigma_px, &c)) {
-        continue;
+        // A colour blob without a clean rim (motion blur, a partly hidden marker) is still a
+        // detection, only a coarse one: kept unrefined, scored without the edge term's help.
+        if (!options_.keep_unrefined || raw.fill_ratio <= 0) continue;
+        c = raw;
+        c.refined = false;
+        c.edge_support = 0;
+        c.score = Score(c, prior, prior_sigma_px, use_hsv);
       }
       if (c.score >= options_.min_score) refined_.push_back(c);
     }

@@ -280,7 +280,7 @@ TEST(MarkerDetectorAcceptance, FullFrameSixMarkersTenDistractors) {
 // the first frames (one per ball colour), full-frame detection on every frame.
 TEST(MarkerDetectorAcceptance, RealBallsAv1) {
   constexpr double kMinRecall = 0.85;
-  constexpr double kMatchPx = 3.0;
+  const double kMatchPx = std::getenv("MATCH") ? std::atof(std::getenv("MATCH")) : 3.0;
   constexpr int kLearnFrames = 10;
   const std::filesystem::path dir = std::filesystem::path(SPHERE_REAL_DATA_DIR) / "av1";
   if (!std::filesystem::exists(dir / "gt.csv")) GTEST_SKIP() << "no real data at " << dir;
@@ -314,7 +314,8 @@ TEST(MarkerDetectorAcceptance, RealBallsAv1) {
   options.hsv.max_radius_px = 30;
   options.hough.min_radius_px = 6;
   options.hough.max_radius_px = 25;
-  options.source = DetectorSource::kHsv;
+  options.source = std::getenv("SRC") ? *DetectorSourceFromString(std::getenv("SRC")) : DetectorSource::kHsv;
+  if (std::getenv("FILL")) options.hsv.min_fill_ratio = std::atof(std::getenv("FILL"));
   bool first = true;
   for (const auto& [id, labels] : by_id) {
     std::vector<cv::Mat> frames;
@@ -325,7 +326,8 @@ TEST(MarkerDetectorAcceptance, RealBallsAv1) {
       circles.push_back({Circle{c.cx, c.cy, 0.75 * c.r}});
     }
     if (frames.empty()) continue;
-    const HsvSignature sig = EstimateSignature(frames, circles, 0.9);
+    const HsvSignature sig = EstimateSignature(frames, circles, std::getenv("COV") ? std::atof(std::getenv("COV")) : 0.9);
+    std::printf("id %d sig h %d..%d s %d..%d v %d..%d\n", id, sig.hue_min, sig.hue_max, sig.sat_min, sig.sat_max, sig.val_min, sig.val_max);
     if (first) {
       options.hsv.signature = sig;
       first = false;
@@ -340,6 +342,18 @@ TEST(MarkerDetectorAcceptance, RealBallsAv1) {
     const cv::Mat frame = load(f);
     ASSERT_FALSE(frame.empty());
     detector.Detect(frame, cv::Rect(0, 0, frame.cols, frame.rows), std::nullopt, 0, &out);
+    if (std::getenv("DBGIMG") && f == std::atoi(std::getenv("DBGIMG"))) {
+      cv::Mat vis = frame.clone();
+      for (const Circle& c : circles) {
+        cv::circle(vis, cv::Point(static_cast<int>(c.cx), static_cast<int>(c.cy)), 2,
+                   cv::Scalar(0, 255, 0), -1);
+      }
+      for (const CircleCandidate& k : out) {
+        cv::circle(vis, cv::Point(static_cast<int>(k.circle.cx), static_cast<int>(k.circle.cy)),
+                   static_cast<int>(k.circle.r), k.refined ? cv::Scalar(0, 0, 255) : cv::Scalar(255, 0, 0), 1);
+      }
+      cv::imwrite("/tmp/real.png", vis);
+    }
     for (const Circle& c : circles) {
       ++labelled;
       for (const CircleCandidate& k : out) {

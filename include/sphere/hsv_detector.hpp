@@ -70,8 +70,12 @@ class HsvDetector {
   const Options& options() const { return options_; }
 
  private:
+  void ComponentsOf(const cv::Mat& raw, const cv::Rect& roi, std::vector<CircleCandidate>* out);
+
   Options options_;
-  cv::Rect roi_;  // of the last Detect, frame coordinates
+  cv::Rect roi_;
+  cv::Mat src_view_;  // 8-bit (shrunk) view of the last roi
+  cv::Mat sig_mask_;  // of the last Detect, frame coordinates
   cv::Mat bgr_, small_, hsv_, raw_mask_, mask_, tmp_mask_, kernel_;
   cv::Mat labels_, stats_, centroids_;
   std::vector<int> order_;
