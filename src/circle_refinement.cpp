@@ -172,7 +172,7 @@ void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, do
   };
   // A blurred step of height C has a peak slope C / (sigma sqrt(2 pi)).
   const double slope_to_step = std::sqrt(2.0 * CV_PI) * std::max(0.5, options_.psf_sigma_px);
-  const double min_slope = options_.min_edge_contrast / slope_to_step;
+  const double min_slope = min_contrast_ / slope_to_step;
   double strongest = 0;
   for (int k = half + 1; k < n - half - 1; ++k) {
     const double d = deriv(k), a = std::abs(deriv(k - 1)), c = std::abs(deriv(k + 1));
@@ -241,7 +241,7 @@ bool CircleRefiner::ShadedProfileEdge(const cv::Mat& gray, double cx, double cy,
       return false;
     }
     c = a_in - a_out;
-    if (std::abs(c) < std::max(options_.min_edge_contrast, 1e-6)) return false;
+    if (std::abs(c) < std::max(min_contrast_, 1e-6)) return false;
     // Residual after removing the two sides' mean; its zero is the edge (symmetric PSF).
     double s = 0, st = 0, stt = 0, sg = 0, stg = 0;
     for (int k = 0; k < n; ++k) {
@@ -405,7 +405,7 @@ bool CircleRefiner::LimbModelEdge(const cv::Mat& gray, double cx, double cy, dou
     if (std::abs(shift) < 0.01) break;
   }
   LimbModelCost(edge, sigma_px, t0, &c);
-  if (std::abs(c) < options_.min_edge_contrast) return false;
+  if (std::abs(c) < min_contrast_) return false;
   *rho += edge;
   *contrast = c;
   return true;
@@ -586,6 +586,7 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
   const int n = options_.radial_samples;
   Circle c = initial;
   bool converged = false;
+  min_contrast_ = 0.5 * options_.min_edge_contrast;  // first pass: gather, then adapt
   double rms = 0;
   for (int pass = 0; pass < options_.passes; ++pass) {
     const bool last = pass == options_.passes - 1;
@@ -659,6 +660,20 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
     }
     if (!FitCircle(initial, radius_sigma_px, &fitted, &rms, &converged)) return false;
     c = fitted;
+    if (pass == 0) {
+      // Edges weaker than a share of this marker's typical rim contrast are noise; in a dark
+      // frame (low gain) the whole rim is weak, so the floor follows it down.
+      scratch_.clear();
+      for (const Ray& ray : rays_) {
+        if (ray.active >= 0) scratch_.push_back(std::abs(ray.edges[ray.active].contrast));
+      }
+      if (!scratch_.empty()) {
+        auto q = scratch_.begin() + static_cast<std::ptrdiff_t>(3 * scratch_.size() / 4);
+        std::nth_element(scratch_.begin(), q, scratch_.end());
+        min_contrast_ = std::clamp(0.25 * *q, 0.5 * options_.min_edge_contrast,
+                                   options_.min_edge_contrast);
+      }
+    }
   }
   // The 50 % contour (and gradient ridge) of a blurred disc lies sigma^2 / (2 r) inside it.
   const double sigma = options_.edge_locator == EdgeLocator::kShadedProfile

@@ -169,7 +169,11 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   HsvDetector& hsv = full ? full_hsv_ : roi_hsv_;
   HoughDetector& hough = full ? full_hough_ : roi_hough_;
   const bool use_hsv = options_.source != DetectorSource::kHough;
-  const bool use_hough = options_.source != DetectorSource::kHsv;
+  // Full frame: Hough over 848x480 costs several ms on our 2 cores, so with kBoth the mask
+  // alone proposes candidates unless full_frame_hough asks for both.
+  const bool use_hough = options_.source == DetectorSource::kHough ||
+                         (options_.source == DetectorSource::kBoth &&
+                          (!full || options_.full_frame_hough));
   const bool have_prior = prior && prior->r > 0;
   const double radius_sigma = have_prior ? options_.prior_radius_sigma_ratio * prior->r : 0.0;
 

@@ -158,6 +158,12 @@ TEST(MarkerDetectorAcceptance, BrightnessSweepRoiDetectionRate) {
       if (!out.empty() && std::hypot(out[0].circle.cx - row.circle.cx,
                                      out[0].circle.cy - row.circle.cy) <= kMaxDetectionErrorPx) {
         ++detected;
+      } else if (std::getenv("DBG")) {
+        std::printf("miss f=%d id=%d r=%.1f out=%zu", f, row.id, row.circle.r, out.size());
+        if (!out.empty()) {
+          std::printf(" err=%.2f score=%.2f sup=%.2f refined=%d", std::hypot(out[0].circle.cx - row.circle.cx, out[0].circle.cy - row.circle.cy), out[0].score, out[0].edge_support, out[0].refined);
+        }
+        std::printf("\n");
       }
     }
   }
@@ -214,6 +220,7 @@ TEST(MarkerDetectorAcceptance, HalfOccludedMarker) {
 TEST(MarkerDetectorAcceptance, FullFrameSixMarkersTenDistractors) {
   constexpr double kMaxMatchPx = 3.0;
   constexpr double kMaxFalsePositivesPerFrame = 1.0;
+  constexpr double kSignatureCoverage = 0.6;
   constexpr int kFrames = 8;
   synth::SceneOptions scene;
   scene.frame_count = kFrames;
@@ -237,7 +244,18 @@ TEST(MarkerDetectorAcceptance, FullFrameSixMarkersTenDistractors) {
   synth::SceneRenderer renderer(scene);
   MarkerDetector::Options options;
   options.max_candidates = 20;
-  options.hsv.signature = HsvSignature{0, 179, 0, 60, 40, 255};  // gray marker
+  {
+    // The signature "given": learned from the labelled markers of frame 0, as calibration does.
+    cv::Mat first;
+    std::vector<GroundTruthRow> rows;
+    renderer.Render(0, &first, &rows);
+    std::vector<Circle> discs;
+    for (const GroundTruthRow& row : rows) discs.push_back(row.circle);
+    options.hsv.signature = EstimateSignature({first}, {discs}, kSignatureCoverage);
+    const HsvSignature& g = options.hsv.signature;
+    std::printf("signature h %d..%d s %d..%d v %d..%d\n", g.hue_min, g.hue_max, g.sat_min,
+                g.sat_max, g.val_min, g.val_max);
+  }
   options.hsv.min_radius_px = 6;
   options.hsv.max_radius_px = 30;
   options.hough.min_radius_px = 6;

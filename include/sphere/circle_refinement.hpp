@@ -124,6 +124,7 @@ class CircleRefiner {
   std::vector<Ray> rays_;
   std::vector<cv::Point2d> directions_;  // unit ray directions
   double ray_step_px_ = 0.5;             // sample spacing of the current pass
+  double min_contrast_ = 6;              // edge contrast floor of the current pass
   std::vector<double> scratch_, widths_;
   double inlier_px_ = 0;  // inlier threshold of the last FitCircle
   double last_sigma_px_ = 0.8;  // blur estimated by the last model pass

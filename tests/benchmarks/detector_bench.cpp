@@ -2,6 +2,7 @@
 // for r <= 20 px; full-frame 848x480 <= 5 ms.
 #include <benchmark/benchmark.h>
 
+#include <cstdlib>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -61,6 +62,10 @@ void BM_FullFrame848x480(benchmark::State& state) {
   const cv::Mat frame = Scene(848, 480, circles);
   sphere::MarkerDetector::Options options;
   options.max_candidates = 10;
+  options.source = static_cast<sphere::DetectorSource>(state.range(0));
+  if (std::getenv("ALT")) options.hough.method = sphere::HoughMethod::kGradientAlt;
+  if (std::getenv("DS")) options.full_frame_downscale = std::atoi(std::getenv("DS"));
+  if (std::getenv("DP")) options.hough.dp = std::atof(std::getenv("DP"));
   sphere::MarkerDetector detector(options);
   std::vector<sphere::CircleCandidate> out;
   out.reserve(64);
@@ -71,7 +76,7 @@ void BM_FullFrame848x480(benchmark::State& state) {
   state.counters["found"] = static_cast<double>(out.size());
   state.counters["budget_ms"] = 5.0;
 }
-BENCHMARK(BM_FullFrame848x480)
+BENCHMARK(BM_FullFrame848x480)->Arg(0)->Arg(1)->Arg(2)
     ->Unit(benchmark::kMillisecond)
     ->Repetitions(5)
     ->ReportAggregatesOnly(true);
