@@ -59,6 +59,10 @@ class HsvDetector {
   // Throws std::invalid_argument for an empty or unusable frame or an roi not inside the frame.
   void Detect(const cv::Mat& frame, const cv::Rect& roi, std::vector<CircleCandidate>* out);
 
+  // Only the signature mask of `roi` (no morphology, no components): enough for ColourScore.
+  // Same frame and roi rules as Detect.
+  void ComputeMask(const cv::Mat& frame, const cv::Rect& roi);
+
   // Share (0..1) of the pixels of `circle`'s disc, inside the last Detect's roi, that matched
   // the signature (before morphology). 0 when the disc misses that roi.
   double ColourScore(const Circle& circle) const;
@@ -66,8 +70,12 @@ class HsvDetector {
   const Options& options() const { return options_; }
 
  private:
+  void ComponentsOf(const cv::Mat& raw, const cv::Rect& roi, std::vector<CircleCandidate>* out);
+
   Options options_;
-  cv::Rect roi_;  // of the last Detect, frame coordinates
+  cv::Rect roi_;
+  cv::Mat src_view_;  // 8-bit (shrunk) view of the last roi
+  cv::Mat sig_mask_;  // of the last Detect, frame coordinates
   cv::Mat bgr_, small_, hsv_, raw_mask_, mask_, tmp_mask_, kernel_;
   cv::Mat labels_, stats_, centroids_;
   std::vector<int> order_;
