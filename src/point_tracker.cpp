@@ -30,10 +30,37 @@ double Median(std::vector<double>* values) {
 
 constexpr double kTwoPi = 6.283185307179586;
 
+// Maps the patch to a fixed mean and contrast. LK assumes constant brightness, which mains
+// flicker (alternating frame to frame at 240 fps) and gain changes break; normalising both
+// patches the same way restores it.
+void NormalizeContrast(cv::Mat* patch) {
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(*patch, mean, stddev);
+  const double alpha = 40.0 / std::max(stddev[0], 1.0);
+  patch->convertTo(*patch, CV_8U, alpha, 128.0 - alpha * mean[0]);
+}
+
 }  // namespace
+
+void PointTracker::SuppressBackground(cv::Mat* patch) const {
+  if (background_weight_.empty()) return;
+  // Fill value: the mean of the band just outside the marker, so the marker's own edge keeps
+  // its contrast and the blend creates no new edge.
+  const double fill = cv::mean(*patch, band_mask_)[0];
+  for (int r = 0; r < patch->rows; ++r) {
+    unsigned char* row = patch->ptr<unsigned char>(r);
+    const float* w = background_weight_.ptr<float>(r);
+    for (int c = 0; c < patch->cols; ++c) {
+      row[c] = cv::saturate_cast<unsigned char>(w[c] * row[c] + (1.0f - w[c]) * fill);
+    }
+  }
+}
 
 void PointTracker::Options::Validate() const {
   if (rim_points < 4 || rim_points > 64) ThrowOption("rim_points", rim_points, "lie in [4, 64]");
+  if (!(rim_ring_fraction > 0.0 && rim_ring_fraction <= 1.5)) {
+    ThrowOption("rim_ring_fraction", rim_ring_fraction, "lie in (0, 1.5]");
+  }
   if (inner_points < 0 || inner_points > 64) {
     ThrowOption("inner_points", inner_points, "lie in [0, 64]");
   }
@@ -42,6 +69,13 @@ void PointTracker::Options::Validate() const {
   }
   if (!(normalized_radius_px >= 4.0 && normalized_radius_px <= 32.0)) {
     ThrowOption("normalized_radius_px", normalized_radius_px, "lie in [4, 32]");
+  }
+  if (background_fade_start != 0.0 &&
+      !(background_fade_start >= 1.0 && background_fade_end > background_fade_start &&
+        background_fade_end * normalized_radius_px <= 0.5 * patch_size)) {
+    ThrowOption("background_fade_start", background_fade_start,
+                "be 0 (off) or >= 1 and < background_fade_end, with background_fade_end * "
+                "normalized_radius_px <= patch_size / 2");
   }
   if (window_size < 5 || window_size > 31 || window_size % 2 == 0) {
     ThrowOption("window_size", window_size, "be odd and lie in [5, 31]");
@@ -69,18 +103,40 @@ void PointTracker::Options::Validate() const {
 PointTracker::PointTracker(const Options& options) : options_(options) {
   options_.Validate();
   const std::size_t n = static_cast<std::size_t>(options_.rim_points + options_.inner_points);
-  points_.reserve(n);
-  prev_patch_pts_.reserve(n);
-  next_patch_pts_.reserve(n);
+  offsets_.reserve(n);
+  ref_patch_pts_.reserve(n);
+  active_.reserve(n);
+  track_ref_pts_.reserve(n);
+  cur_patch_pts_.reserve(n);
   back_patch_pts_.reserve(n);
+  track_index_.reserve(n);
   status_.reserve(n);
   back_status_.reserve(n);
   errors_.reserve(n);
-  kept_prev_.reserve(n);
-  kept_next_.reserve(n);
+  kept_offsets_.reserve(n);
+  kept_points_.reserve(n);
   dx_.reserve(n);
   dy_.reserve(n);
   ratios_.reserve(n * (n - 1) / 2);
+  if (options_.background_fade_start > 0.0) {
+    // Weight 1 inside background_fade_start * r, falling smoothly (cosine) to 0 at
+    // background_fade_end * r, in patch px around the patch centre.
+    const int size = options_.patch_size;
+    const double half = 0.5 * (size - 1);
+    const double r0 = options_.background_fade_start * options_.normalized_radius_px;
+    const double r1 = options_.background_fade_end * options_.normalized_radius_px;
+    background_weight_.create(size, size, CV_32F);
+    band_mask_.create(size, size, CV_8U);
+    for (int r = 0; r < size; ++r) {
+      for (int c = 0; c < size; ++c) {
+        const double d = std::hypot(r - half, c - half);
+        const double t = std::clamp((d - r0) / (r1 - r0), 0.0, 1.0);
+        background_weight_.at<float>(r, c) =
+            static_cast<float>(0.5 + 0.5 * std::cos(t * 3.141592653589793));
+        band_mask_.at<unsigned char>(r, c) = (d >= r0 && d <= r1) ? 255 : 0;
+      }
+    }
+  }
 }
 
 internal::PatchFrame PointTracker::FrameFor(const cv::Point2d& centre, double radius_px) const {
@@ -114,20 +170,29 @@ void PointTracker::Init(const cv::Mat& frame, const Circle& circle) {
 
 void PointTracker::Seed(const cv::Mat& frame, const Circle& circle) {
   circle_ = circle;
-  prev_frame_ = FrameFor({circle.cx, circle.cy}, circle.r);
-  internal::SamplePatch(frame, prev_frame_, &prev_patch_, &colour_scratch_);
-  points_.clear();
+  seed_radius_px_ = circle.r;
+  ref_frame_ = FrameFor({circle.cx, circle.cy}, circle.r);
+  internal::SamplePatch(frame, ref_frame_, &ref_patch_, &colour_scratch_);
+  NormalizeContrast(&ref_patch_);
+  SuppressBackground(&ref_patch_);
+  offsets_.clear();
+  const double rim_r = options_.rim_ring_fraction * circle.r;
   for (int i = 0; i < options_.rim_points; ++i) {
     const double a = kTwoPi * i / options_.rim_points;
-    points_.emplace_back(circle.cx + circle.r * std::cos(a), circle.cy + circle.r * std::sin(a));
+    offsets_.emplace_back(rim_r * std::cos(a), rim_r * std::sin(a));
   }
   // The inner ring is rotated by half a step so its points sit between the rim's.
   const double inner_r = options_.inner_ring_fraction * circle.r;
   for (int i = 0; i < options_.inner_points; ++i) {
     const double a = kTwoPi * (i + 0.5) / options_.inner_points;
-    points_.emplace_back(circle.cx + inner_r * std::cos(a), circle.cy + inner_r * std::sin(a));
+    offsets_.emplace_back(inner_r * std::cos(a), inner_r * std::sin(a));
   }
-  points_seeded_ = static_cast<int>(points_.size());
+  ref_patch_pts_.clear();
+  for (const cv::Point2d& off : offsets_) {
+    ref_patch_pts_.push_back(ref_frame_.ToPatch({circle.cx + off.x, circle.cy + off.y}));
+  }
+  active_.assign(offsets_.size(), 1);
+  points_seeded_ = static_cast<int>(offsets_.size());
 }
 
 void PointTracker::Reseed(const cv::Mat& frame, const Circle& circle) {
@@ -150,72 +215,86 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame) {
 PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& expected_centre) {
   PointTrackResult result;
   result.circle = circle_;
-  if (!initialized_ || points_.empty()) return result;
+  if (!initialized_ || offsets_.empty()) return result;
 
-  // Both patches share the previous patch's scale: LK assumes the marker has the same size in
-  // the two images it compares.
-  internal::PatchFrame next_frame = prev_frame_;
-  next_frame.centre = expected_centre;
-  internal::SamplePatch(frame, next_frame, &next_patch_, &colour_scratch_);
+  // The current patch is sampled at the current radius estimate, so the marker has the same
+  // size in it as in the reference patch and LK only measures a small residual. Measuring
+  // against the reference (instead of frame to frame) keeps per-frame errors from compounding
+  // into scale drift; the reference is renewed on every reseed.
+  const internal::PatchFrame cur_frame = FrameFor(expected_centre, circle_.r);
+  internal::SamplePatch(frame, cur_frame, &cur_patch_, &colour_scratch_);
+  NormalizeContrast(&cur_patch_);
+  SuppressBackground(&cur_patch_);
 
-  const cv::Point2d shift(expected_centre.x - circle_.cx, expected_centre.y - circle_.cy);
-  prev_patch_pts_.clear();
-  next_patch_pts_.clear();
-  for (const cv::Point2d& p : points_) {
-    prev_patch_pts_.push_back(prev_frame_.ToPatch(p));
-    next_patch_pts_.push_back(next_frame.ToPatch(p + shift));
+  // In patch coordinates a point of the reference sits where it would be if the estimate were
+  // exact, which is the LK starting guess.
+  track_ref_pts_.clear();
+  track_index_.clear();
+  for (std::size_t i = 0; i < offsets_.size(); ++i) {
+    if (!active_[i]) continue;
+    track_ref_pts_.push_back(ref_patch_pts_[i]);
+    track_index_.push_back(i);
   }
+  cur_patch_pts_.assign(track_ref_pts_.begin(), track_ref_pts_.end());
   const cv::Size window(options_.window_size, options_.window_size);
   const cv::TermCriteria criteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 20, 0.01);
-  cv::calcOpticalFlowPyrLK(prev_patch_, next_patch_, prev_patch_pts_, next_patch_pts_, status_,
-                           errors_, window, options_.pyramid_levels, criteria,
-                           cv::OPTFLOW_USE_INITIAL_FLOW);
-  back_patch_pts_.assign(prev_patch_pts_.begin(), prev_patch_pts_.end());
-  cv::calcOpticalFlowPyrLK(next_patch_, prev_patch_, next_patch_pts_, back_patch_pts_, back_status_,
+  cv::calcOpticalFlowPyrLK(ref_patch_, cur_patch_, track_ref_pts_, cur_patch_pts_, status_, errors_,
+                           window, options_.pyramid_levels, criteria, cv::OPTFLOW_USE_INITIAL_FLOW);
+  back_patch_pts_.assign(track_ref_pts_.begin(), track_ref_pts_.end());
+  cv::calcOpticalFlowPyrLK(cur_patch_, ref_patch_, cur_patch_pts_, back_patch_pts_, back_status_,
                            errors_, window, options_.pyramid_levels, criteria,
                            cv::OPTFLOW_USE_INITIAL_FLOW);
 
-  kept_prev_.clear();
-  kept_next_.clear();
+  kept_offsets_.clear();
+  kept_points_.clear();
   const float max_fb_sq = static_cast<float>(options_.max_fb_error_px * options_.max_fb_error_px);
   const float limit = static_cast<float>(options_.patch_size - 1);
-  for (std::size_t i = 0; i < points_.size(); ++i) {
-    if (!status_[i] || !back_status_[i]) continue;
-    const cv::Point2f fb = back_patch_pts_[i] - prev_patch_pts_[i];
-    if (fb.dot(fb) > max_fb_sq) continue;
-    const cv::Point2f& q = next_patch_pts_[i];
-    if (!(q.x >= 0.0f && q.y >= 0.0f && q.x <= limit && q.y <= limit)) continue;
-    kept_prev_.push_back(points_[i]);
-    kept_next_.push_back(next_frame.ToImage(q));
+  for (std::size_t k = 0; k < track_index_.size(); ++k) {
+    const cv::Point2f fb = back_patch_pts_[k] - track_ref_pts_[k];
+    const cv::Point2f& q = cur_patch_pts_[k];
+    const bool ok = status_[k] && back_status_[k] && fb.dot(fb) <= max_fb_sq && q.x >= 0.0f &&
+                    q.y >= 0.0f && q.x <= limit && q.y <= limit;
+    if (!ok) {
+      // Dropped until the next reseed: a point that failed once is likely on an occluder or
+      // on background that has moved in behind the marker's rim.
+      active_[track_index_[k]] = 0;
+      continue;
+    }
+    kept_offsets_.push_back(offsets_[track_index_[k]]);
+    kept_points_.push_back(cur_frame.ToImage(q));
   }
-  result.points_tracked = static_cast<int>(kept_next_.size());
+  result.points_tracked = static_cast<int>(kept_points_.size());
 
   bool ok = result.points_tracked >= options_.min_points;
-  double scale = 1.0;
-  cv::Point2d translation;
+  double scale_from_seed = 1.0;
+  cv::Point2d centre;
   if (ok) {
-    dx_.clear();
-    dy_.clear();
-    for (std::size_t i = 0; i < kept_next_.size(); ++i) {
-      dx_.push_back(kept_next_[i].x - kept_prev_[i].x);
-      dy_.push_back(kept_next_[i].y - kept_prev_[i].y);
-    }
-    translation = {Median(&dx_), Median(&dy_)};
-    // Pairs closer than a third of the radius give ratios dominated by tracking noise.
+    // MedianFlow's scale (Kalal et al. 2010): median ratio of pairwise distances, here between
+    // the reference (at the seed radius) and now. Close pairs are dominated by tracking noise.
     ratios_.clear();
-    const double min_dist_sq = (circle_.r / 3.0) * (circle_.r / 3.0);
-    for (std::size_t i = 0; i < kept_prev_.size(); ++i) {
-      for (std::size_t j = i + 1; j < kept_prev_.size(); ++j) {
-        const cv::Point2d a = kept_prev_[i] - kept_prev_[j];
-        const double prev_sq = a.dot(a);
-        if (prev_sq < min_dist_sq) continue;
-        const cv::Point2d b = kept_next_[i] - kept_next_[j];
-        ratios_.push_back(std::sqrt(b.dot(b) / prev_sq));
+    const double min_dist_sq = (seed_radius_px_ / 3.0) * (seed_radius_px_ / 3.0);
+    for (std::size_t i = 0; i < kept_points_.size(); ++i) {
+      for (std::size_t j = i + 1; j < kept_points_.size(); ++j) {
+        const cv::Point2d a = kept_offsets_[i] - kept_offsets_[j];
+        const double ref_sq = a.dot(a);
+        if (ref_sq < min_dist_sq) continue;
+        const cv::Point2d b = kept_points_[i] - kept_points_[j];
+        ratios_.push_back(std::sqrt(b.dot(b) / ref_sq));
       }
     }
-    if (!ratios_.empty()) scale = Median(&ratios_);
-    ok = !ratios_.empty() && scale <= options_.max_scale_step &&
-         scale >= 1.0 / options_.max_scale_step;
+    ok = !ratios_.empty();
+    if (ok) {
+      scale_from_seed = Median(&ratios_);
+      dx_.clear();
+      dy_.clear();
+      for (std::size_t i = 0; i < kept_points_.size(); ++i) {
+        dx_.push_back(kept_points_[i].x - scale_from_seed * kept_offsets_[i].x);
+        dy_.push_back(kept_points_[i].y - scale_from_seed * kept_offsets_[i].y);
+      }
+      centre = {Median(&dx_), Median(&dy_)};
+      const double step = seed_radius_px_ * scale_from_seed / circle_.r;
+      ok = step <= options_.max_scale_step && step >= 1.0 / options_.max_scale_step;
+    }
   }
 
   if (!ok) {
@@ -225,29 +304,14 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& e
     return result;
   }
 
+  const Circle next{centre.x, centre.y, seed_radius_px_ * scale_from_seed};
   result.lost = false;
-  result.translation = translation;
-  result.scale = scale;
-  circle_ = Circle{circle_.cx + translation.x, circle_.cy + translation.y, circle_.r * scale};
+  result.translation = {next.cx - circle_.cx, next.cy - circle_.cy};
+  result.scale = next.r / circle_.r;
+  circle_ = next;
   result.circle = circle_;
-  points_.assign(kept_next_.begin(), kept_next_.end());
-
   if (result.points_tracked < options_.min_tracked_fraction * points_seeded_) {
     Seed(frame, circle_);
-    return result;
-  }
-  // Re-sample the stored patch only when the marker's scale or place in it has drifted enough
-  // to matter; otherwise the patch just tracked into serves as the next previous one.
-  const double wanted_cells_per_px = options_.normalized_radius_px / circle_.r;
-  const double offset_px =
-      std::hypot(circle_.cx - next_frame.centre.x, circle_.cy - next_frame.centre.y);
-  if (std::abs(wanted_cells_per_px / next_frame.cells_per_px - 1.0) > 0.03 ||
-      offset_px * next_frame.cells_per_px > 0.125 * options_.patch_size) {
-    prev_frame_ = FrameFor({circle_.cx, circle_.cy}, circle_.r);
-    internal::SamplePatch(frame, prev_frame_, &prev_patch_, &colour_scratch_);
-  } else {
-    std::swap(prev_patch_, next_patch_);
-    prev_frame_ = next_frame;
   }
   return result;
 }

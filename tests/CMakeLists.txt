@@ -53,6 +53,9 @@ sphere_add_test(kalman SOURCES kalman_filter_test.cpp ../src/kalman_filter.cpp
 target_compile_definitions(kalman_test PRIVATE EIGEN_RUNTIME_NO_MALLOC)
 target_compile_options(kalman_test PRIVATE -UNDEBUG)
 sphere_add_test(kcf_tracker SOURCES kcf_tracker_test.cpp LIBS sphere_core)
+sphere_add_test(point_tracker SOURCES point_tracker_test.cpp LIBS sphere_core)
+sphere_add_test(marker_tracker SOURCES marker_tracker_test.cpp
+  LIBS sphere_core sphere_synthetic opencv_tracking LABELS unit regression)
 
 # engine
 

@@ -6,10 +6,15 @@
 // Points are tracked in a small scale-normalised patch (the marker's radius maps to
 // Options::normalized_radius_px), so the cost is the same for a 7 px and a 42 px marker.
 //
-// Reseed policy: points are kept from frame to frame (so per-frame scale errors telescope
-// instead of compounding) and all are re-placed on the current estimate when fewer than
-// Options::min_tracked_fraction of the seeded points survive, or when Reseed() is called
-// (the engine calls it with every detected circle).
+// Key frame: points are tracked from the patch of the last seed (the reference) into the
+// current frame's patch sampled at the current radius estimate, not frame to frame, so
+// per-frame LK errors do not compound into scale drift (MedianFlow's frame-to-frame scale drifted
+// by ~15 % over a 7 -> 42 px approach in our tests).
+//
+// Reseed policy: a point that fails the forward-backward check stays dropped; all points and
+// the reference are renewed on the current estimate when fewer than
+// Options::min_tracked_fraction of the seeded points survive, when tracking fails, or when
+// Reseed() is called (the engine calls it with every detected circle).
 #pragma once
 
 #include <vector>
@@ -35,6 +40,10 @@ class PointTracker {
     // points, [4, 64]: points seeded on the marker's rim, where a ball has its strongest
     // gradients whatever its colour or shading.
     int rim_points = 16;
+    // ratio, (0, 1.5]: radius of the rim ring over the marker radius. Slightly inside the rim,
+    // the LK window holds the marker's edge but little of the (static) background, which
+    // would otherwise hold the points back and make a growing marker look smaller.
+    double rim_ring_fraction = 0.8;
     // points, [0, 64]: points on an inner ring at inner_ring_fraction * r, useful on shaded or
     // textured markers; untrackable ones are discarded by LK's eigenvalue test.
     int inner_points = 8;
@@ -45,6 +54,12 @@ class PointTracker {
     // patch px, [16, 256]: side of the normalised patch; must exceed 2 * normalized_radius_px
     // plus the LK window.
     int patch_size = 48;
+    // ratios over the marker radius: the patch is faded to the local background level from
+    // background_fade_start * r to background_fade_end * r, so the static background (clutter
+    // right next to the marker) cannot hold the rim points back. 0 switches it off; else
+    // 1 <= start < end and end * normalized_radius_px <= patch_size / 2.
+    double background_fade_start = 1.15;
+    double background_fade_end = 1.6;
     // patch px, odd, [5, 31]: LK window side.
     int window_size = 9;
     // [0, 5]: LK pyramid levels above the base.
@@ -89,20 +104,27 @@ class PointTracker {
  private:
   internal::PatchFrame FrameFor(const cv::Point2d& centre, double radius_px) const;
   void Seed(const cv::Mat& frame, const Circle& circle);
+  void SuppressBackground(cv::Mat* patch) const;
 
   Options options_;
   bool initialized_ = false;
   Circle circle_;
   int points_seeded_ = 0;
-  internal::PatchFrame prev_frame_;  // where prev_patch_ was sampled
-  cv::Mat prev_patch_, next_patch_, colour_scratch_;
-  std::vector<cv::Point2d> points_;  // image px, on the previous frame
+  // Reference (key frame): the patch and points of the last seed, at the seed radius.
+  double seed_radius_px_ = 0.0;
+  internal::PatchFrame ref_frame_;
+  cv::Mat ref_patch_, cur_patch_, colour_scratch_;
+  std::vector<cv::Point2d> offsets_;        // image px from the seed centre, at the seed radius
+  std::vector<cv::Point2f> ref_patch_pts_;  // the same points in the reference patch
+  std::vector<unsigned char> active_;       // still tracked since the seed
   // Scratch, reused every frame.
-  std::vector<cv::Point2f> prev_patch_pts_, next_patch_pts_, back_patch_pts_;
+  std::vector<cv::Point2f> track_ref_pts_, cur_patch_pts_, back_patch_pts_;
+  std::vector<std::size_t> track_index_;
   std::vector<unsigned char> status_, back_status_;
   std::vector<float> errors_;
-  std::vector<cv::Point2d> kept_prev_, kept_next_;
+  std::vector<cv::Point2d> kept_offsets_, kept_points_;
   std::vector<double> dx_, dy_, ratios_;
+  cv::Mat background_weight_, band_mask_;  // fixed, from the options
 };
 
 }  // namespace sphere
