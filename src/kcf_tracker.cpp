@@ -110,7 +110,7 @@ void KcfTracker::set_radius_px(double radius_px) {
 
 void KcfTracker::ExtractFeatures(const cv::Mat& frame, const internal::PatchFrame& where,
                                  cv::Mat* spectrum, double* squared_norm) {
-  internal::SamplePatch(frame, where, &patch8_, &patch_colour_);
+  internal::SamplePatch(frame, where, &patch8_);
   patch8_.convertTo(features_, CV_32F);
   // Contrast normalisation makes the model indifferent to the global gain and offset changes
   // of the brightness and low-light footage; the window suppresses the circular-shift seams.

@@ -1,26 +1,77 @@
 #include "sphere/internal/patch_sampling.hpp"
 
-#include <opencv2/imgproc.hpp>
-
-#include "sphere/frame_format.hpp"
+#include <algorithm>
+#include <cmath>
 
 namespace sphere::internal {
+namespace {
 
-void SamplePatch(const cv::Mat& frame, const PatchFrame& where, cv::Mat* patch, cv::Mat* scratch) {
-  // Inverse map: patch (u, v) -> image (x, y) = centre + ((u, v) - half) / cells_per_px.
-  const double px_per_cell = 1.0 / where.cells_per_px;
-  const double half = 0.5 * (where.size - 1);
-  const double m[6] = {px_per_cell, 0.0,         where.centre.x - half * px_per_cell,
-                       0.0,         px_per_cell, where.centre.y - half * px_per_cell};
-  const cv::Mat affine(2, 3, CV_64F, const_cast<double*>(m));
-  const cv::Size size(where.size, where.size);
-  const int flags = cv::INTER_LINEAR | cv::WARP_INVERSE_MAP;
-  if (frame.type() == CV_8UC1) {
-    cv::warpAffine(frame, *patch, affine, size, flags, cv::BORDER_REPLICATE);
-    return;
+// Gray value of pixel `p` of a C-channel row in BGR(A) order (ITU-R BT.601 weights, as
+// cv::cvtColor), scaled to 8 bits by `to8`.
+template <typename T, int C>
+inline float Gray(const T* p, float to8) {
+  if constexpr (C == 1) {
+    return static_cast<float>(p[0]) * to8;
+  } else {
+    return (0.114f * p[0] + 0.587f * p[1] + 0.299f * p[2]) * to8;
   }
-  cv::warpAffine(frame, *scratch, affine, size, flags, cv::BORDER_REPLICATE);
-  ToGray8(*scratch, patch);
+}
+
+// Direct bilinear sampling with replicated borders. A hand loop instead of cv::warpAffine:
+// for a patch of a few thousand pixels OpenCV's tiling and thread dispatch cost more than the
+// interpolation itself, and the colour conversion happens on the fly.
+template <typename T, int C>
+void Sample(const cv::Mat& frame, const PatchFrame& where, cv::Mat* patch) {
+  const int size = where.size;
+  patch->create(size, size, CV_8UC1);
+  const double px_per_cell = 1.0 / where.cells_per_px;
+  const double half = 0.5 * (size - 1);
+  const double x0 = where.centre.x - half * px_per_cell;
+  const double y0 = where.centre.y - half * px_per_cell;
+  const int max_x = frame.cols - 1, max_y = frame.rows - 1;
+  const float to8 = sizeof(T) == 1 ? 1.0f : 1.0f / 256.0f;
+  for (int v = 0; v < size; ++v) {
+    const double y = std::clamp(y0 + v * px_per_cell, 0.0, static_cast<double>(max_y));
+    const int iy = std::min(static_cast<int>(y), max_y - (max_y > 0 ? 1 : 0));
+    const float fy = static_cast<float>(y - iy);
+    const T* row0 = frame.ptr<T>(iy);
+    const T* row1 = frame.ptr<T>(std::min(iy + 1, max_y));
+    unsigned char* out = patch->ptr<unsigned char>(v);
+    for (int u = 0; u < size; ++u) {
+      const double x = std::clamp(x0 + u * px_per_cell, 0.0, static_cast<double>(max_x));
+      const int ix = std::min(static_cast<int>(x), max_x - (max_x > 0 ? 1 : 0));
+      const int ix1 = std::min(ix + 1, max_x);
+      const float fx = static_cast<float>(x - ix);
+      const float top =
+          (1.0f - fx) * Gray<T, C>(row0 + ix * C, to8) + fx * Gray<T, C>(row0 + ix1 * C, to8);
+      const float bottom =
+          (1.0f - fx) * Gray<T, C>(row1 + ix * C, to8) + fx * Gray<T, C>(row1 + ix1 * C, to8);
+      out[u] = cv::saturate_cast<unsigned char>((1.0f - fy) * top + fy * bottom);
+    }
+  }
+}
+
+}  // namespace
+
+void SamplePatch(const cv::Mat& frame, const PatchFrame& where, cv::Mat* patch) {
+  switch (frame.type()) {
+    case CV_8UC1:
+      return Sample<unsigned char, 1>(frame, where, patch);
+    case CV_8UC3:
+      return Sample<unsigned char, 3>(frame, where, patch);
+    case CV_8UC4:
+      return Sample<unsigned char, 4>(frame, where, patch);
+    case CV_16UC1:
+      return Sample<unsigned short, 1>(frame, where, patch);
+    case CV_16UC3:
+      return Sample<unsigned short, 3>(frame, where, patch);
+    case CV_16UC4:
+      return Sample<unsigned short, 4>(frame, where, patch);
+    default:
+      // Callers validate frames with DescribeFrameProblem first.
+      patch->create(where.size, where.size, CV_8UC1);
+      patch->setTo(0);
+  }
 }
 
 }  // namespace sphere::internal

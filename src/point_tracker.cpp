@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 
@@ -56,6 +57,22 @@ void PointTracker::SuppressBackground(cv::Mat* patch) const {
   }
 }
 
+void PointTracker::ToEdgeStrength(cv::Mat* patch) {
+  if (!options_.track_gradient_magnitude) return;
+  cv::Sobel(*patch, grad_x_, CV_16S, 1, 0, 3);
+  cv::Sobel(*patch, grad_y_, CV_16S, 0, 1, 3);
+  // |gx| + |gy| (L1) is enough for LK and cheaper than the Euclidean norm; 8-bit with a fixed
+  // scale so both patches of a comparison are mapped alike.
+  for (int r = 0; r < patch->rows; ++r) {
+    const short* gx = grad_x_.ptr<short>(r);
+    const short* gy = grad_y_.ptr<short>(r);
+    unsigned char* out = patch->ptr<unsigned char>(r);
+    for (int c = 0; c < patch->cols; ++c) {
+      out[c] = cv::saturate_cast<unsigned char>((std::abs(gx[c]) + std::abs(gy[c])) / 4);
+    }
+  }
+}
+
 void PointTracker::Options::Validate() const {
   if (rim_points < 4 || rim_points > 64) ThrowOption("rim_points", rim_points, "lie in [4, 64]");
   if (!(rim_ring_fraction > 0.0 && rim_ring_fraction <= 1.5)) {
@@ -91,6 +108,15 @@ void PointTracker::Options::Validate() const {
   if (!(max_fb_error_px > 0.0) || !std::isfinite(max_fb_error_px)) {
     ThrowOption("max_fb_error_px", max_fb_error_px, "be finite and > 0");
   }
+  if (!(max_photometric_error_ratio > 1.0)) {
+    ThrowOption("max_photometric_error_ratio", max_photometric_error_ratio, "be > 1");
+  }
+  if (!(outlier_factor > 1.0) || !std::isfinite(outlier_factor)) {
+    ThrowOption("outlier_factor", outlier_factor, "be finite and > 1");
+  }
+  if (!(outlier_floor_patch_px > 0.0) || !std::isfinite(outlier_floor_patch_px)) {
+    ThrowOption("outlier_floor_patch_px", outlier_floor_patch_px, "be finite and > 0");
+  }
   if (!(min_tracked_fraction > 0.0 && min_tracked_fraction <= 1.0)) {
     ThrowOption("min_tracked_fraction", min_tracked_fraction, "lie in (0, 1]");
   }
@@ -113,11 +139,15 @@ PointTracker::PointTracker(const Options& options) : options_(options) {
   status_.reserve(n);
   back_status_.reserve(n);
   errors_.reserve(n);
+  back_errors_.reserve(n);
   kept_offsets_.reserve(n);
   kept_points_.reserve(n);
   dx_.reserve(n);
   dy_.reserve(n);
   ratios_.reserve(n * (n - 1) / 2);
+  kept_index_.reserve(n);
+  residuals_.reserve(n);
+  sorted_residuals_.reserve(n);
   if (options_.background_fade_start > 0.0) {
     // Weight 1 inside background_fade_start * r, falling smoothly (cosine) to 0 at
     // background_fade_end * r, in patch px around the patch centre.
@@ -172,9 +202,10 @@ void PointTracker::Seed(const cv::Mat& frame, const Circle& circle) {
   circle_ = circle;
   seed_radius_px_ = circle.r;
   ref_frame_ = FrameFor({circle.cx, circle.cy}, circle.r);
-  internal::SamplePatch(frame, ref_frame_, &ref_patch_, &colour_scratch_);
+  internal::SamplePatch(frame, ref_frame_, &ref_patch_);
   NormalizeContrast(&ref_patch_);
   SuppressBackground(&ref_patch_);
+  ToEdgeStrength(&ref_patch_);
   offsets_.clear();
   const double rim_r = options_.rim_ring_fraction * circle.r;
   for (int i = 0; i < options_.rim_points; ++i) {
@@ -208,6 +239,33 @@ void PointTracker::SetEstimate(const Circle& circle) {
   if (circle.r > 0.0 && std::isfinite(circle.r)) circle_ = circle;
 }
 
+bool PointTracker::EstimateSimilarity(double* scale_from_seed, cv::Point2d* centre) {
+  if (static_cast<int>(kept_points_.size()) < options_.min_points) return false;
+  // MedianFlow's scale (Kalal et al. 2010): median ratio of pairwise distances, here between
+  // the reference (at the seed radius) and now. Close pairs are dominated by tracking noise.
+  ratios_.clear();
+  const double min_dist_sq = (seed_radius_px_ / 3.0) * (seed_radius_px_ / 3.0);
+  for (std::size_t i = 0; i < kept_points_.size(); ++i) {
+    for (std::size_t j = i + 1; j < kept_points_.size(); ++j) {
+      const cv::Point2d a = kept_offsets_[i] - kept_offsets_[j];
+      const double ref_sq = a.dot(a);
+      if (ref_sq < min_dist_sq) continue;
+      const cv::Point2d b = kept_points_[i] - kept_points_[j];
+      ratios_.push_back(std::sqrt(b.dot(b) / ref_sq));
+    }
+  }
+  if (ratios_.empty()) return false;
+  *scale_from_seed = Median(&ratios_);
+  dx_.clear();
+  dy_.clear();
+  for (std::size_t i = 0; i < kept_points_.size(); ++i) {
+    dx_.push_back(kept_points_[i].x - *scale_from_seed * kept_offsets_[i].x);
+    dy_.push_back(kept_points_[i].y - *scale_from_seed * kept_offsets_[i].y);
+  }
+  *centre = {Median(&dx_), Median(&dy_)};
+  return true;
+}
+
 PointTrackResult PointTracker::Update(const cv::Mat& frame) {
   return Update(frame, {circle_.cx, circle_.cy});
 }
@@ -222,9 +280,10 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& e
   // against the reference (instead of frame to frame) keeps per-frame errors from compounding
   // into scale drift; the reference is renewed on every reseed.
   const internal::PatchFrame cur_frame = FrameFor(expected_centre, circle_.r);
-  internal::SamplePatch(frame, cur_frame, &cur_patch_, &colour_scratch_);
+  internal::SamplePatch(frame, cur_frame, &cur_patch_);
   NormalizeContrast(&cur_patch_);
   SuppressBackground(&cur_patch_);
+  ToEdgeStrength(&cur_patch_);
 
   // In patch coordinates a point of the reference sits where it would be if the estimate were
   // exact, which is the LK starting guess.
@@ -242,59 +301,76 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& e
                            window, options_.pyramid_levels, criteria, cv::OPTFLOW_USE_INITIAL_FLOW);
   back_patch_pts_.assign(track_ref_pts_.begin(), track_ref_pts_.end());
   cv::calcOpticalFlowPyrLK(cur_patch_, ref_patch_, cur_patch_pts_, back_patch_pts_, back_status_,
-                           errors_, window, options_.pyramid_levels, criteria,
+                           back_errors_, window, options_.pyramid_levels, criteria,
                            cv::OPTFLOW_USE_INITIAL_FLOW);
+  // Photometric check: a point whose window changed much more than the others' (background
+  // moving in behind the rim, an occluder) is not trusted, even if LK converged on it.
+  float max_photometric = std::numeric_limits<float>::max();
+  if (!errors_.empty()) {
+    sorted_residuals_.assign(errors_.begin(), errors_.end());
+    max_photometric =
+        static_cast<float>(options_.max_photometric_error_ratio * Median(&sorted_residuals_));
+  }
 
   kept_offsets_.clear();
   kept_points_.clear();
+  kept_index_.clear();
   const float max_fb_sq = static_cast<float>(options_.max_fb_error_px * options_.max_fb_error_px);
   const float limit = static_cast<float>(options_.patch_size - 1);
   for (std::size_t k = 0; k < track_index_.size(); ++k) {
     const cv::Point2f fb = back_patch_pts_[k] - track_ref_pts_[k];
     const cv::Point2f& q = cur_patch_pts_[k];
-    const bool ok = status_[k] && back_status_[k] && fb.dot(fb) <= max_fb_sq && q.x >= 0.0f &&
-                    q.y >= 0.0f && q.x <= limit && q.y <= limit;
+    const bool ok = status_[k] && back_status_[k] && fb.dot(fb) <= max_fb_sq &&
+                    errors_[k] <= max_photometric && q.x >= 0.0f && q.y >= 0.0f && q.x <= limit &&
+                    q.y <= limit;
     if (!ok) {
-      // Dropped until the next reseed: a point that failed once is likely on an occluder or
-      // on background that has moved in behind the marker's rim.
-      active_[track_index_[k]] = 0;
+      if (options_.drop_failed_points) active_[track_index_[k]] = 0;
       continue;
     }
     kept_offsets_.push_back(offsets_[track_index_[k]]);
     kept_points_.push_back(cur_frame.ToImage(q));
+    kept_index_.push_back(track_index_[k]);
   }
   result.points_tracked = static_cast<int>(kept_points_.size());
 
-  bool ok = result.points_tracked >= options_.min_points;
-  double scale_from_seed = 1.0;
-  cv::Point2d centre;
-  if (ok) {
-    // MedianFlow's scale (Kalal et al. 2010): median ratio of pairwise distances, here between
-    // the reference (at the seed radius) and now. Close pairs are dominated by tracking noise.
-    ratios_.clear();
-    const double min_dist_sq = (seed_radius_px_ / 3.0) * (seed_radius_px_ / 3.0);
+  bool ok = EstimateSimilarity(&scale_from_seed_, &centre_);
+  // Points caught by an adjacent static edge (clutter touching the marker) move unlike the
+  // rest; dropping those far off the similarity fit and fitting again keeps them from
+  // biasing the scale. The residual threshold follows the median residual, with a floor at
+  // LK's own precision (~0.1 patch px).
+  for (int round = 0; ok && round < 2; ++round) {
+    residuals_.clear();
     for (std::size_t i = 0; i < kept_points_.size(); ++i) {
-      for (std::size_t j = i + 1; j < kept_points_.size(); ++j) {
-        const cv::Point2d a = kept_offsets_[i] - kept_offsets_[j];
-        const double ref_sq = a.dot(a);
-        if (ref_sq < min_dist_sq) continue;
-        const cv::Point2d b = kept_points_[i] - kept_points_[j];
-        ratios_.push_back(std::sqrt(b.dot(b) / ref_sq));
-      }
+      const cv::Point2d fit = centre_ + scale_from_seed_ * kept_offsets_[i];
+      residuals_.push_back(cv::norm(kept_points_[i] - fit));
     }
-    ok = !ratios_.empty();
-    if (ok) {
-      scale_from_seed = Median(&ratios_);
-      dx_.clear();
-      dy_.clear();
-      for (std::size_t i = 0; i < kept_points_.size(); ++i) {
-        dx_.push_back(kept_points_[i].x - scale_from_seed * kept_offsets_[i].x);
-        dy_.push_back(kept_points_[i].y - scale_from_seed * kept_offsets_[i].y);
+    sorted_residuals_.assign(residuals_.begin(), residuals_.end());
+    const double floor_px = options_.outlier_floor_patch_px / cur_frame.cells_per_px;
+    const double threshold =
+        std::max(floor_px, options_.outlier_factor * Median(&sorted_residuals_));
+    std::size_t w = 0;
+    for (std::size_t i = 0; i < kept_points_.size(); ++i) {
+      if (residuals_[i] > threshold) {
+        if (options_.drop_failed_points) active_[kept_index_[i]] = 0;
+        continue;
       }
-      centre = {Median(&dx_), Median(&dy_)};
-      const double step = seed_radius_px_ * scale_from_seed / circle_.r;
-      ok = step <= options_.max_scale_step && step >= 1.0 / options_.max_scale_step;
+      kept_points_[w] = kept_points_[i];
+      kept_offsets_[w] = kept_offsets_[i];
+      kept_index_[w] = kept_index_[i];
+      ++w;
     }
+    if (w == kept_points_.size()) break;
+    kept_points_.resize(w);
+    kept_offsets_.resize(w);
+    kept_index_.resize(w);
+    ok = EstimateSimilarity(&scale_from_seed_, &centre_);
+  }
+  result.points_tracked = static_cast<int>(kept_points_.size());
+  const double scale_from_seed = scale_from_seed_;
+  const cv::Point2d centre = centre_;
+  if (ok) {
+    const double step = seed_radius_px_ * scale_from_seed / circle_.r;
+    ok = step <= options_.max_scale_step && step >= 1.0 / options_.max_scale_step;
   }
 
   if (!ok) {

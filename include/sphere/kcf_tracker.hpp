@@ -94,7 +94,7 @@ class KcfTracker {
   cv::Mat model_xf_, model_alphaf_, label_f_, window_;
   double model_xx_ = 0.0;
   // Scratch, reused every frame.
-  cv::Mat patch8_, patch_colour_, features_, zf_, xf_, kf_, product_, spatial_, response_;
+  cv::Mat patch8_, features_, zf_, xf_, kf_, product_, spatial_, response_;
 };
 
 }  // namespace sphere

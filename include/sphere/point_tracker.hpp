@@ -60,12 +60,30 @@ class PointTracker {
     // 1 <= start < end and end * normalized_radius_px <= patch_size / 2.
     double background_fade_start = 1.15;
     double background_fade_end = 1.6;
+    // Track on the gradient magnitude instead of the intensity: the rim of a marker is a ridge
+    // of gradient magnitude whatever the background behind it, whereas in intensity its
+    // edge reverses polarity when the marker passes from a bright to a dark background.
+    bool track_gradient_magnitude = true;
     // patch px, odd, [5, 31]: LK window side.
     int window_size = 9;
-    // [0, 5]: LK pyramid levels above the base.
-    int pyramid_levels = 2;
+    // [0, 5]: LK pyramid levels above the base. The patch is already centred on the expected
+    // centre (KCF or the prediction), so one level covers the remaining motion.
+    int pyramid_levels = 1;
     // patch px, > 0: largest forward-backward error of a kept point.
     double max_fb_error_px = 0.5;
+    // ratio, > 1 (infinity: off): a point whose LK window differs from the reference by more
+    // than this many times the median point's (mean absolute difference) is dropped.
+    double max_photometric_error_ratio = 2.0;
+    // ratio, > 1: a point whose residual to the similarity fit exceeds this many times the
+    // median residual is dropped (until the next reseed).
+    double outlier_factor = 3.0;
+    // patch px, > 0: residuals below this are never outliers (LK's own noise level).
+    double outlier_floor_patch_px = 0.15;
+    // true: a point that fails a check stays dropped until the next reseed (it is likely on
+    // an occluder or on background next to the rim). false: every reference point is tried
+    // again on each frame; on the approach preset that gave larger scale errors (a point
+    // that comes back after failing is usually still biased).
+    bool drop_failed_points = true;
     // (0, 1]: reseed when fewer than this share of the seeded points survive.
     double min_tracked_fraction = 0.5;
     // points, >= 2: fewer tracked points than this is reported lost.
@@ -105,6 +123,9 @@ class PointTracker {
   internal::PatchFrame FrameFor(const cv::Point2d& centre, double radius_px) const;
   void Seed(const cv::Mat& frame, const Circle& circle);
   void SuppressBackground(cv::Mat* patch) const;
+  void ToEdgeStrength(cv::Mat* patch);
+  // Scale since the seed and centre from kept_offsets_/kept_points_; false when too few.
+  bool EstimateSimilarity(double* scale_from_seed, cv::Point2d* centre);
 
   Options options_;
   bool initialized_ = false;
@@ -113,7 +134,7 @@ class PointTracker {
   // Reference (key frame): the patch and points of the last seed, at the seed radius.
   double seed_radius_px_ = 0.0;
   internal::PatchFrame ref_frame_;
-  cv::Mat ref_patch_, cur_patch_, colour_scratch_;
+  cv::Mat ref_patch_, cur_patch_;
   std::vector<cv::Point2d> offsets_;        // image px from the seed centre, at the seed radius
   std::vector<cv::Point2f> ref_patch_pts_;  // the same points in the reference patch
   std::vector<unsigned char> active_;       // still tracked since the seed
@@ -121,10 +142,14 @@ class PointTracker {
   std::vector<cv::Point2f> track_ref_pts_, cur_patch_pts_, back_patch_pts_;
   std::vector<std::size_t> track_index_;
   std::vector<unsigned char> status_, back_status_;
-  std::vector<float> errors_;
+  std::vector<float> errors_, back_errors_;
   std::vector<cv::Point2d> kept_offsets_, kept_points_;
-  std::vector<double> dx_, dy_, ratios_;
+  std::vector<double> dx_, dy_, ratios_, residuals_, sorted_residuals_;
+  std::vector<std::size_t> kept_index_;
+  double scale_from_seed_ = 1.0;
+  cv::Point2d centre_;
   cv::Mat background_weight_, band_mask_;  // fixed, from the options
+  cv::Mat grad_x_, grad_y_;
 };
 
 }  // namespace sphere

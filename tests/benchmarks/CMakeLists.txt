@@ -15,6 +15,7 @@ sphere_add_benchmark(synthetic_bench SOURCES synthetic_bench.cpp LIBS sphere_syn
 # detectors
 
 # trackers and filter
+sphere_add_benchmark(tracker_bench SOURCES tracker_bench.cpp LIBS sphere_core opencv_tracking)
 
 # engine
 

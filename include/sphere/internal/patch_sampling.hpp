@@ -26,8 +26,8 @@ struct PatchFrame {
 
 // Samples `frame` (8/16-bit gray, BGR or BGRA) bilinearly into the size x size 8-bit gray
 // `patch` described by `where`, replicating the border outside the frame. Only the patch is
-// colour-converted, so a BGR frame costs no full-frame conversion. `scratch` holds the
-// colour patch between calls so steady-state calls do not allocate.
-void SamplePatch(const cv::Mat& frame, const PatchFrame& where, cv::Mat* patch, cv::Mat* scratch);
+// colour-converted, so a BGR frame costs no full-frame conversion; `patch` keeps its buffer
+// between calls.
+void SamplePatch(const cv::Mat& frame, const PatchFrame& where, cv::Mat* patch);
 
 }  // namespace sphere::internal
