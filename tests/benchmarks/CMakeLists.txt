@@ -16,6 +16,7 @@ sphere_add_benchmark(synthetic_bench SOURCES synthetic_bench.cpp LIBS sphere_syn
 sphere_add_benchmark(detector_bench SOURCES detector_bench.cpp LIBS sphere_core)
 
 # trackers and filter
+sphere_add_benchmark(tracker_bench SOURCES tracker_bench.cpp LIBS sphere_core opencv_tracking)
 
 # engine
 sphere_add_benchmark(engine_bench SOURCES engine_bench.cpp LIBS sphere_core sphere_synthetic)
