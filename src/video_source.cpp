@@ -124,8 +124,9 @@ class CaptureSource final : public VideoSource {
           "input '" + path + "' (" + std::to_string(size_bytes) +
           " bytes) is not a video OpenCV can open: it is not a video at all (it starts with \"" +
           FirstBytesText(path) +
-          "\"), or it is damaged, e.g. an MP4 whose recording was cut off before its index was "
-          "written; check the file with ffprobe or record it again.");
+          "\"), or it is damaged, e.g. an MP4 whose recording was cut off before its index (moov) "
+          "was written; check the file with ffprobe, recover it with a tool such as untrunc, "
+          "or record it again.");
     }
     const double count = source->capture_.get(cv::CAP_PROP_FRAME_COUNT);
     source->frame_count_hint_ =
@@ -183,11 +184,14 @@ class CaptureSource final : public VideoSource {
         if (is_file_ && frame_count_hint_ > 0 && next_index_ < frame_count_hint_) {
           *frame_index = next_index_;
           *time_s = static_cast<double>(next_index_) / fps_;
+          // Containers without per-frame timestamps (AVI) renumber the frames after a damaged
+          // stretch, so the shortfall is only certain here, at the end.
           *message = "'" + name_ + "': decoding stopped at frame " + std::to_string(next_index_) +
                      " but the file announces " + std::to_string(frame_count_hint_) +
-                     " frames; frames " + std::to_string(next_index_) + ".." +
-                     std::to_string(frame_count_hint_ - 1) +
-                     " are missing (the file is truncated or damaged there).";
+                     " frames: " + std::to_string(frame_count_hint_ - next_index_) +
+                     " frames are missing because the file is truncated or damaged from frame " +
+                     std::to_string(next_index_) +
+                     " on (or earlier, if its container does not time-stamp frames).";
           return ReadStatus::kDamaged;
         }
         if (!is_file_) {

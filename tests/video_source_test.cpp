@@ -11,6 +11,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <random>
 #include <stdexcept>
 #include <string>
@@ -247,39 +248,77 @@ TEST_F(VideoSourceTest, TruncatedVideoGivesFramesUpToTheDamageThenReportsIt) {
   EXPECT_EQ(damage.index, static_cast<std::int64_t>(decoded));
   EXPECT_TRUE(Contains(damage.message, "frame " + std::to_string(decoded))) << damage.message;
   EXPECT_TRUE(Contains(damage.message, "truncated")) << damage.message;
+  EXPECT_TRUE(Contains(damage.message, std::to_string(kFrames - decoded) + " frames are missing"))
+      << damage.message;
   std::cout << "damage report: " << damage.message << "\n";
 }
 
-TEST_F(VideoSourceTest, CorruptedMiddleIsReportedAndReadingGoesOn) {
-  // Garbage over a stretch in the middle of an MJPEG AVI: FFmpeg skips the frames it cannot
-  // demux or decode; their indices must be reported, and the frames after them delivered.
-  constexpr int kFrames = 60;
-  const std::string path = WriteVideo("corrupt.avi", kFrames);
+// Overwrites a tenth of the file, from `start_fraction` of its length on, with random bytes.
+void CorruptStretch(const std::string& path, double start_fraction) {
   const auto size = fs::file_size(path);
-  {
-    std::fstream file(path, std::ios::in | std::ios::out | std::ios::binary);
-    file.seekp(static_cast<std::streamoff>(size * 45 / 100));
-    std::mt19937 rng(7);  // fixed seed
-    for (std::uintmax_t i = 0; i < size / 10; ++i) file.put(static_cast<char>(rng() & 0xff));
-  }
+  std::fstream file(path, std::ios::in | std::ios::out | std::ios::binary);
+  file.seekp(static_cast<std::streamoff>(static_cast<double>(size) * start_fraction));
+  std::mt19937 rng(7);  // fixed seed
+  for (std::uintmax_t i = 0; i < size / 10; ++i) file.put(static_cast<char>(rng() & 0xff));
+}
+
+TEST_F(VideoSourceTest, CorruptedMiddleIsReportedWithItsIndicesAndReadingGoesOn) {
+  // Matroska time-stamps every frame, so frames skipped by the decoder show as a jump: they are
+  // reported with their indices, and the frames after them keep their true indices.
+  constexpr int kFrames = 60;
+  const std::string path = WriteVideo("corrupt.mkv", kFrames, "FFV1");
+  CorruptStretch(path, 0.45);
   auto source = VideoSource::Open(path);
   const std::vector<ReadRecord> records = ReadAll(source.get());
   int frames = 0;
   int damage_reports = 0;
+  int frames_after_damage = 0;
   std::int64_t previous_index = -1;
   for (const ReadRecord& r : records) {
     EXPECT_GT(r.index, previous_index) << "indices must increase";
     previous_index = r.index;
-    if (r.status == ReadStatus::kFrame) ++frames;
     if (r.status == ReadStatus::kDamaged) {
       ++damage_reports;
-      EXPECT_TRUE(Contains(r.message, std::to_string(r.index))) << r.message;
+      EXPECT_TRUE(Contains(r.message, "frames " + std::to_string(r.index) + "..")) << r.message;
       std::cout << "damage report: " << r.message << "\n";
+      continue;
     }
+    ASSERT_EQ(r.status, ReadStatus::kFrame);
+    ++frames;
+    if (damage_reports > 0) ++frames_after_damage;
+    // FFV1 is lossless: the content proves the index is the frame's true one. The frame in
+    // which the garbage starts decodes partly (FFmpeg does not flag it), so that one must only
+    // be mostly right.
+    const cv::Mat expected = TestFrame(static_cast<int>(r.index));
+    cv::Mat equal;
+    cv::compare(r.frame.reshape(1), expected.reshape(1), equal, cv::CMP_EQ);
+    const double equal_share = cv::countNonZero(equal) / static_cast<double>(equal.total());
+    const bool next_is_damage = &r != &records.back() && (&r + 1)->status == ReadStatus::kDamaged;
+    constexpr double kMinEqualShareAtDamage = 0.5;
+    EXPECT_GE(equal_share, next_is_damage ? kMinEqualShareAtDamage : 1.0)
+        << "frame delivered as " << r.index << " is another frame";
+    EXPECT_NEAR(r.time_s, static_cast<double>(r.index) / 240.0, 0.5 / 240.0);
   }
-  EXPECT_GT(frames, kFrames / 3);
+  EXPECT_EQ(damage_reports, 1);
   EXPECT_LT(frames, kFrames);
-  EXPECT_GE(damage_reports, 1);
+  EXPECT_GT(frames_after_damage, 0) << "reading must go on after the damage";
+}
+
+TEST_F(VideoSourceTest, CorruptedMiddleOfAnAviIsReportedAtTheEnd) {
+  // AVI does not time-stamp frames: FFmpeg renumbers what follows the damage, so the shortfall
+  // can only be reported once the stream ends, against the frame count of the header.
+  constexpr int kFrames = 60;
+  const std::string path = WriteVideo("corrupt.avi", kFrames);
+  CorruptStretch(path, 0.45);
+  auto source = VideoSource::Open(path);
+  const std::vector<ReadRecord> records = ReadAll(source.get());
+  ASSERT_FALSE(records.empty());
+  const ReadRecord& last = records.back();
+  EXPECT_EQ(last.status, ReadStatus::kDamaged);
+  EXPECT_EQ(last.index, static_cast<std::int64_t>(records.size() - 1));
+  EXPECT_TRUE(Contains(last.message, "announces 60 frames")) << last.message;
+  EXPECT_TRUE(Contains(last.message, std::to_string(kFrames - last.index) + " frames are missing"))
+      << last.message;
 }
 
 TEST_F(VideoSourceTest, CameraThatDoesNotExist) {

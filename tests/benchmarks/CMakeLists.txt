@@ -18,5 +18,6 @@ endfunction()
 # engine
 
 # queue and streaming
+sphere_add_benchmark(queue_bench SOURCES queue_bench.cpp LIBS sphere_core)
 
 # calibration
