@@ -4,6 +4,13 @@
 // operator new), then counts both around a steady stream of Push/process/result cycles.
 #include "sphere/frame_pool.hpp"
 
+// GCC pairs the replaced operator new with std::free in the replaced operator delete and, where
+// it inlines both (gtest's `new TestClass`), warns of a mismatch that is not one: this file's
+// new and delete are the malloc/free pair.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+#endif
+
 #include <atomic>
 #include <cstdint>
 #include <cstdlib>
@@ -268,7 +275,9 @@ constexpr std::int64_t kMaxSteadyStateAllocations = 0;
 
 SteadyStateCounts RunSteadyState(bool poll_mode) {
   std::vector<cv::Mat> frames;
-  for (int i = 0; i < 4; ++i) frames.emplace_back(480, 848, CV_8UC3, cv::Scalar::all(40 * i));
+  // Small frames keep the hand-written mean cheap under ThreadSanitizer; the buffers' size does
+  // not change what allocates.
+  for (int i = 0; i < 4; ++i) frames.emplace_back(120, 212, CV_8UC3, cv::Scalar::all(40 * i));
   std::atomic<std::int64_t> callback_results{0};
   StreamingTracker::Options options;
   options.overflow = OverflowPolicy::kBlock;

@@ -35,8 +35,10 @@ namespace internal {
 
 // Lets one thread sleep until a condition that another thread makes true, without the other
 // thread taking a lock unless someone sleeps (an "eventcount"). The waiter announces itself,
-// then re-checks; the notifier makes the condition true, then looks for a waiter. A seq_cst
-// fence on each side guarantees that at least one of them sees the other, so no wake-up is lost.
+// then re-checks the condition; the notifier makes the condition true, then looks for a waiter.
+// Both look at waiting_ with read-modify-writes, which always read the latest value: if the
+// notifier's sees no waiter, the waiter's later one synchronizes with it and so sees the
+// condition. No wake-up is lost, and no fences are needed (ThreadSanitizer understands this).
 class Wakeup {
  public:
   // The waiting thread (one at a time). Returns once ready() is true.
@@ -44,16 +46,16 @@ class Wakeup {
   void Wait(Ready ready) {
     if (ready()) return;
     std::unique_lock<std::mutex> lock(mutex_);
-    waiting_.store(true, std::memory_order_relaxed);
-    std::atomic_thread_fence(std::memory_order_seq_cst);
+    waiting_.exchange(1, std::memory_order_acq_rel);
     while (!ready()) condition_.wait(lock);
-    waiting_.store(false, std::memory_order_relaxed);
+    waiting_.store(0, std::memory_order_relaxed);
   }
 
-  // Any thread, after making the condition true. Cheap when nobody waits.
+  // Any thread, after making the condition true. An uncontended atomic when nobody waits.
   void Notify() {
-    std::atomic_thread_fence(std::memory_order_seq_cst);
-    if (!waiting_.load(std::memory_order_relaxed)) return;
+    if (waiting_.fetch_or(0, std::memory_order_acq_rel) == 0) return;
+    // The waiter holds the mutex from announcing itself until it sleeps, so taking it here
+    // means the notification cannot fall between its last check and its sleep.
     std::lock_guard<std::mutex> lock(mutex_);
     condition_.notify_one();
   }
@@ -61,7 +63,7 @@ class Wakeup {
  private:
   std::mutex mutex_;
   std::condition_variable condition_;
-  std::atomic<bool> waiting_{false};
+  std::atomic<unsigned> waiting_{0};
 };
 
 // Push-to-result latencies in fixed 10 us bins up to 100 ms (the last bin takes the rest), so
