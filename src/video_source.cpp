@@ -27,6 +27,14 @@ namespace {
 
 constexpr double kMaxFps = 100000.0;
 
+// Cameras on Linux are V4L2 devices; asking for it directly spares probing every other backend
+// (GStreamer, USB depth cameras...) when the device is missing.
+#ifdef __linux__
+constexpr int kCameraBackend = cv::CAP_V4L2;
+#else
+constexpr int kCameraBackend = cv::CAP_ANY;
+#endif
+
 // A timestamp this many frame periods past the expected one means the decoder skipped frames.
 constexpr double kSkippedFramePeriods = 1.5;
 
@@ -118,8 +126,10 @@ class CaptureSource final : public VideoSource {
     auto source = std::unique_ptr<CaptureSource>(new CaptureSource(options));
     source->is_file_ = true;
     source->name_ = path;
-    // FFmpeg first: it reads timestamps and frame counts we rely on; then whatever else exists.
-    if (!source->capture_.open(path, cv::CAP_FFMPEG) && !source->capture_.open(path, cv::CAP_ANY)) {
+    // FFmpeg only: it reads every format worth recording in, gives the timestamps and frame
+    // counts that damage detection relies on, and fails fast. The other backends CAP_ANY would
+    // try (GStreamer, ...) take seconds to refuse a bad file and leak while doing so.
+    if (!source->capture_.open(path, cv::CAP_FFMPEG)) {
       throw std::runtime_error(
           "input '" + path + "' (" + std::to_string(size_bytes) +
           " bytes) is not a video OpenCV can open: it is not a video at all (it starts with \"" +
@@ -152,7 +162,7 @@ class CaptureSource final : public VideoSource {
   static std::unique_ptr<CaptureSource> OpenCamera(int index, const Options& options) {
     auto source = std::unique_ptr<CaptureSource>(new CaptureSource(options));
     source->name_ = "camera " + std::to_string(index);
-    if (!source->capture_.open(index, cv::CAP_ANY)) {
+    if (!source->capture_.open(index, kCameraBackend)) {
       throw std::runtime_error("camera " + std::to_string(index) +
                                " could not be opened: check that it is connected, that no other "
                                "program uses it, and that this user may access it (on Linux "
