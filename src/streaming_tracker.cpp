@@ -279,6 +279,8 @@ bool StreamingTracker::Poll(FrameResult* out) {
 }
 
 void StreamingTracker::Stop() {
+  // From a Processor or ResultCallback, the join below would wait for itself.
+  assert(std::this_thread::get_id() != thread_.get_id() && "Stop() on the tracking thread");
   std::lock_guard<std::mutex> lock(stop_mutex_);
   stop_requested_.store(true, std::memory_order_seq_cst);
   frames_available_.Notify();

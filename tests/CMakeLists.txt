@@ -52,20 +52,21 @@ sphere_add_test(frame_pool SOURCES frame_pool_test.cpp LIBS sphere_core)
 sphere_add_test(video_source SOURCES video_source_test.cpp LIBS sphere_core)
 # streaming_tracker is registered by hand, in three parts, because its realtime runs measure
 # latency: they get RUN_SERIAL so that no other test shares the 2 cores meanwhile, and the 60 s
-# run gets LABELS long. One binary, so that building streaming_tracker_test builds them all.
+# run and the million-frame soak get LABELS long. One binary, so that building streaming_tracker_test builds them all.
 add_executable(streaming_tracker_test streaming_tracker_test.cpp)
 sphere_target_defaults(streaming_tracker_test)
 target_link_libraries(streaming_tracker_test PRIVATE sphere_core GTest::gtest GTest::gtest_main)
 target_compile_definitions(streaming_tracker_test PRIVATE
   SPHERE_REAL_DATA_DIR="${SPHERE_REAL_DATA_DIR}" SPHERE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 gtest_discover_tests(streaming_tracker_test TEST_PREFIX "streaming_tracker/"
-  TEST_FILTER "-StreamingTrackerRealtime*" DISCOVERY_MODE PRE_TEST
+  TEST_FILTER "-StreamingTrackerRealtime*:StreamingTrackerSoakLongTest.*" DISCOVERY_MODE PRE_TEST
   PROPERTIES LABELS unit TIMEOUT 300)
 gtest_discover_tests(streaming_tracker_test TEST_PREFIX "streaming_tracker/"
   TEST_FILTER "StreamingTrackerRealtimeTest.*" DISCOVERY_MODE PRE_TEST
   PROPERTIES LABELS unit RUN_SERIAL TRUE TIMEOUT 300)
 gtest_discover_tests(streaming_tracker_test TEST_PREFIX "streaming_tracker/"
-  TEST_FILTER "StreamingTrackerRealtimeLongTest.*" DISCOVERY_MODE PRE_TEST
+  TEST_FILTER "StreamingTrackerRealtimeLongTest.*:StreamingTrackerSoakLongTest.*"
+  DISCOVERY_MODE PRE_TEST
   PROPERTIES LABELS long RUN_SERIAL TRUE TIMEOUT 600)
 
 # calibration

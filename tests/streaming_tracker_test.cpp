@@ -1,9 +1,11 @@
 #include "sphere/streaming_tracker.hpp"
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <fstream>
 #include <functional>
 #include <iostream>
 #include <memory>
@@ -12,6 +14,8 @@
 #include <string>
 #include <thread>
 #include <vector>
+
+#include <unistd.h>
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
@@ -422,14 +426,17 @@ struct SyntheticClip {
   double radius_px = 12.0;
 };
 
-SyntheticClip MakeClip(int frame_count) {
+SyntheticClip MakeClip(int frame_count, cv::Size size = cv::Size(848, 480),
+                       double radius_px = 12.0) {
   SyntheticClip clip;
+  clip.radius_px = radius_px;
   cv::RNG rng(20261212);  // fixed seed
-  cv::Mat background(480, 848, CV_8UC3);
+  cv::Mat background(size, CV_8UC3);
   rng.fill(background, cv::RNG::UNIFORM, cv::Scalar::all(20), cv::Scalar::all(90));
   for (int i = 0; i < frame_count; ++i) {
     const double angle = 2.0 * CV_PI * i / frame_count;
-    const cv::Point2d centre(424.0 + 200.0 * std::cos(angle), 240.0 + 150.0 * std::sin(angle));
+    const cv::Point2d centre(size.width * (0.5 + 0.25 * std::cos(angle)),
+                             size.height * (0.5 + 0.3 * std::sin(angle)));
     cv::Mat frame = background.clone();
     constexpr int kShift = 4;  // sub-pixel drawing: 1/16 px
     cv::circle(frame, cv::Point(cvRound(centre.x * 16), cvRound(centre.y * 16)),
@@ -593,6 +600,64 @@ TEST(StreamingTrackerRealtimeTest, Sustains240FpsFor5sWithoutDrops) {
 // The issue's acceptance run, LABELS long: outside the default ctest run.
 TEST(StreamingTrackerRealtimeLongTest, Sustains240FpsFor60sWithoutDrops) {
   ExpectRealtime(RunRealtimeScenario(kSixtySecondsOfFrames), kSixtySecondsOfFrames);
+}
+
+// ---- soak (issue 10): a million frames, flat memory ---------------------------------------
+
+// kB, resident set size of this process (Linux; -1 elsewhere).
+long ResidentKb() {
+  std::ifstream statm("/proc/self/statm");
+  long total_pages = 0;
+  long resident_pages = 0;
+  if (!(statm >> total_pages >> resident_pages)) return -1;
+  return resident_pages * (sysconf(_SC_PAGESIZE) / 1024);
+}
+
+constexpr std::int64_t kSoakFrames = 1000000;
+constexpr std::int64_t kSoakWarmupFrames = 10000;
+constexpr long kMaxSoakRssGrowthKb = 1024;  // issue 10: RSS grows <= 1 MiB after warm-up
+
+// LABELS long. Synthetic 212x120 frames in memory (small, so a million take about a minute),
+// pushed as fast as kBlock allows, with the bright-ball processor, results polled on the
+// capture thread.
+TEST(StreamingTrackerSoakLongTest, MillionFramesWithFlatMemory) {
+  if (ResidentKb() < 0) GTEST_SKIP() << "no /proc/self/statm";
+  cv::setNumThreads(0);
+  const std::vector<cv::Mat> frames = MakeClip(16, cv::Size(212, 120), 8.0).frames;
+  StreamingTracker::Options options;
+  options.overflow = OverflowPolicy::kBlock;
+  auto processor = std::make_shared<BrightBallProcessor>();
+  StreamingTracker tracker(options, [processor](const cv::Mat& f, std::int64_t i, double t,
+                                                FrameResult* r) { (*processor)(f, i, t, r); });
+  FrameResult out;
+  std::int64_t results = 0;
+  std::int64_t not_found = 0;
+  long warm_rss_kb = 0;
+  long peak_rss_kb = 0;
+  const auto start = std::chrono::steady_clock::now();
+  for (std::int64_t i = 0; i < kSoakFrames; ++i) {
+    ASSERT_EQ(tracker.Push(frames[static_cast<std::size_t>(i) % frames.size()], i / 240.0),
+              PushStatus::kQueued);
+    while (tracker.Poll(&out)) {
+      ++results;
+      if (out.markers_found != 1) ++not_found;
+    }
+    if (i == kSoakWarmupFrames) warm_rss_kb = ResidentKb();
+    if (i > kSoakWarmupFrames && i % 10000 == 0) peak_rss_kb = std::max(peak_rss_kb, ResidentKb());
+  }
+  tracker.Stop();
+  while (tracker.Poll(&out)) ++results;
+  peak_rss_kb = std::max(peak_rss_kb, ResidentKb());
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::cout << "soak: " << kSoakFrames << " frames in " << seconds << " s ("
+            << kSoakFrames / seconds << " fps); RSS after warm-up " << warm_rss_kb
+            << " kB, peak after " << peak_rss_kb << " kB, growth " << peak_rss_kb - warm_rss_kb
+            << " kB (budget <= " << kMaxSoakRssGrowthKb << " kB)\n";
+  ::testing::Test::RecordProperty("rss_growth_kb", static_cast<int>(peak_rss_kb - warm_rss_kb));
+  EXPECT_EQ(results, kSoakFrames);
+  EXPECT_EQ(not_found, 0);
+  EXPECT_LE(peak_rss_kb - warm_rss_kb, kMaxSoakRssGrowthKb);
 }
 
 }  // namespace

@@ -129,10 +129,11 @@ class StreamingTracker {
   };
 
   // Capture thread only. Copies the frame (gray/BGR/BGRA, 8 or 16 bit) into a pooled buffer and
-  // queues it with its timestamp (s). Never blocks under kDropAndCount; under kBlock it waits
-  // for room. The frame index is the number of earlier Push calls, whatever they returned, so
-  // dropped frames show as gaps. The pool is sized from the first frame; a later size change
-  // reallocates each buffer once as it comes round.
+  // queues it with its timestamp (s). Never blocks under kDropAndCount: it never waits for the
+  // tracking thread's work (to wake an idle tracking thread it takes, for a few instructions,
+  // the lock that thread sleeps on). Under kBlock it waits for room. The frame index is the number
+  // of earlier Push calls, whatever they returned, so dropped frames show as gaps. The pool is
+  // sized from the first frame; a later size change reallocates each buffer once as it comes round.
   PushStatus Push(const cv::Mat& frame, double timestamp_s);
   // As above with the caller's frame index (e.g. VideoSource's, which has gaps of its own).
   PushStatus Push(const cv::Mat& frame, double timestamp_s, std::int64_t frame_index);

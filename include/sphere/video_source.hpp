@@ -47,7 +47,8 @@ class VideoSource {
   // *frame_index is the frame's index in the input; *time_s its timestamp in s (from the
   // container when valid, else index / fps). On kDamaged, kGap and kSizeChanged, *message says
   // what and where (frame index); the caller may keep reading. *message is cleared otherwise.
-  // *frame keeps its buffer when the size does not change.
+  // *frame keeps its buffer when the size does not change. Every pointer must be non-null.
+  // One thread at a time.
   virtual ReadStatus Read(cv::Mat* frame, std::int64_t* frame_index, double* time_s,
                           std::string* message) = 0;
 
