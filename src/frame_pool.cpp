@@ -42,6 +42,8 @@ FramePool::FramePool(const Options& options)
     : options_(Validated(options)), buffers_(options.buffer_count), free_(options.buffer_count) {
   for (cv::Mat& buffer : buffers_) {
     buffer.create(options_.height_px, options_.width_px, options_.type);
+    // Touches every page now, so the first frames copied in do not pay the page faults.
+    buffer.setTo(cv::Scalar::all(0));
     // Construction happens before either thread starts, so this thread stands in for both.
     const bool pushed = free_.TryPush(&buffer);
     assert(pushed);

@@ -68,6 +68,19 @@ void StreamingTracker::Options::Validate() const {
                                 std::to_string(static_cast<int>(overflow)) +
                                 "; it must be kBlock or kDropAndCount");
   }
+  const cv::Size& size = expected_frame_size;
+  if ((size.width != 0 || size.height != 0) && (size.width <= 0 || size.height <= 0)) {
+    throw std::invalid_argument("StreamingTracker::Options::expected_frame_size is " +
+                                std::to_string(size.width) + "x" + std::to_string(size.height) +
+                                "; both sides must be > 0, or both 0 for 'from the first frame'");
+  }
+  const int depth = CV_MAT_DEPTH(expected_frame_type);
+  const int channels = CV_MAT_CN(expected_frame_type);
+  if ((depth != CV_8U && depth != CV_16U) || (channels != 1 && channels != 3 && channels != 4)) {
+    throw std::invalid_argument("StreamingTracker::Options::expected_frame_type is " +
+                                cv::typeToString(expected_frame_type) +
+                                "; it must be CV_8U or CV_16U with 1, 3 or 4 channels");
+  }
   if (result_queue_capacity < queue_capacity + kBuffersBeyondQueue ||
       result_queue_capacity > kMaxQueueCapacity) {
     throw std::invalid_argument("StreamingTracker::Options::result_queue_capacity is " +
@@ -111,10 +124,22 @@ StreamingTracker::StreamingTracker(const Options& options, Processor processor,
       (void)pushed;
     }
   }
+  if (!options_.expected_frame_size.empty()) {
+    CreatePool(options_.expected_frame_size, options_.expected_frame_type);
+  }
   thread_ = std::thread([this] { Run(); });
 }
 
 StreamingTracker::~StreamingTracker() { Stop(); }
+
+void StreamingTracker::CreatePool(cv::Size size, int type) {
+  FramePool::Options pool_options;
+  pool_options.width_px = size.width;
+  pool_options.height_px = size.height;
+  pool_options.type = type;
+  pool_options.buffer_count = options_.queue_capacity + kBuffersBeyondQueue;
+  pool_ = std::make_unique<FramePool>(pool_options);
+}
 
 bool StreamingTracker::HasRoomForFrame() const {
   // Only this thread adds to the queue, so room seen here stays until this thread fills it.
@@ -144,14 +169,7 @@ StreamingTracker::PushStatus StreamingTracker::Push(const cv::Mat& frame, double
     bad_frames_.fetch_add(1, std::memory_order_relaxed);
     return PushStatus::kBadFrame;
   }
-  if (pool_ == nullptr) {
-    FramePool::Options pool_options;
-    pool_options.width_px = frame.cols;
-    pool_options.height_px = frame.rows;
-    pool_options.type = frame.type();
-    pool_options.buffer_count = options_.queue_capacity + kBuffersBeyondQueue;
-    pool_ = std::make_unique<FramePool>(pool_options);
-  }
+  if (pool_ == nullptr) CreatePool(frame.size(), frame.type());
   if (!HasRoomForFrame()) {
     if (options_.overflow == OverflowPolicy::kDropAndCount) {
       dropped_.fetch_add(1, std::memory_order_relaxed);

@@ -331,6 +331,21 @@ TEST(FramePoolSteadyStateTest, StreamingPollModeAllocatesNothing) {
   EXPECT_EQ(counts.results, kWarmupFrames + kMeasuredFrames);
 }
 
+TEST(FramePoolSteadyStateTest, ExpectedFrameSizeAllocatesThePoolUpFront) {
+  StreamingTracker::Options options;
+  options.overflow = OverflowPolicy::kBlock;
+  options.expected_frame_size = cv::Size(848, 480);
+  options.expected_frame_type = CV_8UC3;
+  StreamingTracker tracker(options, MeanProcessor, [](const FrameResult&) {});
+  const cv::Mat frame(480, 848, CV_8UC3, cv::Scalar::all(7));
+  CountingScope counting;
+  EXPECT_EQ(tracker.Push(frame, 0.0), StreamingTracker::PushStatus::kQueued);
+  WaitForProcessed(tracker, 1);
+  counting.Finish();
+  tracker.Stop();
+  EXPECT_EQ(counting.MatAllocations(), 0) << "the first frame must find its buffer ready";
+}
+
 TEST(FramePoolSteadyStateTest, CountingAllocatorSeesAllocations) {
   // The zero above means something only if the counters do count.
   CountingScope counting;

@@ -73,6 +73,18 @@ TEST(StreamingTrackerOptionsTest, ValidateNamesFieldValueAndRule) {
               options.Validate();
             }).find("result_queue_capacity is 10"),
             std::string::npos);
+  options = StreamingTracker::Options();
+  options.expected_frame_size = cv::Size(848, 0);
+  EXPECT_NE(MessageOf<std::invalid_argument>([&] {
+              options.Validate();
+            }).find("expected_frame_size is 848x0"),
+            std::string::npos);
+  options = StreamingTracker::Options();
+  options.expected_frame_type = CV_32FC1;
+  EXPECT_NE(MessageOf<std::invalid_argument>([&] {
+              options.Validate();
+            }).find("expected_frame_type is CV_32FC1"),
+            std::string::npos);
   EXPECT_NO_THROW(StreamingTracker::Options().Validate());
   EXPECT_THROW(StreamingTracker(options, FirstPixelProcessor), std::invalid_argument);
   EXPECT_THROW(StreamingTracker(StreamingTracker::Options(), nullptr), std::invalid_argument);
@@ -525,6 +537,8 @@ RealtimeRun RunRealtimeScenario(std::int64_t frame_count) {
   const SyntheticClip clip = MakeClip(48);
   StreamingTracker::Options options;
   options.overflow = OverflowPolicy::kDropAndCount;
+  options.expected_frame_size = clip.frames[0].size();  // a camera knows its mode
+  options.expected_frame_type = clip.frames[0].type();
   std::atomic<std::int64_t> results{0};
   std::atomic<std::int64_t> wrong{0};
   auto processor = std::make_shared<BrightBallProcessor>();

@@ -98,6 +98,13 @@ class StreamingTracker {
     // queue_capacity + 2 .. 65536. At least queue_capacity + 2 so that a capture thread that
     // polls until empty after each Push can never block itself under kBlock.
     std::size_t result_queue_capacity = 64;
+    // px, size of the frames to come, when known: the frame pool is then allocated (and its
+    // pages touched) at construction rather than by the first Push, which would otherwise take
+    // tens of ms at 848x480. Empty (0x0): from the first frame. Both > 0 or both 0.
+    cv::Size expected_frame_size;
+    // OpenCV type of the frames to come (with expected_frame_size): CV_8U or CV_16U, 1, 3 or 4
+    // channels.
+    int expected_frame_type = CV_8UC3;
 
     // Throws std::invalid_argument naming the field, its value and the rule.
     void Validate() const;
@@ -171,9 +178,10 @@ class StreamingTracker {
     std::chrono::steady_clock::time_point pushed_at;
   };
 
-  void Run();                        // the tracking thread's body
-  FrameResult* AcquireResultSlot();  // tracking thread
-  bool HasRoomForFrame() const;      // capture thread
+  void Run();                                // the tracking thread's body
+  FrameResult* AcquireResultSlot();          // tracking thread
+  bool HasRoomForFrame() const;              // capture thread
+  void CreatePool(cv::Size size, int type);  // construction or the first Push
 
   const Options options_;
   const Processor processor_;
