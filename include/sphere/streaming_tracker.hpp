@@ -35,8 +35,10 @@ namespace internal {
 
 // Lets one thread sleep until a condition that another thread makes true, without the other
 // thread taking a lock unless someone sleeps (an "eventcount"). The waiter announces itself,
-// then re-checks; the notifier makes the condition true, then looks for a waiter. A seq_cst
-// fence on each side guarantees that at least one of them sees the other, so no wake-up is lost.
+// then re-checks the condition; the notifier makes the condition true, then looks for a waiter.
+// Both look at waiting_ with read-modify-writes, which always read the latest value: if the
+// notifier's sees no waiter, the waiter's later one synchronizes with it and so sees the
+// condition. No wake-up is lost, and no fences are needed (ThreadSanitizer understands this).
 class Wakeup {
  public:
   // The waiting thread (one at a time). Returns once ready() is true.
@@ -44,16 +46,16 @@ class Wakeup {
   void Wait(Ready ready) {
     if (ready()) return;
     std::unique_lock<std::mutex> lock(mutex_);
-    waiting_.store(true, std::memory_order_relaxed);
-    std::atomic_thread_fence(std::memory_order_seq_cst);
+    waiting_.exchange(1, std::memory_order_acq_rel);
     while (!ready()) condition_.wait(lock);
-    waiting_.store(false, std::memory_order_relaxed);
+    waiting_.store(0, std::memory_order_relaxed);
   }
 
-  // Any thread, after making the condition true. Cheap when nobody waits.
+  // Any thread, after making the condition true. An uncontended atomic when nobody waits.
   void Notify() {
-    std::atomic_thread_fence(std::memory_order_seq_cst);
-    if (!waiting_.load(std::memory_order_relaxed)) return;
+    if (waiting_.fetch_or(0, std::memory_order_acq_rel) == 0) return;
+    // The waiter holds the mutex from announcing itself until it sleeps, so taking it here
+    // means the notification cannot fall between its last check and its sleep.
     std::lock_guard<std::mutex> lock(mutex_);
     condition_.notify_one();
   }
@@ -61,7 +63,7 @@ class Wakeup {
  private:
   std::mutex mutex_;
   std::condition_variable condition_;
-  std::atomic<bool> waiting_{false};
+  std::atomic<unsigned> waiting_{0};
 };
 
 // Push-to-result latencies in fixed 10 us bins up to 100 ms (the last bin takes the rest), so
@@ -96,6 +98,13 @@ class StreamingTracker {
     // queue_capacity + 2 .. 65536. At least queue_capacity + 2 so that a capture thread that
     // polls until empty after each Push can never block itself under kBlock.
     std::size_t result_queue_capacity = 64;
+    // px, size of the frames to come, when known: the frame pool is then allocated (and its
+    // pages touched) at construction rather than by the first Push, which would otherwise take
+    // tens of ms at 848x480. Empty (0x0): from the first frame. Both > 0 or both 0.
+    cv::Size expected_frame_size;
+    // OpenCV type of the frames to come (with expected_frame_size): CV_8U or CV_16U, 1, 3 or 4
+    // channels.
+    int expected_frame_type = CV_8UC3;
 
     // Throws std::invalid_argument naming the field, its value and the rule.
     void Validate() const;
@@ -127,10 +136,11 @@ class StreamingTracker {
   };
 
   // Capture thread only. Copies the frame (gray/BGR/BGRA, 8 or 16 bit) into a pooled buffer and
-  // queues it with its timestamp (s). Never blocks under kDropAndCount; under kBlock it waits
-  // for room. The frame index is the number of earlier Push calls, whatever they returned, so
-  // dropped frames show as gaps. The pool is sized from the first frame; a later size change
-  // reallocates each buffer once as it comes round.
+  // queues it with its timestamp (s). Never blocks under kDropAndCount: it never waits for the
+  // tracking thread's work (to wake an idle tracking thread it takes, for a few instructions,
+  // the lock that thread sleeps on). Under kBlock it waits for room. The frame index is the number
+  // of earlier Push calls, whatever they returned, so dropped frames show as gaps. The pool is
+  // sized from the first frame; a later size change reallocates each buffer once as it comes round.
   PushStatus Push(const cv::Mat& frame, double timestamp_s);
   // As above with the caller's frame index (e.g. VideoSource's, which has gaps of its own).
   PushStatus Push(const cv::Mat& frame, double timestamp_s, std::int64_t frame_index);
@@ -168,9 +178,10 @@ class StreamingTracker {
     std::chrono::steady_clock::time_point pushed_at;
   };
 
-  void Run();                        // the tracking thread's body
-  FrameResult* AcquireResultSlot();  // tracking thread
-  bool HasRoomForFrame() const;      // capture thread
+  void Run();                                // the tracking thread's body
+  FrameResult* AcquireResultSlot();          // tracking thread
+  bool HasRoomForFrame() const;              // capture thread
+  void CreatePool(cv::Size size, int type);  // construction or the first Push
 
   const Options options_;
   const Processor processor_;

@@ -22,5 +22,6 @@ sphere_add_benchmark(tracker_bench SOURCES tracker_bench.cpp LIBS sphere_core op
 sphere_add_benchmark(engine_bench SOURCES engine_bench.cpp LIBS sphere_core sphere_synthetic)
 
 # queue and streaming
+sphere_add_benchmark(queue_bench SOURCES queue_bench.cpp LIBS sphere_core)
 
 # calibration
