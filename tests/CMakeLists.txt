@@ -43,6 +43,11 @@ sphere_add_test(trajectory_io SOURCES trajectory_io_test.cpp LIBS sphere_core)
 sphere_add_test(metrics SOURCES metrics_test.cpp LIBS sphere_evaluation)
 sphere_add_test(peer_trackers SOURCES peer_trackers_test.cpp LIBS sphere_evaluation)
 sphere_add_test(tracking_plots SOURCES tracking_plots_test.cpp LIBS sphere_evaluation)
+if(TARGET sphere_eval)
+  sphere_add_test(sphere_eval SOURCES sphere_eval_test.cpp LIBS sphere_core)
+  target_compile_definitions(sphere_eval_test PRIVATE SPHERE_EVAL_APP="$<TARGET_FILE:sphere_eval>")
+  add_dependencies(sphere_eval_test sphere_eval)
+endif()
 
 # detectors
 

@@ -5,9 +5,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <map>
 #include <vector>
 
 #include "sphere/metrics.hpp"
+#include "sphere/trajectory_io.hpp"
 
 namespace sphere {
 namespace {
@@ -133,6 +137,37 @@ INSTANTIATE_TEST_SUITE_P(AllKinds, PeerFollowsTest, ::testing::ValuesIn(AllPeerK
                          [](const ::testing::TestParamInfo<PeerKind>& info) {
                            return std::string(ToString(info.param));
                          });
+
+// Real footage (10 balls, 63 frames, large inter-frame motion): every labelled ball gets a peer
+// from its first labelled row, one row per frame from there on, and the run is scored. The
+// numbers are printed for the comparison, not asserted: this clip is about detection.
+TEST(PeerRealFootageTest, KcfRunsOnAv1WhenPresent) {
+  const std::string dir = std::string(SPHERE_REAL_DATA_DIR) + "/av1";
+  if (!std::filesystem::exists(dir + "/gt.csv")) GTEST_SKIP() << dir << " absent";
+  const std::vector<GroundTruthRow> truth = ReadGroundTruthCsv(dir + "/gt.csv");
+  constexpr double kNominalFps = 30.0;  // not given by the set; only time_s depends on it
+  const std::vector<TrajectoryRow> rows =
+      RunPeer(PeerKind::kKcf, OpenVideoFrameSource(dir + "/frames/%06d.jpg"), kNominalFps, truth);
+
+  constexpr int kFramesInClip = 63;
+  std::map<int, std::int64_t> first_frame;
+  for (const GroundTruthRow& row : truth) {
+    auto [it, inserted] = first_frame.try_emplace(row.id, row.frame);
+    if (!inserted) it->second = std::min(it->second, row.frame);
+  }
+  std::size_t expected_rows = 0;
+  for (const auto& [id, frame] : first_frame) expected_rows += kFramesInClip - frame;
+  EXPECT_EQ(rows.size(), expected_rows);
+  for (const TrajectoryRow& row : rows) {
+    if (row.frame == first_frame[row.id]) {
+      EXPECT_EQ(row.status, MarkerStatus::kMeasured);
+    }
+  }
+  SequenceMetrics metrics = Evaluate(truth, rows);
+  metrics.name = "kcf-av1";
+  EXPECT_EQ(metrics.frames_scored, static_cast<int>(truth.size()));
+  std::printf("%s", metrics.BriefReport().c_str());
+}
 
 }  // namespace
 }  // namespace sphere
