@@ -505,6 +505,7 @@ SequenceMetrics Evaluate(const std::vector<GroundTruthRow>& truth,
   // Per-marker figures.
   SequenceMetrics sequence;
   sequence.frames_annotated = static_cast<int>(annotated_frames.size());
+  sequence.precision_thresholds_px = options.precision_thresholds_px;
   std::vector<Sample> all_samples;
   const OutputTrack kNoOutput;
   for (const int truth_id : truth_ids) {
@@ -596,6 +597,7 @@ std::string ToJson(const std::vector<SequenceMetrics>& runs) {
     json.Field("name", std::string_view(RunName(run, r)));
     json.Field("frames_annotated", run.frames_annotated);
     json.Field("spurious_outputs", run.spurious_outputs);
+    json.Field("precision_thresholds_px", run.precision_thresholds_px);
     WriteScores(run, &json);
     json.Key("markers");
     json.BeginArray();

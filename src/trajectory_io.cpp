@@ -3,6 +3,7 @@
 #include <charconv>
 #include <cmath>
 #include <cstdint>
+#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <set>
@@ -182,6 +183,11 @@ bool HeaderMatches(const std::vector<Field>& fields, std::string_view header) {
 }
 
 std::string ReadWholeFile(const std::string& path) {
+  std::error_code ignored;
+  // An ifstream opens a directory on Linux and reads nothing, which would look like an empty file.
+  if (std::filesystem::is_directory(path, ignored)) {
+    throw std::runtime_error(path + ": is a directory, not a CSV file");
+  }
   std::ifstream in(path, std::ios::binary);
   if (!in) throw std::runtime_error(path + ": cannot open for reading");
   std::ostringstream content;
@@ -244,7 +250,7 @@ std::vector<GroundTruthRow> ParseGroundTruthCsv(std::string_view text,
   }
   if (!has_header) {
     parser.set_line(reader.line_number() + 1);
-    parser.Fail(1, "no header; expected '" + std::string(kGroundTruthHeader) + "'");
+    parser.Fail(1, "empty file; expected the header '" + std::string(kGroundTruthHeader) + "'");
   }
 
   const std::size_t field_count = has_visible ? 6 : 5;
@@ -294,7 +300,7 @@ std::vector<TrajectoryRow> ParseTrajectoryCsv(std::string_view text,
   }
   if (!has_header) {
     parser.set_line(reader.line_number() + 1);
-    parser.Fail(1, "no header; expected '" + std::string(kTrajectoryHeader) + "'");
+    parser.Fail(1, "empty file; expected the header '" + std::string(kTrajectoryHeader) + "'");
   }
 
   std::vector<TrajectoryRow> rows;

@@ -89,7 +89,8 @@ TEST(GroundTruthCsvTest, RejectsEachKindOfMalformedRow) {
   };
   const Case cases[] = {
       {"frame,id,x,y,r,visible\n", 1, 1, "bad header"},
-      {"", 1, 1, "no header"},
+      {"", 1, 1, "empty file"},
+      {"\r\n\n", 3, 1, "empty file"},
       {"frame,id,cx,cy,r,visible\n0,0,1,2,3\n", 2, 10, "5 fields; expected 6"},
       {"frame,id,cx,cy,r,visible\n0,0,1,2,3,1,7\n", 2, 13, "7 fields"},
       {"frame,id,cx,cy,r,visible\n0,0,nan,2,3,1\n", 2, 5, "finite"},
@@ -138,6 +139,15 @@ TEST(GroundTruthCsvTest, UnreadableFileNamesThePath) {
     FAIL() << "an unreadable file is not a malformed one";
   } catch (const std::runtime_error& error) {
     EXPECT_NE(std::string(error.what()).find("/nonexistent/dir/gt.csv"), std::string::npos);
+  }
+}
+
+TEST(GroundTruthCsvTest, ADirectoryIsNotAnEmptyFile) {
+  try {
+    ReadGroundTruthCsv(std::filesystem::temp_directory_path().string());
+    FAIL() << "no exception";
+  } catch (const std::runtime_error& error) {
+    EXPECT_NE(std::string(error.what()).find("is a directory"), std::string::npos);
   }
 }
 

@@ -69,14 +69,12 @@ struct TrackingScores {
   std::vector<double> precision_at_thresholds;  // 0..1, one per options.precision_thresholds_px
   double lost_share = 0.0;                      // 0..1, share of scored frames that are lost
   int failure_events = 0;                       // tracked -> lost transitions
-  double median_error_px = std::numeric_limits<double>::quiet_NaN();  // px, over scored frames with
-                                                                      // an output; NaN if none
-  double p95_error_px =
-      std::numeric_limits<double>::quiet_NaN();  // px, same set, linear interpolation; NaN if none
-  double median_radius_error_px =
-      std::numeric_limits<double>::quiet_NaN();  // px, same set; NaN if none
-  double success_auc = 0.0;                      // 0..1 (a perfect tracker: 20/21)
-  int identity_switches = 0;
+  // px, over scored frames with an output (p95 by linear interpolation); NaN when there is none.
+  double median_error_px = std::numeric_limits<double>::quiet_NaN();
+  double p95_error_px = std::numeric_limits<double>::quiet_NaN();
+  double median_radius_error_px = std::numeric_limits<double>::quiet_NaN();  // px, |r_hat - r|
+  double success_auc = 0.0;             // 0..1 (a perfect tracker: 20/21)
+  int identity_switches = 0;            // CLEAR-MOT switches (of this GT marker / summed)
   int ghosts = 0;                       // measured outputs while GT visible < ghost_visible
   int frames_invisible = 0;             // (marker, frame) pairs with GT visible < ghost_visible
   double ghost_rate = 0.0;              // ghosts / frames_invisible, 0 when no frame is invisible
@@ -90,10 +88,11 @@ struct MarkerMetrics : TrackingScores {
 };
 
 struct SequenceMetrics : TrackingScores {
-  std::string name;                    // label in tables, JSON and plot legends (set by the caller)
-  int frames_annotated = 0;            // frames with at least one GT row
-  int spurious_outputs = 0;            // measured rows of output ids mapped to no GT marker
-  std::vector<MarkerMetrics> markers;  // ordered by gt_id
+  std::string name;          // label in tables, JSON and plot legends (set by the caller)
+  int frames_annotated = 0;  // frames with at least one GT row
+  int spurious_outputs = 0;  // measured rows of output ids mapped to no GT marker
+  std::vector<double> precision_thresholds_px;  // px, of precision_at_thresholds (the options')
+  std::vector<MarkerMetrics> markers;           // ordered by gt_id
 
   // A few lines a human reads after a run (ceres Summary::BriefReport() style).
   std::string BriefReport() const;
