@@ -168,6 +168,7 @@ cv::Mat Draw(const PlotSpec& spec, cv::Size size) {
 
   // Curves, clipped to the plot box; a non-finite value breaks the line.
   cv::Mat clip = image(plot);
+  cv::Mat curve_mask = cv::Mat::zeros(plot.size(), CV_8UC1);  // where curves are, for the legend
   for (std::size_t s = 0; s < spec.series.size(); ++s) {
     const PlotSeries& series = spec.series[s];
     const cv::Scalar colour = kPalette[s % std::size(kPalette)];
@@ -186,13 +187,15 @@ cv::Mat Draw(const PlotSpec& spec, cv::Size size) {
       };
       cv::line(clip, fixed(series.x[i - 1], series.y[i - 1]), fixed(series.x[i], series.y[i]),
                colour, 2, cv::LINE_AA, kShift);
+      cv::line(curve_mask, fixed(series.x[i - 1], series.y[i - 1]), fixed(series.x[i], series.y[i]),
+               255, 3, cv::LINE_8, kShift);
     }
     if (n == 1 && std::isfinite(series.x[0]) && std::isfinite(series.y[0])) {
       cv::circle(image, to_px(series.x[0], series.y[0]), 3, colour, cv::FILLED, cv::LINE_AA);
     }
   }
 
-  // Legend in the corner of the plot covering the fewest data points.
+  // Legend where it hides the least of the curves.
   if (!spec.series.empty()) {
     constexpr int kSwatchPx = 22;
     constexpr int kPadPx = 8;
@@ -203,38 +206,35 @@ cv::Mat Draw(const PlotSpec& spec, cv::Size size) {
     }
     const cv::Size box_size(kPadPx * 3 + kSwatchPx + text_width,
                             kPadPx * 2 + row_height * static_cast<int>(spec.series.size()) - 4);
-    const cv::Point corners[] = {
-        {plot.x + plot.width - box_size.width - 10, plot.y + 10},  // upper right
-        {plot.x + plot.width - box_size.width - 10, plot.y + plot.height - box_size.height - 10},
-        {plot.x + 10, plot.y + plot.height - box_size.height - 10},  // lower left
-        {plot.x + 10, plot.y + 10},
-    };
+    // Candidates: the four corners first (where readers look), then a grid over the plot; the
+    // one hiding the fewest curve pixels wins, ties to the earliest.
+    const int x_lo = plot.x + 10;
+    const int y_lo = plot.y + 10;
+    const int x_hi = std::max(x_lo, plot.x + plot.width - box_size.width - 10);
+    const int y_hi = std::max(y_lo, plot.y + plot.height - box_size.height - 10);
+    std::vector<cv::Point> candidates = {{x_hi, y_lo}, {x_hi, y_hi}, {x_lo, y_hi}, {x_lo, y_lo}};
+    constexpr int kGridSteps = 8;
+    for (int gy = 0; gy <= kGridSteps; ++gy) {
+      for (int gx = 0; gx <= kGridSteps; ++gx) {
+        candidates.push_back(
+            {x_lo + (x_hi - x_lo) * gx / kGridSteps, y_lo + (y_hi - y_lo) * gy / kGridSteps});
+      }
+    }
+    const cv::Rect plot_area(0, 0, plot.width, plot.height);
     cv::Rect best;
     int best_count = std::numeric_limits<int>::max();
-    for (const cv::Point& corner : corners) {
+    for (const cv::Point& corner : candidates) {
       const cv::Rect box(corner, box_size);
-      int count = 0;
-      for (const PlotSeries& s : spec.series) {
-        const std::size_t n = std::min(s.x.size(), s.y.size());
-        for (std::size_t i = 0; i < n; ++i) {
-          if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
-          // Sample between points too, so a line crossing the box without a vertex counts.
-          for (double t = 0.0; t < 1.0 && i + 1 < n; t += 0.25) {
-            const double x = s.x[i] + t * (s.x[i + 1] - s.x[i]);
-            const double y = s.y[i] + t * (s.y[i + 1] - s.y[i]);
-            if (std::isfinite(x) && std::isfinite(y) && box.contains(to_px(x, y))) ++count;
-          }
-          if (box.contains(to_px(s.x[i], s.y[i]))) ++count;
-        }
-      }
+      const cv::Rect in_plot = (box - plot.tl()) & plot_area;
+      const int count = in_plot.area() > 0 ? cv::countNonZero(curve_mask(in_plot)) : 0;
       if (count < best_count) {
         best_count = count;
-        best = box;
+        best = box & cv::Rect(0, 0, image.cols, image.rows);
       }
     }
     cv::Mat area = image(best);
     cv::Mat faded;
-    cv::addWeighted(area, 0.15, cv::Mat(area.size(), area.type(), kWhite), 0.85, 0.0, faded);
+    cv::addWeighted(area, 0.25, cv::Mat(area.size(), area.type(), kWhite), 0.75, 0.0, faded);
     faded.copyTo(area);
     cv::rectangle(image, best, cv::Scalar(180, 180, 180), 1);
     for (std::size_t s = 0; s < spec.series.size(); ++s) {
