@@ -865,7 +865,7 @@ void RenderFrame(const SceneOptions& options, const cv::Mat& background,
   for (const MarkerSpec& marker : options.markers) circles.push_back(marker.At(t));
   // Limbs are blurred over the exposure like the markers they join, with a coarser time step:
   // their edges are long and soft, and they cover many pixels.
-  constexpr double kLimbBlurStepPx = 1.0;
+  constexpr double kLimbBlurStepPx = 1.5;
   const double exposure_s = options.camera.exposure_s;
   std::uint64_t limb_seed = Hash(options.seed, 0x11B5ull);
   const cv::Rect image(0, 0, radiance.cols, radiance.rows);
