@@ -19,7 +19,11 @@
 // For an idealised frame (flat disc, no noise, no blur, no clutter...), call
 // DisableEffects(&options) and switch single effects back on, e.g.
 // `options.camera.noise = true;`. A marker approaching the camera:
-// `MarkerSpec::Approach(0, {424, 240, 6}, 45.0, 4.0)` (radius 6 -> 45 px in 4 s).
+// `MarkerSpec::Approach(0, {424, 240, 6}, 45.0, 4.0)` (radius 6 -> 45 px in 4 s). Any path:
+// `MarkerSpec::FromKeyframes(0, {{0.0, {100, 200, 10}}, {0.5, {300, 150, 14}}, {1.0, {500, 250,
+// 10}}})`. Effects: options.lighting.{shading, specular, contact_shadow, direction},
+// options.camera.{noise, motion_blur, exposure_s, optical_blur_sigma_px}, options.flicker.enabled,
+// options.gain / gain_end, options.clutter.enabled, options.occluders.
 #pragma once
 
 #include <cstdint>
@@ -45,7 +49,7 @@ std::optional<MotionKind> MotionKindFromString(std::string_view text);
 // How kKeyframes motion is interpolated.
 enum class Interpolation {
   kLinear,  // piecewise linear (velocity jumps at keyframes)
-  kSmooth,  // centripetal-free uniform Catmull-Rom: continuous velocity, passes through keys
+  kSmooth,  // Catmull-Rom (Hermite, time-scaled tangents): passes through keys, smooth velocity
 };
 const char* ToString(Interpolation interpolation);
 std::optional<Interpolation> InterpolationFromString(std::string_view text);
