@@ -146,7 +146,7 @@ struct ClutterOptions {
   double texture_amplitude = 0.05;       // +- reflectance of multi-scale texture, 0..0.5
   int line_count = 8;                    // straight lines (floor joints, cables, edges), 0..200
   int rectangle_count = 6;               // posters, boxes, equipment, 0..200
-  int bolt_count = 10;                   // small bright shaded discs r 2..5 px, 0..500
+  int bolt_count = 10;                   // small bright shaded discs r 1.5..5 px, 0..500
   int ball_count = 3;                    // other balls, r 4..35 px, gray or coloured, 0..200
   int ring_count = 1;                    // wheel-rim-like rings with spokes, 0..20
   int near_marker_distractors = 0;       // extra bolts/balls/rings next to marker paths, 0..500
