@@ -362,8 +362,7 @@ double CircleRefiner::LimbModelCost(double edge_t, double sigma_px, double t0,
     tables.Eval(s, &inside, &ramp_in, &root_in);
     // Columns: a_in, b_in, c_in, a_out, b_out (b_out's blurred ramp is sigma (s - ramp_in)).
     Eigen::Matrix<double, 5, 1> row;
-    row << inside, sigma_px * ramp_in, sqrt_sigma * root_in, 1.0 - inside,
-        sigma_px * (s - ramp_in);
+    row << inside, sigma_px * ramp_in, sqrt_sigma * root_in, 1.0 - inside, sigma_px * (s - ramp_in);
     const double v = profile_[static_cast<std::size_t>(k)];
     ata.noalias() += row * row.transpose();
     atb.noalias() += v * row;
@@ -375,10 +374,10 @@ double CircleRefiner::LimbModelCost(double edge_t, double sigma_px, double t0,
   return btb - 2.0 * coef.dot(atb) + coef.dot(ata * coef);
 }
 
-bool CircleRefiner::LimbModelEdge(const cv::Mat& gray, double cx, double cy, double dx,
-                                  double dy, double sigma_px, double* rho, double* contrast) {
-  const double half_width = std::clamp(std::max(options_.profile_half_width_px, 0.15 * *rho),
-                                       3.0 * sigma_px + 1.0, 8.0);
+bool CircleRefiner::LimbModelEdge(const cv::Mat& gray, double cx, double cy, double dx, double dy,
+                                  double sigma_px, double* rho, double* contrast) {
+  const double half_width =
+      std::clamp(std::max(options_.profile_half_width_px, 0.15 * *rho), 3.0 * sigma_px + 1.0, 8.0);
   const double inner = std::max(0.5, *rho - half_width);
   const double t0 = inner - *rho;
   if (!SampleRay(gray, cx, cy, dx, dy, inner, *rho + half_width)) return false;
@@ -490,8 +489,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
       ray.active = -1;
       double best = 1e300;
       for (int j = 0; j < ray.count; ++j) {
-        const double res =
-            std::abs(Dist(ray.edges[j].x - cc.cx, ray.edges[j].y - cc.cy) - cc.r);
+        const double res = std::abs(Dist(ray.edges[j].x - cc.cx, ray.edges[j].y - cc.cy) - cc.r);
         if (res < best) {
           best = res;
           ray.active = j;
@@ -670,15 +668,14 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
       if (!scratch_.empty()) {
         auto q = scratch_.begin() + static_cast<std::ptrdiff_t>(3 * scratch_.size() / 4);
         std::nth_element(scratch_.begin(), q, scratch_.end());
-        min_contrast_ = std::clamp(0.25 * *q, 0.5 * options_.min_edge_contrast,
-                                   options_.min_edge_contrast);
+        min_contrast_ =
+            std::clamp(0.25 * *q, 0.5 * options_.min_edge_contrast, options_.min_edge_contrast);
       }
     }
   }
   // The 50 % contour (and gradient ridge) of a blurred disc lies sigma^2 / (2 r) inside it.
-  const double sigma = options_.edge_locator == EdgeLocator::kShadedProfile
-                           ? last_sigma_px_
-                           : options_.psf_sigma_px;
+  const double sigma =
+      options_.edge_locator == EdgeLocator::kShadedProfile ? last_sigma_px_ : options_.psf_sigma_px;
   c.r += sigma * sigma / (2.0 * c.r);
   int support = 0;
   double contrast_sum = 0;

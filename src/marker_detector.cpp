@@ -171,9 +171,9 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   const bool use_hsv = options_.source != DetectorSource::kHough;
   // Full frame: Hough over 848x480 costs several ms on our 2 cores, so with kBoth the mask
   // alone proposes candidates unless full_frame_hough asks for both.
-  const bool use_hough = options_.source == DetectorSource::kHough ||
-                         (options_.source == DetectorSource::kBoth &&
-                          (!full || options_.full_frame_hough));
+  const bool use_hough =
+      options_.source == DetectorSource::kHough ||
+      (options_.source == DetectorSource::kBoth && (!full || options_.full_frame_hough));
   const bool have_prior = prior && prior->r > 0;
   const double radius_sigma = have_prior ? options_.prior_radius_sigma_ratio * prior->r : 0.0;
 
@@ -208,9 +208,9 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       }
       return false;
     };
-    raw_.erase(std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(),
-                              duplicate),
-               raw_.end());
+    raw_.erase(
+        std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(), duplicate),
+        raw_.end());
   }
   if (raw_.size() > static_cast<std::size_t>(options_.max_refined)) {
     raw_.resize(static_cast<std::size_t>(options_.max_refined));
@@ -224,8 +224,8 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       // A size prior only where the candidate agrees with the expected size.
       const double rs =
           have_prior && std::abs(raw.circle.r - prior->r) < 0.3 * prior->r ? radius_sigma : 0.0;
-      if (!RefineCandidate(raw, gray_region_, rs, use_hsv ? &hsv : nullptr, prior,
-                           prior_sigma_px, &c)) {
+      if (!RefineCandidate(raw, gray_region_, rs, use_hsv ? &hsv : nullptr, prior, prior_sigma_px,
+                           &c)) {
         // A colour blob without a clean rim (motion blur, a partly hidden marker) is still a
         // detection, only a coarse one: kept unrefined, scored without the edge term's help.
         if (!options_.keep_unrefined || raw.fill_ratio <= 0) continue;

@@ -20,7 +20,7 @@ using test_scenes::RenderedTrial;
 using test_scenes::RenderTrials;
 
 struct ErrorStats {
-  double median = 0, p95 = 0;  // px, centre error
+  double median = 0, p95 = 0;   // px, centre error
   double mean_along_light = 0;  // px, median centre error projected on the light direction
   double median_radius = 0;     // px, |radius error|
   double mean_edge_offset = 0;  // px, mean signed radial offset of the edge points from truth
@@ -116,9 +116,10 @@ TEST(CircleRefinerTest, RendererGrayMarkerH264) {
   const std::vector<RenderedTrial> trials = RenderTrials(16, 8, true, 4, kSeedSpread);
   const ErrorStats st = RefineTrials(trials, EdgeLocator::kShadedProfile);
   const ErrorStats plain = RefineTrials(trials, EdgeLocator::kGradientPeak);
-  std::printf("renderer, H.264: model median %.3f p95 %.3f radius %.3f px; plain median %.3f p95 "
-              "%.3f radius %.3f px\n",
-              st.median, st.p95, st.median_radius, plain.median, plain.p95, plain.median_radius);
+  std::printf(
+      "renderer, H.264: model median %.3f p95 %.3f radius %.3f px; plain median %.3f p95 "
+      "%.3f radius %.3f px\n",
+      st.median, st.p95, st.median_radius, plain.median, plain.p95, plain.median_radius);
   EXPECT_LE(st.median, kMaxMedianCentreErrorPx);
   EXPECT_LE(st.p95, kMaxP95CentreErrorPx);
   EXPECT_LE(st.median_radius, kMaxMedianRadiusErrorPx);

@@ -38,12 +38,13 @@ inline std::vector<RenderedTrial> RenderTrials(int clips, int frames_per_clip, b
     scene.frame_count = frames_per_clip;
     scene.seed = seed * 1000 + static_cast<std::uint64_t>(clip);
     // Radius uniform over the clips, r 6..45 px; a slow drift (0.1 px/frame).
-    const double radius = kMinRadiusPx + (kMaxRadiusPx - kMinRadiusPx) * (clip + rng.uniform(0.0, 1.0)) / clips;
+    const double radius =
+        kMinRadiusPx + (kMaxRadiusPx - kMinRadiusPx) * (clip + rng.uniform(0.0, 1.0)) / clips;
     const Circle start{size.width / 2.0 + rng.uniform(-20.0, 20.0),
                        size.height / 2.0 + rng.uniform(-15.0, 15.0), radius};
     const double heading = rng.uniform(0.0, 2 * CV_PI);
-    synth::MarkerSpec marker = synth::MarkerSpec::Linear(
-        0, start, {24.0 * std::cos(heading), 24.0 * std::sin(heading)});
+    synth::MarkerSpec marker =
+        synth::MarkerSpec::Linear(0, start, {24.0 * std::cos(heading), 24.0 * std::sin(heading)});
     scene.markers.push_back(marker);
     const double azimuth = rng.uniform(0.0, 2 * CV_PI);
     // From one side: mostly in the image plane, some towards the camera.

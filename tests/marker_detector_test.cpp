@@ -14,7 +14,7 @@
 #include <sstream>
 #include <string>
 
-#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgcodecs.hpp>  // cv::imread of the real frames
 
 #include "detector_renderer_trials.hpp"
 #include "detector_test_scenes.hpp"
@@ -73,7 +73,6 @@ TEST(MarkerDetectorTest, RoiModeWithPriorOnDrawnSphere) {
   EXPECT_GT(out[0].score, 0.5);
 }
 
-
 double Quantile(std::vector<double> v, double q) {
   std::sort(v.begin(), v.end());
   return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1) + 0.5)];
@@ -106,8 +105,8 @@ TEST(MarkerDetectorAcceptance, SingleGrayMarkerH264RoiMode) {
   std::vector<CircleCandidate> out;
   for (const test_scenes::RenderedTrial& t : trials) {
     const Circle prior = Prior(t.truth, kPriorSigmaPx, &rng);
-    detector.Detect(t.gray, SearchWindow(prior, kPriorSigmaPx, t.gray.size()), prior,
-                    kPriorSigmaPx, &out);
+    detector.Detect(t.gray, SearchWindow(prior, kPriorSigmaPx, t.gray.size()), prior, kPriorSigmaPx,
+                    &out);
     if (out.empty()) {
       centre.push_back(1e3);
       radius.push_back(1e3);
@@ -118,9 +117,10 @@ TEST(MarkerDetectorAcceptance, SingleGrayMarkerH264RoiMode) {
   }
   const double median = Quantile(centre, 0.5), p95 = Quantile(centre, 0.95);
   const double median_r = Quantile(radius, 0.5);
-  std::printf("single gray marker, H.264, %zu frames: centre median %.3f p95 %.3f px, radius "
-              "median %.3f px\n",
-              trials.size(), median, p95, median_r);
+  std::printf(
+      "single gray marker, H.264, %zu frames: centre median %.3f p95 %.3f px, radius "
+      "median %.3f px\n",
+      trials.size(), median, p95, median_r);
   EXPECT_LE(median, kMaxMedianCentreErrorPx);
   EXPECT_LE(p95, kMaxP95CentreErrorPx);
   EXPECT_LE(median_r, kMaxMedianRadiusErrorPx);
@@ -158,12 +158,6 @@ TEST(MarkerDetectorAcceptance, BrightnessSweepRoiDetectionRate) {
       if (!out.empty() && std::hypot(out[0].circle.cx - row.circle.cx,
                                      out[0].circle.cy - row.circle.cy) <= kMaxDetectionErrorPx) {
         ++detected;
-      } else if (std::getenv("DBG")) {
-        std::printf("miss f=%d id=%d r=%.1f out=%zu", f, row.id, row.circle.r, out.size());
-        if (!out.empty()) {
-          std::printf(" err=%.2f score=%.2f sup=%.2f refined=%d", std::hypot(out[0].circle.cx - row.circle.cx, out[0].circle.cy - row.circle.cy), out[0].score, out[0].edge_support, out[0].refined);
-        }
-        std::printf("\n");
       }
     }
   }
@@ -209,11 +203,11 @@ TEST(MarkerDetectorAcceptance, HalfOccludedMarker) {
                                  : std::hypot(out[0].circle.cx - truth[0].circle.cx,
                                               out[0].circle.cy - truth[0].circle.cy);
     errors.push_back(e);
-    EXPECT_LE(e, kMaxCentreErrorPx) << "trial " << trial << " r=" << r << " visible "
-                                    << truth[0].visible;
+    EXPECT_LE(e, kMaxCentreErrorPx)
+        << "trial " << trial << " r=" << r << " visible " << truth[0].visible;
   }
-  std::printf("half occluded: %d frames, median %.3f max %.3f px\n", frames,
-              Quantile(errors, 0.5), Quantile(errors, 1.0));
+  std::printf("half occluded: %d frames, median %.3f max %.3f px\n", frames, Quantile(errors, 0.5),
+              Quantile(errors, 1.0));
 }
 
 // Issue 4, "full frame": 6 gray markers and 10 coloured distractor balls; gray signature given.
@@ -233,11 +227,12 @@ TEST(MarkerDetectorAcceptance, FullFrameSixMarkersTenDistractors) {
     scene.markers.push_back(
         synth::MarkerSpec::Linear(i, c, {rng.uniform(-300.0, 300.0), rng.uniform(-300.0, 300.0)}));
   }
-  const std::vector<cv::Vec3d> colours{{0.1, 0.2, 0.8}, {0.1, 0.7, 0.2}, {0.8, 0.3, 0.1},
-                                       {0.1, 0.6, 0.7}, {0.7, 0.1, 0.6}};
+  const std::vector<cv::Vec3d> colours{
+      {0.1, 0.2, 0.8}, {0.1, 0.7, 0.2}, {0.8, 0.3, 0.1}, {0.1, 0.6, 0.7}, {0.7, 0.1, 0.6}};
   for (int i = 0; i < 10; ++i) {
     synth::MarkerSpec d = synth::MarkerSpec::Static(
-        100 + i, Circle{rng.uniform(40.0, 808.0), rng.uniform(40.0, 440.0), rng.uniform(8.0, 20.0)});
+        100 + i,
+        Circle{rng.uniform(40.0, 808.0), rng.uniform(40.0, 440.0), rng.uniform(8.0, 20.0)});
     d.albedo_bgr = colours[static_cast<std::size_t>(i) % colours.size()];
     scene.distractor_balls.push_back(d);
   }
@@ -252,9 +247,6 @@ TEST(MarkerDetectorAcceptance, FullFrameSixMarkersTenDistractors) {
     std::vector<Circle> discs;
     for (const GroundTruthRow& row : rows) discs.push_back(row.circle);
     options.hsv.signature = EstimateSignature({first}, {discs}, kSignatureCoverage);
-    const HsvSignature& g = options.hsv.signature;
-    std::printf("signature h %d..%d s %d..%d v %d..%d\n", g.hue_min, g.hue_max, g.sat_min,
-                g.sat_max, g.val_min, g.val_max);
   }
   options.hsv.min_radius_px = 6;
   options.hsv.max_radius_px = 30;
@@ -298,8 +290,9 @@ TEST(MarkerDetectorAcceptance, FullFrameSixMarkersTenDistractors) {
 // the first frames (one per ball colour), full-frame detection on every frame.
 TEST(MarkerDetectorAcceptance, RealBallsAv1) {
   constexpr double kMinRecall = 0.85;
-  const double kMatchPx = std::getenv("MATCH") ? std::atof(std::getenv("MATCH")) : 3.0;
+  constexpr double kMatchPx = 3.0;
   constexpr int kLearnFrames = 10;
+  constexpr double kSignatureCoverage = 0.9;
   const std::filesystem::path dir = std::filesystem::path(SPHERE_REAL_DATA_DIR) / "av1";
   if (!std::filesystem::exists(dir / "gt.csv")) GTEST_SKIP() << "no real data at " << dir;
   std::map<int, std::vector<Circle>> by_frame;
@@ -332,8 +325,7 @@ TEST(MarkerDetectorAcceptance, RealBallsAv1) {
   options.hsv.max_radius_px = 30;
   options.hough.min_radius_px = 6;
   options.hough.max_radius_px = 25;
-  options.source = std::getenv("SRC") ? *DetectorSourceFromString(std::getenv("SRC")) : DetectorSource::kHsv;
-  if (std::getenv("FILL")) options.hsv.min_fill_ratio = std::atof(std::getenv("FILL"));
+  options.source = DetectorSource::kBoth;
   bool first = true;
   for (const auto& [id, labels] : by_id) {
     std::vector<cv::Mat> frames;
@@ -344,8 +336,7 @@ TEST(MarkerDetectorAcceptance, RealBallsAv1) {
       circles.push_back({Circle{c.cx, c.cy, 0.75 * c.r}});
     }
     if (frames.empty()) continue;
-    const HsvSignature sig = EstimateSignature(frames, circles, std::getenv("COV") ? std::atof(std::getenv("COV")) : 0.9);
-    std::printf("id %d sig h %d..%d s %d..%d v %d..%d\n", id, sig.hue_min, sig.hue_max, sig.sat_min, sig.sat_max, sig.val_min, sig.val_max);
+    const HsvSignature sig = EstimateSignature(frames, circles, kSignatureCoverage);
     if (first) {
       options.hsv.signature = sig;
       first = false;
@@ -360,18 +351,6 @@ TEST(MarkerDetectorAcceptance, RealBallsAv1) {
     const cv::Mat frame = load(f);
     ASSERT_FALSE(frame.empty());
     detector.Detect(frame, cv::Rect(0, 0, frame.cols, frame.rows), std::nullopt, 0, &out);
-    if (std::getenv("DBGIMG") && f == std::atoi(std::getenv("DBGIMG"))) {
-      cv::Mat vis = frame.clone();
-      for (const Circle& c : circles) {
-        cv::circle(vis, cv::Point(static_cast<int>(c.cx), static_cast<int>(c.cy)), 2,
-                   cv::Scalar(0, 255, 0), -1);
-      }
-      for (const CircleCandidate& k : out) {
-        cv::circle(vis, cv::Point(static_cast<int>(k.circle.cx), static_cast<int>(k.circle.cy)),
-                   static_cast<int>(k.circle.r), k.refined ? cv::Scalar(0, 0, 255) : cv::Scalar(255, 0, 0), 1);
-      }
-      cv::imwrite("/tmp/real.png", vis);
-    }
     for (const Circle& c : circles) {
       ++labelled;
       for (const CircleCandidate& k : out) {

@@ -57,11 +57,11 @@ class CircleRefiner {
     bool limb_model = false;  // kShadedProfile: refine each crossing with the blurred limb model
     double max_edge_sigma_px = 1.5;  // px, (0, 10]: a wider transition (Gaussian sigma) is
                                      // shading or a soft shadow, not the rim (final pass)
-    double min_edge_contrast = 6;        // gray levels, >= 0, weaker steps are not edges
-    int passes = 3;                      // 2..6, band-narrowing passes (the last uses edge_locator)
-    int max_iterations = 10;             // 1..100, IRLS iterations per fit
-    double min_inlier_px = 0.6;          // px, > 0, floor of the robust scale for inliers
-    double min_edge_support = 0.3;       // 0..1, Refine fails below this share of supporting rays
+    double min_edge_contrast = 6;    // gray levels, >= 0, weaker steps are not edges
+    int passes = 3;                  // 2..6, band-narrowing passes (the last uses edge_locator)
+    int max_iterations = 10;         // 1..100, IRLS iterations per fit
+    double min_inlier_px = 0.6;      // px, > 0, floor of the robust scale for inliers
+    double min_edge_support = 0.3;   // 0..1, Refine fails below this share of supporting rays
     void Validate() const;
   };
 
@@ -126,7 +126,7 @@ class CircleRefiner {
   double ray_step_px_ = 0.5;             // sample spacing of the current pass
   double min_contrast_ = 6;              // edge contrast floor of the current pass
   std::vector<double> scratch_, widths_;
-  double inlier_px_ = 0;  // inlier threshold of the last FitCircle
+  double inlier_px_ = 0;        // inlier threshold of the last FitCircle
   double last_sigma_px_ = 0.8;  // blur estimated by the last model pass
 };
 

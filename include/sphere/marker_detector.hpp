@@ -2,7 +2,6 @@
 #pragma once
 
 #include <cstdint>
-#include <cstdint>
 #include <optional>
 #include <string_view>
 #include <vector>
@@ -31,17 +30,17 @@ class MarkerDetector {
     int max_candidates = 3;   // 1..1000, written to `out`, best first
     double min_score = 0.35;  // 0..1, candidates scoring less are dropped
     // Score = weighted mean of the terms below (terms without data, e.g. no prior, drop out).
-    double colour_weight = 1.0;          // >= 0, share of the disc matching the signature
-    double edge_weight = 1.5;            // >= 0, edge support of the refined fit x residual term
-    double size_weight = 0.5;            // >= 0, radius agreement with the prior
-    double distance_weight = 1.0;        // >= 0, centre distance to the prior (in prior sigmas)
-    double size_sigma_ratio = 0.25;      // > 0, 1-sigma radius tolerance as a share of prior r
-    double residual_scale_px = 0.75;     // px, > 0, fit residual halving the edge term
-    bool seed_from_prior = true;         // ROI mode: also refine from the prior circle itself
-    bool full_frame_hough = false;  // kBoth in full-frame mode: also run Hough (slow: ~8 ms)
+    double colour_weight = 1.0;       // >= 0, share of the disc matching the signature
+    double edge_weight = 1.5;         // >= 0, edge support of the refined fit x residual term
+    double size_weight = 0.5;         // >= 0, radius agreement with the prior
+    double distance_weight = 1.0;     // >= 0, centre distance to the prior (in prior sigmas)
+    double size_sigma_ratio = 0.25;   // > 0, 1-sigma radius tolerance as a share of prior r
+    double residual_scale_px = 0.75;  // px, > 0, fit residual halving the edge term
+    bool seed_from_prior = true;      // ROI mode: also refine from the prior circle itself
+    bool full_frame_hough = false;    // kBoth in full-frame mode: also run Hough (slow: ~8 ms)
     bool keep_unrefined = true;  // an HSV blob whose refinement fails is kept (refined = false)
-    double early_accept_score = 0.6;   // 0..1, ROI mode: a prior-seeded fit scoring this much
-                                       // is returned alone, without running the detectors
+    double early_accept_score = 0.6;         // 0..1, ROI mode: a prior-seeded fit scoring this much
+                                             // is returned alone, without running the detectors
     double prior_radius_sigma_ratio = 0.08;  // > 0, 1-sigma of the prior radius handed to the
                                              // refinement, as a share of prior r
     int full_frame_downscale = 2;        // 1..8, shrink factor for HSV and Hough when the roi is
@@ -69,14 +68,14 @@ class MarkerDetector {
                bool have_colour) const;
   void PrepareGray(const cv::Mat& frame, const cv::Rect& roi, double max_radius_px);
   bool RefineCandidate(const CircleCandidate& raw, const cv::Rect& region, double radius_sigma_px,
-                       HsvDetector* hsv, const std::optional<Circle>& prior,
-                       double prior_sigma_px, CircleCandidate* out);
+                       HsvDetector* hsv, const std::optional<Circle>& prior, double prior_sigma_px,
+                       CircleCandidate* out);
 
   Options options_;
   HsvDetector roi_hsv_, full_hsv_;
   HoughDetector roi_hough_, full_hough_;
   CircleRefiner refiner_;
-  cv::Mat gray_;               // gray copy of gray_region_ of the current frame
+  cv::Mat gray_;  // gray copy of gray_region_ of the current frame
   cv::Rect gray_region_;
   const std::uint8_t* gray_source_ = nullptr;
   std::vector<CircleCandidate> raw_, refined_;

@@ -2,7 +2,6 @@
 // for r <= 20 px; full-frame 848x480 <= 5 ms.
 #include <benchmark/benchmark.h>
 
-#include <cstdlib>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -63,9 +62,8 @@ void BM_FullFrame848x480(benchmark::State& state) {
   sphere::MarkerDetector::Options options;
   options.max_candidates = 10;
   options.source = static_cast<sphere::DetectorSource>(state.range(0));
-  if (std::getenv("ALT")) options.hough.method = sphere::HoughMethod::kGradientAlt;
-  if (std::getenv("DS")) options.full_frame_downscale = std::atoi(std::getenv("DS"));
-  if (std::getenv("DP")) options.hough.dp = std::atof(std::getenv("DP"));
+  // Arg 2 (kBoth) also runs Hough, which full_frame_hough = false skips in full frame.
+  options.full_frame_hough = state.range(1) != 0;
   sphere::MarkerDetector detector(options);
   std::vector<sphere::CircleCandidate> out;
   out.reserve(64);
@@ -76,7 +74,10 @@ void BM_FullFrame848x480(benchmark::State& state) {
   state.counters["found"] = static_cast<double>(out.size());
   state.counters["budget_ms"] = 5.0;
 }
-BENCHMARK(BM_FullFrame848x480)->Arg(0)->Arg(1)->Arg(2)
+BENCHMARK(BM_FullFrame848x480)
+    ->Args({0, 0})
+    ->Args({2, 0})
+    ->Args({2, 1})
     ->Unit(benchmark::kMillisecond)
     ->Repetitions(5)
     ->ReportAggregatesOnly(true);
