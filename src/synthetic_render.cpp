@@ -35,6 +35,43 @@ std::uint64_t Hash(std::uint64_t a, std::uint64_t b, std::uint64_t c = 0) {
   return SplitMix64(SplitMix64(SplitMix64(a) ^ b) ^ c);
 }
 
+// Approximately standard normal numbers for a whole row at a time: each is the sum of the four
+// bytes of one xorshift32 draw (Irwin-Hall), from kLanes independent generators side by side so
+// the compiler vectorises the loop. The tails stop at +-3.46 sigma, which an 8-bit camera's
+// noise histogram does not show; cv::RNG::gaussian per pixel was most of the frame time.
+// (xorshift: Marsaglia 2003.)
+class FastNormalRow {
+ public:
+  static constexpr int kLanes = 8;
+  explicit FastNormalRow(std::uint64_t seed) {
+    for (int l = 0; l < kLanes; ++l) {
+      const std::uint64_t h = SplitMix64(seed + static_cast<std::uint64_t>(l));
+      state_[l] = static_cast<std::uint32_t>(h ^ (h >> 32)) | 1u;
+    }
+  }
+  // Fills out[0..count) with samples; count is a multiple of kLanes.
+  void Fill(float* out, int count) {
+    for (int i = 0; i < count; i += kLanes) {
+      for (int l = 0; l < kLanes; ++l) {
+        std::uint32_t x = state_[l];
+        x ^= x << 13;
+        x ^= x >> 17;
+        x ^= x << 5;
+        state_[l] = x;
+        const std::uint32_t pairs = (x & 0x00FF00FFu) + ((x >> 8) & 0x00FF00FFu);
+        const std::uint32_t sum = (pairs & 0xFFFFu) + (pairs >> 16);
+        out[i + l] = (static_cast<float>(static_cast<std::int32_t>(sum)) - kMean) * kInvSigma;
+      }
+    }
+  }
+
+ private:
+  // Four uniforms on 0..255: mean 4 * 127.5, variance 4 * (256^2 - 1) / 12.
+  static constexpr float kMean = 510.0f;
+  static constexpr float kInvSigma = 1.0f / 147.80054f;
+  std::uint32_t state_[kLanes];
+};
+
 struct Light {
   cv::Vec3d to_light;  // unit
   cv::Vec3d half;      // unit, Blinn half vector for a viewer along +z
@@ -63,10 +100,37 @@ struct Material {
   cv::Vec3d albedo{0.6, 0.6, 0.6};
   double specular = 0.35;
   double shininess = 25.0;
+  double surface_texture = 0.0;  // relative albedo variation
+  std::uint64_t texture_seed = 0;
 };
 
 Material MaterialOf(const MarkerSpec& marker) {
-  return Material{marker.albedo_bgr, marker.specular, marker.shininess};
+  return Material{marker.albedo_bgr, marker.specular, marker.shininess, marker.surface_texture,
+                  Hash(static_cast<std::uint64_t>(marker.id), 0x5EEDull)};
+}
+
+double LatticeValue(std::int64_t ix, std::int64_t iy, std::uint64_t seed) {
+  // One mixing round is plenty for texture (Hash's three were a quarter of the frame time).
+  const std::uint64_t h = SplitMix64(static_cast<std::uint64_t>(ix) * 0x9E3779B97F4A7C15ull ^
+                                     static_cast<std::uint64_t>(iy) * 0xC2B2AE3D27D4EB4Full ^ seed);
+  return static_cast<double>(h >> 11) * (2.0 / 9007199254740992.0) - 1.0;
+}
+
+// Smooth value noise in [-1, 1] with unit feature size: blotches of paint, dirt, fabric.
+double ValueNoise(double x, double y, std::uint64_t seed) {
+  const double fx = std::floor(x);
+  const double fy = std::floor(y);
+  const auto ix = static_cast<std::int64_t>(fx);
+  const auto iy = static_cast<std::int64_t>(fy);
+  double u = x - fx;
+  double v = y - fy;
+  u = u * u * (3.0 - 2.0 * u);
+  v = v * v * (3.0 - 2.0 * v);
+  const double a = LatticeValue(ix, iy, seed);
+  const double b = LatticeValue(ix + 1, iy, seed);
+  const double c = LatticeValue(ix, iy + 1, seed);
+  const double d = LatticeValue(ix + 1, iy + 1, seed);
+  return (a + (b - a) * u) + ((c + (d - c) * u) - (a + (b - a) * u)) * v;
 }
 
 cv::Rect CircleBox(const Circle& c, double margin) {
@@ -79,8 +143,16 @@ cv::Rect CircleBox(const Circle& c, double margin) {
 
 // Radiance of the sphere surface seen at offset (dx, dy) from its centre.
 cv::Vec3f SphereColor(double dx, double dy, double r, const Material& m, const Light& light) {
+  // Surface markings (scuffs, seams, print) in the sphere's own frame, so they move with it.
+  double texture = 1.0;
+  if (m.surface_texture > 0.0) {
+    const double cell = std::max(1.5, 0.3 * r);
+    texture = 1.0 + m.surface_texture * (0.7 * ValueNoise(dx / cell, dy / cell, m.texture_seed) +
+                                         0.3 * ValueNoise(dx / (0.3 * cell), dy / (0.3 * cell),
+                                                          m.texture_seed + 1));
+  }
   if (!light.shading) {
-    return cv::Vec3f(m.albedo * ((light.ambient + light.diffuse) * light.brightness));
+    return cv::Vec3f(m.albedo * (texture * (light.ambient + light.diffuse) * light.brightness));
   }
   double nx = dx / r;
   double ny = dy / r;
@@ -99,19 +171,35 @@ cv::Vec3f SphereColor(double dx, double dy, double r, const Material& m, const L
     const double n_dot_h = nx * light.half[0] + ny * light.half[1] + nz * light.half[2];
     if (n_dot_h > 0.0) highlight = m.specular * std::pow(n_dot_h, m.shininess);
   }
-  return cv::Vec3f((m.albedo * lambert + cv::Vec3d::all(highlight)) * light.brightness);
+  return cv::Vec3f((m.albedo * (lambert * texture) + cv::Vec3d::all(highlight)) * light.brightness);
 }
 
-// Share of pixel (x, y) covered by the disc: the edge is treated as locally straight and the
-// pixel's footprint projected on the edge normal (width |nx| + |ny|), which is exact for axis
-// aligned edges and within a few 1e-2 elsewhere, and unbiased for the disc's centroid.
+// Share of pixel (x, y) covered by the disc. Pixels farther than half a diagonal from the edge
+// are 0 or 1; in the edge band the pixel is split into 4 x 4 sub-pixels, each covered by a ramp
+// across its footprint projected on the edge normal (width (|nx| + |ny|) / 4). One ramp per
+// pixel biased the centroid of a 5 px disc by 0.014 px; sub-pixels bring it under 0.002 px.
 inline double DiscCoverage(double dx, double dy, double r) {
+  constexpr double kHalfDiagonal = 0.70710678118654752;
   const double d2 = dx * dx + dy * dy;
-  if (d2 >= (r + 1.0) * (r + 1.0)) return 0.0;
-  const double d = std::sqrt(d2);
-  if (d < 1e-9) return std::clamp(r + 0.5, 0.0, 1.0);
-  const double width = (std::abs(dx) + std::abs(dy)) / d;
-  return std::clamp((r - d) / width + 0.5, 0.0, 1.0);
+  const double outer = r + kHalfDiagonal;
+  if (d2 >= outer * outer) return 0.0;
+  const double inner = r - kHalfDiagonal;
+  if (inner > 0.0 && d2 <= inner * inner) return 1.0;
+  double sum = 0.0;
+  for (int j = 0; j < 4; ++j) {
+    const double sy = dy + (j - 1.5) * 0.25;
+    for (int i = 0; i < 4; ++i) {
+      const double sx = dx + (i - 1.5) * 0.25;
+      const double d = std::sqrt(sx * sx + sy * sy);
+      if (d < 1e-9) {
+        sum += std::clamp(4.0 * r + 0.5, 0.0, 1.0);
+        continue;
+      }
+      const double width = 0.25 * (std::abs(sx) + std::abs(sy)) / d;
+      sum += std::clamp((r - d) / width + 0.5, 0.0, 1.0);
+    }
+  }
+  return sum * (1.0 / 16.0);
 }
 
 // Per-ROI accumulators for compositing time samples: sum of coverage and of coverage * colour.
@@ -175,7 +263,8 @@ void ApplyContactShadow(const Circle& c, const LightingOptions& options, const L
   for (int y = box.y; y < box.y + box.height; ++y) {
     cv::Vec3f* row = frame->ptr<cv::Vec3f>(y);
     for (int x = box.x; x < box.x + box.width; ++x) {
-      const double d = std::hypot(x - shadow.cx, y - shadow.cy);
+      const double d =
+          std::sqrt((x - shadow.cx) * (x - shadow.cx) + (y - shadow.cy) * (y - shadow.cy));
       if (d >= outer) continue;
       const double u = std::clamp((d - inner) / (outer - inner), 0.0, 1.0);
       const double falloff = 1.0 - u * u * (3.0 - 2.0 * u);  // smoothstep
@@ -239,39 +328,51 @@ struct Capsule {
   double half_width = 15.0;
 };
 
-// A shaded cylinder seen from the side between two points, with round ends.
-cv::Rect DrawLimb(const Capsule& capsule, const cv::Vec3d& reflectance, const Light& light,
-                  cv::Mat* frame) {
-  const cv::Rect image(0, 0, frame->cols, frame->rows);
+cv::Rect CapsuleBox(const Capsule& capsule) {
   const double margin = capsule.half_width + 1.0;
   const int x0 = static_cast<int>(std::floor(std::min(capsule.a.x, capsule.b.x) - margin));
   const int y0 = static_cast<int>(std::floor(std::min(capsule.a.y, capsule.b.y) - margin));
   const int x1 = static_cast<int>(std::ceil(std::max(capsule.a.x, capsule.b.x) + margin));
   const int y1 = static_cast<int>(std::ceil(std::max(capsule.a.y, capsule.b.y) + margin));
-  const cv::Rect box = cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1) & image;
+  return cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1);
+}
+
+// A shaded cylinder seen from the side between two points, with round ends, accumulated as
+// one time sample.
+void AccumulateLimb(const Capsule& capsule, const cv::Vec3d& reflectance, std::uint64_t seed,
+                    const Light& light, Accumulator* acc) {
+  const cv::Rect box = CapsuleBox(capsule) & acc->roi;
   const cv::Point2d ab = capsule.b - capsule.a;
   const double len2 = std::max(ab.dot(ab), 1e-9);
+  const double length = std::sqrt(len2);
   for (int y = box.y; y < box.y + box.height; ++y) {
-    cv::Vec3f* row = frame->ptr<cv::Vec3f>(y);
+    float* cov = acc->coverage.ptr<float>(y - acc->roi.y);
+    cv::Vec3f* col = acc->color.ptr<cv::Vec3f>(y - acc->roi.y);
     for (int x = box.x; x < box.x + box.width; ++x) {
       const cv::Point2d p(x - capsule.a.x, y - capsule.a.y);
       const double t = std::clamp(p.dot(ab) / len2, 0.0, 1.0);
       const cv::Point2d off = p - ab * t;
-      const double d = std::hypot(off.x, off.y);
+      const double d = std::sqrt(off.x * off.x + off.y * off.y);
       const double coverage = std::clamp(capsule.half_width - d + 0.5, 0.0, 1.0);
       if (coverage <= 0.0) continue;
       // Cylinder normal: across the limb in the image plane, bulging towards the camera.
-      const double s = std::min(d / capsule.half_width, 1.0);
+      // Capped short of the silhouette: cloth is not a perfect cylinder, and a grazing normal
+      // on the 1 px edge band would draw a bright aliased rim.
+      const double s = std::min(d / capsule.half_width, 0.9);
       const double inv_d = d > 1e-9 ? 1.0 / d : 0.0;
       const cv::Vec3d normal(off.x * inv_d * s, off.y * inv_d * s, std::sqrt(1.0 - s * s));
       const double lambert =
           light.shading ? light.ambient + light.diffuse * std::max(0.0, normal.dot(light.to_light))
                         : light.ambient + light.diffuse;
-      const cv::Vec3f color(reflectance * (lambert * light.brightness));
-      row[x] = row[x] * static_cast<float>(1.0 - coverage) + color * static_cast<float>(coverage);
+      // Fabric folds and seams, fixed to the limb: along (t * length) and across (signed).
+      const double across = (off.x * -ab.y + off.y * ab.x) / length;
+      const double fabric = 1.0 + 0.14 * ValueNoise(t * length / 7.0, across / 4.0, seed);
+      const cv::Vec3f color(reflectance * (lambert * fabric * light.brightness));
+      const int i = x - acc->roi.x;
+      cov[i] += static_cast<float>(coverage);
+      col[i] += color * static_cast<float>(coverage);
     }
   }
-  return box;
 }
 
 // Coverage of a pixel by a rotated rectangle, separable approximation of the box filter.
@@ -291,31 +392,54 @@ cv::Rect DrawOccluder(const OccluderSpec& o, double mid_s, const SceneOptions& o
                       const Light& light, Accumulator* acc, cv::Mat* frame) {
   const double exposure_s = options.camera.exposure_s;
   const double speed = std::hypot(o.velocity_px_per_s.x, o.velocity_px_per_s.y);
-  const int samples = BlurSamples(speed * exposure_s, options.camera);
+  const double travel_px = options.camera.motion_blur ? speed * exposure_s : 0.0;
+  const int samples = BlurSamples(travel_px, options.camera);
   const double half_w = 0.5 * o.size_px.width;
   const double half_h = 0.5 * o.size_px.height;
-  const double reach = std::hypot(half_w, half_h) + 1.0;
   const cv::Rect image(0, 0, frame->cols, frame->rows);
-  cv::Rect box;
-  for (int i = 0; i < samples; ++i) {
-    const cv::Point2d c = OccluderCentre(o, SampleTime(mid_s, exposure_s, i, samples));
-    box |= CircleBox(Circle{c.x, c.y, reach}, 1.0);
-  }
-  box &= image;
+  const cv::Point2d mid = OccluderCentre(o, mid_s);
+  const cv::Rect2d extent =
+      cv::RotatedRect(cv::Point2f(static_cast<float>(mid.x), static_cast<float>(mid.y)),
+                      cv::Size2f(static_cast<float>(o.size_px.width + travel_px + 2.0),
+                                 static_cast<float>(o.size_px.height + travel_px + 2.0)),
+                      static_cast<float>(o.angle_deg))
+          .boundingRect2f();
+  const cv::Rect box =
+      cv::Rect(static_cast<int>(std::floor(extent.x)), static_cast<int>(std::floor(extent.y)),
+               static_cast<int>(std::ceil(extent.width)) + 2,
+               static_cast<int>(std::ceil(extent.height)) + 2) &
+      image;
   if (box.empty()) return box;
   acc->Reset(box);
   const double angle = o.angle_deg * kPi / 180.0;
   const double cos_a = std::cos(angle);
   const double sin_a = std::sin(angle);
   const cv::Vec3f color(o.color_bgr * (light.FlatFactor() * light.brightness));
+  thread_local std::vector<cv::Point2d> centres;
+  centres.clear();
   for (int i = 0; i < samples; ++i) {
-    const cv::Point2d c = OccluderCentre(o, SampleTime(mid_s, exposure_s, i, samples));
-    for (int y = box.y; y < box.y + box.height; ++y) {
-      float* cov = acc->coverage.ptr<float>(y - box.y);
-      cv::Vec3f* col = acc->color.ptr<cv::Vec3f>(y - box.y);
-      for (int x = box.x; x < box.x + box.width; ++x) {
+    centres.push_back(OccluderCentre(o, SampleTime(mid_s, exposure_s, i, samples)));
+  }
+  // Pixels farther than this from the bar's edge (at mid-exposure) have the same coverage
+  // (0 or 1) in every time sample, so only the band along the edges is integrated.
+  const double band = 0.5 * travel_px + 1.5;
+  const float all = static_cast<float>(samples);
+  for (int y = box.y; y < box.y + box.height; ++y) {
+    float* cov = acc->coverage.ptr<float>(y - box.y);
+    cv::Vec3f* col = acc->color.ptr<cv::Vec3f>(y - box.y);
+    for (int x = box.x; x < box.x + box.width; ++x) {
+      const double dx = x - mid.x;
+      const double dy = y - mid.y;
+      const double u = std::abs(dx * cos_a + dy * sin_a);
+      const double v = std::abs(-dx * sin_a + dy * cos_a);
+      if (u > half_w + band || v > half_h + band) continue;
+      if (u < half_w - band && v < half_h - band) {
+        cov[x - box.x] = all;
+        col[x - box.x] = color * all;
+        continue;
+      }
+      for (const cv::Point2d& c : centres) {
         const double a = BarCoverage(x - c.x, y - c.y, cos_a, sin_a, half_w, half_h);
-        if (a <= 0.0) continue;
         cov[x - box.x] += static_cast<float>(a);
         col[x - box.x] += color * static_cast<float>(a);
       }
@@ -325,25 +449,51 @@ cv::Rect DrawOccluder(const OccluderSpec& o, double mid_s, const SceneOptions& o
   return box;
 }
 
-bool InsideBar(const OccluderSpec& o, const cv::Point2d& centre, double x, double y) {
-  const double angle = o.angle_deg * kPi / 180.0;
-  const double dx = x - centre.x;
-  const double dy = y - centre.y;
-  const double u = dx * std::cos(angle) + dy * std::sin(angle);
-  const double v = -dx * std::sin(angle) + dy * std::cos(angle);
-  return std::abs(u) <= 0.5 * o.size_px.width && std::abs(v) <= 0.5 * o.size_px.height;
-}
+// An occluder at one instant, ready for point-in-bar tests.
+struct PlacedBar {
+  cv::Point2d centre;
+  double cos_a = 1.0;
+  double sin_a = 0.0;
+  double half_w = 0.0;
+  double half_h = 0.0;
+  bool Contains(double x, double y) const {
+    const double dx = x - centre.x;
+    const double dy = y - centre.y;
+    return std::abs(dx * cos_a + dy * sin_a) <= half_w &&
+           std::abs(-dx * sin_a + dy * cos_a) <= half_h;
+  }
+};
 
 // Share of marker `index`'s disc inside the image and not hidden by an occluder or a marker
-// drawn after it, by counting a fine grid of points over the disc.
+// drawn after it, by counting a fine grid of points over the disc (error < 1e-3 for a straight
+// cut through the disc).
 double VisibleShare(const SceneOptions& options, const std::vector<Circle>& circles,
                     std::size_t index, double mid_s) {
   constexpr int kGrid = 64;
   const Circle& c = circles[index];
-  std::vector<cv::Point2d> occluder_centres;
-  occluder_centres.reserve(options.occluders.size());
-  for (const OccluderSpec& o : options.occluders)
-    occluder_centres.push_back(OccluderCentre(o, mid_s));
+  thread_local std::vector<PlacedBar> bars;
+  thread_local std::vector<Circle> covering;
+  bars.clear();
+  covering.clear();
+  for (const OccluderSpec& o : options.occluders) {
+    PlacedBar bar;
+    bar.centre = OccluderCentre(o, mid_s);
+    bar.half_w = 0.5 * o.size_px.width;
+    bar.half_h = 0.5 * o.size_px.height;
+    if (std::hypot(bar.centre.x - c.cx, bar.centre.y - c.cy) >
+        std::hypot(bar.half_w, bar.half_h) + c.r) {
+      continue;
+    }
+    const double angle = o.angle_deg * kPi / 180.0;
+    bar.cos_a = std::cos(angle);
+    bar.sin_a = std::sin(angle);
+    bars.push_back(bar);
+  }
+  for (std::size_t k = index + 1; k < circles.size(); ++k) {
+    if (std::hypot(circles[k].cx - c.cx, circles[k].cy - c.cy) < circles[k].r + c.r) {
+      covering.push_back(circles[k]);
+    }
+  }
   const double x_max = options.frame_size.width - 0.5;
   const double y_max = options.frame_size.height - 0.5;
   int inside = 0;
@@ -358,11 +508,16 @@ double VisibleShare(const SceneOptions& options, const std::vector<Circle>& circ
       const double y = c.cy + v * c.r;
       if (x < -0.5 || x > x_max || y < -0.5 || y > y_max) continue;
       bool hidden = false;
-      for (std::size_t k = 0; k < options.occluders.size() && !hidden; ++k) {
-        hidden = InsideBar(options.occluders[k], occluder_centres[k], x, y);
+      for (const PlacedBar& bar : bars) {
+        if (bar.Contains(x, y)) {
+          hidden = true;
+          break;
+        }
       }
-      for (std::size_t k = index + 1; k < circles.size() && !hidden; ++k) {
-        hidden = std::hypot(x - circles[k].cx, y - circles[k].cy) < circles[k].r;
+      for (const Circle& other : covering) {
+        if (hidden) break;
+        hidden =
+            (x - other.cx) * (x - other.cx) + (y - other.cy) * (y - other.cy) < other.r * other.r;
       }
       if (!hidden) ++seen;
     }
@@ -370,10 +525,18 @@ double VisibleShare(const SceneOptions& options, const std::vector<Circle>& circ
   return inside > 0 ? static_cast<double>(seen) / inside : 0.0;
 }
 
-// Blurs each touched region by the lens PSF. Overlapping regions are merged first so no pixel
-// is blurred twice.
-void ApplyOpticalBlur(double sigma_px, std::vector<cv::Rect> regions, cv::Mat* frame) {
-  if (sigma_px <= 0.0) return;
+// Blurs each touched region by the lens PSF and appends the regions it wrote to `written`
+// (`touched` is used as scratch).
+// Overlapping regions are merged first so no pixel is blurred twice in one frame. (Background
+// pixels inside a region are blurred a second time: sigma 0.6 becomes 0.85 there, which is
+// below what the 8-bit output shows.)
+void ApplyOpticalBlur(double sigma_px, std::vector<cv::Rect>* touched, cv::Mat* frame,
+                      std::vector<cv::Rect>* written) {
+  std::vector<cv::Rect>& regions = *touched;
+  if (sigma_px <= 0.0) {
+    written->insert(written->end(), regions.begin(), regions.end());
+    return;
+  }
   const int margin = static_cast<int>(std::ceil(3.0 * sigma_px)) + 1;
   const cv::Rect image(0, 0, frame->cols, frame->rows);
   for (cv::Rect& r : regions) {
@@ -393,6 +556,7 @@ void ApplyOpticalBlur(double sigma_px, std::vector<cv::Rect> regions, cv::Mat* f
       }
     }
   }
+  written->insert(written->end(), regions.begin(), regions.end());
   thread_local cv::Mat blurred;
   for (const cv::Rect& r : regions) {
     if (r.empty()) continue;
@@ -434,22 +598,33 @@ void ApplyCamera(const SceneOptions& options, int frame_index, double mid_s,
   const int cols3 = radiance.cols * 3;
   const std::uint64_t frame_key =
       Hash(options.seed, static_cast<std::uint64_t>(frame_index), 0xC0FFEEull);
+  const int padded =
+      (cols3 + FastNormalRow::kLanes - 1) / FastNormalRow::kLanes * FastNormalRow::kLanes;
   cv::parallel_for_(cv::Range(0, kNoiseStripes), [&](const cv::Range& range) {
+    thread_local std::vector<float> noise_row;
+    thread_local std::vector<float> value_row;
+    noise_row.resize(static_cast<std::size_t>(padded));
+    value_row.resize(static_cast<std::size_t>(cols3));
     for (int stripe = range.start; stripe < range.end; ++stripe) {
-      cv::RNG rng(Hash(frame_key, static_cast<std::uint64_t>(stripe)));
+      FastNormalRow normal(Hash(frame_key, static_cast<std::uint64_t>(stripe)));
       const int y0 = rows * stripe / kNoiseStripes;
       const int y1 = rows * (stripe + 1) / kNoiseStripes;
       for (int y = y0; y < y1; ++y) {
         const float* src = radiance.ptr<float>(y);
-        std::uint8_t* dst = bgr->ptr<std::uint8_t>(y);
-        for (int i = 0; i < cols3; ++i) {
-          float s = src[i] * scale;
-          if (noise) {
-            const float sigma = std::sqrt(std::max(s, 0.0f) * inv_electrons + read_var);
-            s += sigma * static_cast<float>(rng.gaussian(1.0));
+        float* value = value_row.data();
+        if (noise) {
+          normal.Fill(noise_row.data(), padded);
+          const float* n = noise_row.data();
+          for (int i = 0; i < cols3; ++i) {
+            const float v = src[i] * scale;
+            value[i] = v + n[i] * std::sqrt(std::max(v, 0.0f) * inv_electrons + read_var);
           }
-          dst[i] = cv::saturate_cast<std::uint8_t>(s);
+        } else {
+          for (int i = 0; i < cols3; ++i) value[i] = src[i] * scale;
         }
+        // Rounds and clips to 0..255 like the sensor's ADC.
+        cv::Mat(1, cols3, CV_32F, value)
+            .convertTo(cv::Mat(1, cols3, CV_8U, bgr->ptr<std::uint8_t>(y)), CV_8U);
       }
     }
   });
@@ -469,11 +644,14 @@ cv::Point Fixed(double x, double y) {
 }
 int FixedLength(double v) { return cv::saturate_cast<int>(v * (1 << kShift)); }
 
+// A gray with a slight tint (most things in a gym or lab), sometimes a moderately coloured one.
 cv::Vec3d MutedColor(cv::RNG& rng, double lo, double hi) {
   const double gray = rng.uniform(lo, hi);
-  const double tint = rng.uniform(0.0, 1.0) < 0.5 ? 0.04 : 0.15;
+  const double saturation = rng.uniform(0.0, 1.0) < 0.7 ? 0.06 : 0.3;
   cv::Vec3d c;
-  for (int k = 0; k < 3; ++k) c[k] = std::clamp(gray + rng.uniform(-tint, tint), 0.0, 1.0);
+  for (int k = 0; k < 3; ++k) {
+    c[k] = std::clamp(gray * (1.0 + rng.uniform(-saturation, saturation)), 0.0, 1.0);
+  }
   return c;
 }
 
@@ -582,7 +760,8 @@ cv::Mat RenderBackground(const SceneOptions& options) {
     balls.push_back({Circle{rng.uniform(0.0, 1.0) * size.width, rng.uniform(0.0, 1.0) * size.height,
                             rng.uniform(4.0, 35.0)},
                      Material{gray ? MutedColor(rng, 0.3, 0.85) : MutedColor(rng, 0.2, 0.7),
-                              rng.uniform(0.1, 0.6), rng.uniform(8.0, 60.0)}});
+                              rng.uniform(0.1, 0.6), rng.uniform(8.0, 60.0), rng.uniform(0.0, 0.3),
+                              static_cast<std::uint64_t>(i) + 1000u}});
   }
   for (int i = 0; i < clutter.bolt_count; ++i) {
     balls.push_back(
@@ -635,7 +814,7 @@ cv::Mat RenderBackground(const SceneOptions& options) {
       const float pool =
           static_cast<float>(0.7 + 0.45 * std::exp(-d2 / (2.0 * lamp_sigma * lamp_sigma)));
       const float t = amp * tex[x];
-      const float c = 0.25f * amp * chr[x];
+      const float c = 0.1f * amp * chr[x];
       cv::Vec3f v = row[x];
       v[0] = std::max(0.0f, v[0] + t + c);
       v[1] = std::max(0.0f, v[1] + t);
@@ -660,31 +839,70 @@ cv::Mat RenderBackground(const SceneOptions& options) {
   return radiance;
 }
 
-void RenderFrame(const SceneOptions& options, const cv::Mat& background, int frame_index,
-                 double mid_exposure_s, cv::Mat* bgr, std::vector<GroundTruthRow>* truth) {
+void RenderFrame(const SceneOptions& options, const cv::Mat& background,
+                 std::uint64_t background_id, int frame_index, double mid_exposure_s, cv::Mat* bgr,
+                 std::vector<GroundTruthRow>* truth) {
+  // The working frame keeps the background between calls; only what the last frame drew over
+  // is restored, which saves a full-frame copy per frame.
+  thread_local std::uint64_t radiance_background_id = 0;
   thread_local cv::Mat radiance;
+  thread_local std::vector<cv::Rect> dirty;
   thread_local Accumulator acc;
   thread_local std::vector<cv::Rect> touched;
   thread_local std::vector<Circle> circles;
-  background.copyTo(radiance);
+  if (radiance_background_id != background_id || radiance.size() != background.size()) {
+    background.copyTo(radiance);
+    radiance_background_id = background_id;
+  } else {
+    for (const cv::Rect& r : dirty) background(r).copyTo(radiance(r));
+  }
+  dirty.clear();
   touched.clear();
   const Light light = MakeLight(options.lighting);
   const double t = mid_exposure_s;
 
   circles.clear();
   for (const MarkerSpec& marker : options.markers) circles.push_back(marker.At(t));
+  // Limbs are blurred over the exposure like the markers they join, with a coarser time step:
+  // their edges are long and soft, and they cover many pixels.
+  constexpr double kLimbBlurStepPx = 1.5;
+  const double exposure_s = options.camera.exposure_s;
+  std::uint64_t limb_seed = Hash(options.seed, 0x11B5ull);
+  const cv::Rect image(0, 0, radiance.cols, radiance.rows);
   for (const LimbSpec& limb : options.limbs) {
-    auto centre_of = [&](int id) {
-      for (std::size_t i = 0; i < options.markers.size(); ++i) {
-        if (options.markers[i].id == id) return cv::Point2d(circles[i].cx, circles[i].cy);
+    ++limb_seed;
+    auto end_at = [&](int id, double time_s) {
+      for (const MarkerSpec& marker : options.markers) {
+        if (marker.id == id) {
+          const Circle c = marker.At(time_s);
+          return cv::Point2d(c.cx, c.cy);
+        }
       }
       return cv::Point2d(0.0, 0.0);
     };
-    const cv::Point2d a = centre_of(limb.from_marker_id);
-    const cv::Point2d b = limb.to_marker_id >= 0 ? centre_of(limb.to_marker_id) : limb.to_point_px;
-    const cv::Rect box =
-        DrawLimb(Capsule{a, b, 0.5 * limb.width_px}, limb.color_bgr, light, &radiance);
-    if (!box.empty()) touched.push_back(box);
+    auto capsule_at = [&](double time_s) {
+      const cv::Point2d a = end_at(limb.from_marker_id, time_s);
+      const cv::Point2d b =
+          limb.to_marker_id >= 0 ? end_at(limb.to_marker_id, time_s) : limb.to_point_px;
+      return Capsule{a, b, 0.5 * limb.width_px};
+    };
+    const Capsule first = capsule_at(t - 0.5 * exposure_s);
+    const Capsule last = capsule_at(t + 0.5 * exposure_s);
+    const double travel_px = std::max(cv::norm(last.a - first.a), cv::norm(last.b - first.b));
+    int samples = 1;
+    if (options.camera.motion_blur && exposure_s > 0.0) {
+      samples = std::clamp(1 + static_cast<int>(std::ceil(travel_px / kLimbBlurStepPx)), 1,
+                           options.camera.blur_subsamples);
+    }
+    const cv::Rect box = (CapsuleBox(first) | CapsuleBox(last)) & image;
+    if (box.empty()) continue;
+    acc.Reset(box);
+    for (int i = 0; i < samples; ++i) {
+      AccumulateLimb(capsule_at(SampleTime(t, exposure_s, i, samples)), limb.color_bgr, limb_seed,
+                     light, &acc);
+    }
+    acc.CompositeOnto(&radiance, samples);
+    touched.push_back(box);
   }
   for (const MarkerSpec& ball : options.distractor_balls) {
     const cv::Rect box = DrawMovingSphere(ball, t, options, light, &acc, &radiance);
@@ -698,7 +916,7 @@ void RenderFrame(const SceneOptions& options, const cv::Mat& background, int fra
     const cv::Rect box = DrawOccluder(occluder, t, options, light, &acc, &radiance);
     if (!box.empty()) touched.push_back(box);
   }
-  ApplyOpticalBlur(options.camera.optical_blur_sigma_px, touched, &radiance);
+  ApplyOpticalBlur(options.camera.optical_blur_sigma_px, &touched, &radiance, &dirty);
   bgr->create(options.frame_size, CV_8UC3);
   ApplyCamera(options, frame_index, t, radiance, bgr);
 

@@ -6,6 +6,7 @@
 #include "sphere/synthetic_scene.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <set>
 #include <sstream>
@@ -53,6 +54,7 @@ void ValidateMarker(const std::string& field, const MarkerSpec& marker, double d
   CheckColor(field + ".albedo_bgr", marker.albedo_bgr);
   CheckRange(field + ".specular", marker.specular, 0.0, 2.0);
   CheckRange(field + ".shininess", marker.shininess, 1.0, 500.0);
+  CheckRange(field + ".surface_texture", marker.surface_texture, 0.0, 0.5);
   if (marker.motion == MotionKind::kLinear) {
     if (!(marker.start.r > 0.0)) Fail(field + ".start.r", Str(marker.start.r), "> 0");
     if (!std::isfinite(marker.start.cx) || !std::isfinite(marker.start.cy)) {
@@ -311,10 +313,14 @@ void DisableEffects(SceneOptions* options) {
   options->clutter.enabled = false;
   options->gain = 1.0;
   options->gain_end.reset();
+  for (MarkerSpec& marker : options->markers) marker.surface_texture = 0.0;
+  for (MarkerSpec& ball : options->distractor_balls) ball.surface_texture = 0.0;
 }
 
 SceneRenderer::SceneRenderer(SceneOptions options) : options_(std::move(options)) {
   options_.Validate();
+  static std::atomic<std::uint64_t> next_id{1};
+  background_id_ = next_id++;
   background_ = internal::RenderBackground(options_);
 }
 
@@ -322,7 +328,8 @@ double SceneRenderer::FrameTime(int frame_index) const { return frame_index / op
 
 void SceneRenderer::Render(int frame_index, cv::Mat* bgr,
                            std::vector<GroundTruthRow>* truth) const {
-  internal::RenderFrame(options_, background_, frame_index, FrameTime(frame_index), bgr, truth);
+  internal::RenderFrame(options_, background_, background_id_, frame_index, FrameTime(frame_index),
+                        bgr, truth);
 }
 
 }  // namespace sphere::synth
