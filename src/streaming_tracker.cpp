@@ -12,36 +12,6 @@
 
 namespace sphere {
 
-namespace internal {
-
-void LatencyHistogram::Record(double latency_ms) {
-  const double bin = std::max(0.0, latency_ms) / kBinMs;
-  const std::size_t index =
-      bin >= static_cast<double>(kBinCount - 1) ? kBinCount - 1 : static_cast<std::size_t>(bin);
-  bins_[index].fetch_add(1, std::memory_order_relaxed);
-  count_.fetch_add(1, std::memory_order_relaxed);
-  // One writer, so a load and a store make a correct running maximum.
-  if (latency_ms > max_ms_.load(std::memory_order_relaxed)) {
-    max_ms_.store(latency_ms, std::memory_order_relaxed);
-  }
-}
-
-double LatencyHistogram::Quantile(double fraction) const {
-  const std::uint64_t count = count_.load(std::memory_order_relaxed);
-  if (count == 0) return 0.0;
-  // The smallest bin whose cumulative count reaches ceil(fraction * count) samples.
-  const auto needed = static_cast<std::uint64_t>(
-      std::max(1.0, std::ceil(std::clamp(fraction, 0.0, 1.0) * static_cast<double>(count))));
-  std::uint64_t cumulative = 0;
-  for (std::size_t i = 0; i < kBinCount; ++i) {
-    cumulative += bins_[i].load(std::memory_order_relaxed);
-    if (cumulative >= needed) return (static_cast<double>(i) + 0.5) * kBinMs;
-  }
-  return MaxMs();
-}
-
-}  // namespace internal
-
 namespace {
 
 constexpr std::size_t kMaxQueueCapacity = 65536;

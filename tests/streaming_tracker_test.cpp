@@ -90,6 +90,20 @@ TEST(StreamingTrackerOptionsTest, ValidateNamesFieldValueAndRule) {
   EXPECT_THROW(StreamingTracker(StreamingTracker::Options(), nullptr), std::invalid_argument);
 }
 
+TEST(LatencyHistogramTest, QuantilesOfKnownSamples) {
+  internal::LatencyHistogram histogram;
+  EXPECT_EQ(histogram.Quantile(0.5), 0.0);
+  // 1000 samples spread evenly over 0..10 ms, one per 10 us bin.
+  for (int i = 0; i < 1000; ++i) histogram.Record(0.005 + 0.01 * i);
+  constexpr double kBinToleranceMs = 0.01;
+  EXPECT_NEAR(histogram.Quantile(0.50), 4.995, kBinToleranceMs);
+  EXPECT_NEAR(histogram.Quantile(0.99), 9.895, kBinToleranceMs);
+  EXPECT_NEAR(histogram.MaxMs(), 9.995, 1e-12);
+  // Samples past the 100 ms range: their quantiles are the maximum, not the range's end.
+  for (int i = 0; i < 2000; ++i) histogram.Record(250.0);
+  EXPECT_EQ(histogram.Quantile(0.99), 250.0);
+}
+
 TEST(StreamingTrackerTest, PushStatusSpellings) {
   EXPECT_STREQ(ToString(PushStatus::kQueued), "queued");
   EXPECT_STREQ(ToString(PushStatus::kDropped), "dropped");

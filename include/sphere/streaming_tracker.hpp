@@ -10,10 +10,8 @@
 //   Processor and ResultCallback run on the tracking thread.
 #pragma once
 
-#include <array>
 #include <atomic>
 #include <chrono>
-#include <condition_variable>
 #include <cstddef>
 #include <cstdint>
 #include <deque>
@@ -28,63 +26,10 @@
 #include "sphere/frame_pool.hpp"
 #include "sphere/frame_queue.hpp"
 #include "sphere/frame_result.hpp"
+#include "sphere/internal/latency_histogram.hpp"
+#include "sphere/internal/wakeup.hpp"
 
 namespace sphere {
-
-namespace internal {
-
-// Lets one thread sleep until a condition that another thread makes true, without the other
-// thread taking a lock unless someone sleeps (an "eventcount"). The waiter announces itself,
-// then re-checks the condition; the notifier makes the condition true, then looks for a waiter.
-// Both look at waiting_ with read-modify-writes, which always read the latest value: if the
-// notifier's sees no waiter, the waiter's later one synchronizes with it and so sees the
-// condition. No wake-up is lost, and no fences are needed (ThreadSanitizer understands this).
-class Wakeup {
- public:
-  // The waiting thread (one at a time). Returns once ready() is true.
-  template <typename Ready>
-  void Wait(Ready ready) {
-    if (ready()) return;
-    std::unique_lock<std::mutex> lock(mutex_);
-    waiting_.exchange(1, std::memory_order_acq_rel);
-    while (!ready()) condition_.wait(lock);
-    waiting_.store(0, std::memory_order_relaxed);
-  }
-
-  // Any thread, after making the condition true. An uncontended atomic when nobody waits.
-  void Notify() {
-    if (waiting_.fetch_or(0, std::memory_order_acq_rel) == 0) return;
-    // The waiter holds the mutex from announcing itself until it sleeps, so taking it here
-    // means the notification cannot fall between its last check and its sleep.
-    std::lock_guard<std::mutex> lock(mutex_);
-    condition_.notify_one();
-  }
-
- private:
-  std::mutex mutex_;
-  std::condition_variable condition_;
-  std::atomic<unsigned> waiting_{0};
-};
-
-// Push-to-result latencies in fixed 10 us bins up to 100 ms (the last bin takes the rest), so
-// recording never allocates. One writer (the tracking thread), readers anywhere.
-class LatencyHistogram {
- public:
-  static constexpr double kBinMs = 0.01;
-  static constexpr std::size_t kBinCount = 10000;
-
-  void Record(double latency_ms);
-  // ms, the bin centre under which `fraction` (0..1) of the samples lie; 0 with no samples.
-  double Quantile(double fraction) const;
-  double MaxMs() const { return max_ms_.load(std::memory_order_relaxed); }
-
- private:
-  std::array<std::atomic<std::uint32_t>, kBinCount> bins_{};
-  std::atomic<std::uint64_t> count_{0};
-  std::atomic<double> max_ms_{0.0};
-};
-
-}  // namespace internal
 
 class StreamingTracker {
  public:
