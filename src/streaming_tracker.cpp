@@ -75,6 +75,15 @@ const char* ToString(StreamingTracker::PushStatus status) {
   return "bad_frame";
 }
 
+std::optional<StreamingTracker::PushStatus> PushStatusFromString(std::string_view text) {
+  using PushStatus = StreamingTracker::PushStatus;
+  for (PushStatus status :
+       {PushStatus::kQueued, PushStatus::kDropped, PushStatus::kStopped, PushStatus::kBadFrame}) {
+    if (text == ToString(status)) return status;
+  }
+  return std::nullopt;
+}
+
 StreamingTracker::StreamingTracker(const Options& options, Processor processor,
                                    ResultCallback on_result)
     : options_(Validated(options)),

@@ -109,6 +109,11 @@ TEST(StreamingTrackerTest, PushStatusSpellings) {
   EXPECT_STREQ(ToString(PushStatus::kDropped), "dropped");
   EXPECT_STREQ(ToString(PushStatus::kStopped), "stopped");
   EXPECT_STREQ(ToString(PushStatus::kBadFrame), "bad_frame");
+  for (PushStatus status :
+       {PushStatus::kQueued, PushStatus::kDropped, PushStatus::kStopped, PushStatus::kBadFrame}) {
+    EXPECT_EQ(PushStatusFromString(ToString(status)), status);
+  }
+  EXPECT_EQ(PushStatusFromString("Queued"), std::nullopt);
 }
 
 TEST(StreamingTrackerTest, CallbackGetsEveryFrameInOrderOnTheTrackingThread) {

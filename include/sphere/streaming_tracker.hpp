@@ -18,6 +18,8 @@
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <optional>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -169,5 +171,7 @@ class StreamingTracker {
 
 // "queued", "dropped", "stopped", "bad_frame".
 const char* ToString(StreamingTracker::PushStatus status);
+// Inverse of ToString; std::nullopt for any other spelling.
+std::optional<StreamingTracker::PushStatus> PushStatusFromString(std::string_view text);
 
 }  // namespace sphere
