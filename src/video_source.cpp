@@ -6,7 +6,6 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -102,7 +101,7 @@ class CaptureSource final : public VideoSource {
       if (file == nullptr) {
         const int open_errno = errno;
         throw std::runtime_error("input '" + path + "' cannot be read (" +
-                                 std::strerror(open_errno) +
+                                 std::generic_category().message(open_errno) +
                                  "): check its permissions and that this user may read it.");
       }
       char byte = 0;
@@ -112,7 +111,7 @@ class CaptureSource final : public VideoSource {
       std::fclose(file);
       if (read_failed) {
         throw std::runtime_error("input '" + path + "' cannot be read (" +
-                                 std::strerror(read_errno) +
+                                 std::generic_category().message(read_errno) +
                                  "): the file or its disk may be damaged.");
       }
       if (got == 0) {

@@ -147,10 +147,12 @@ class SpscQueue {
  private:
   // Enough that a slot index plus the padding never overflows, with room to spare.
   static constexpr std::size_t kMaxCapacity = (std::size_t{1} << (sizeof(std::size_t) * 4)) - 1;
-  static constexpr std::size_t kPaddingSlots = (kCacheLineBytes - 1) / sizeof(T) + 1;
+  // sizeof(T) is meant even when T is a pointer (the frame pool queues cv::Mat*).
+  static constexpr std::size_t kPaddingSlots =
+      (kCacheLineBytes - 1) / sizeof(T) + 1;  // NOLINT(bugprone-sizeof-expression)
 
   struct Slot {
-    alignas(T) unsigned char bytes[sizeof(T)];
+    alignas(T) unsigned char bytes[sizeof(T)];  // NOLINT(bugprone-sizeof-expression)
   };
 
   std::size_t Next(std::size_t index) const noexcept {
