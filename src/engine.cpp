@@ -141,7 +141,7 @@ struct Engine::Impl {
   FrameResult initial_result;
 
   // Per-frame scratch, kept so steady state does not allocate.
-  cv::Mat gray;
+  cv::Mat gray, prev_gray;  // this frame's and the previous frame's gray image
   std::vector<CircleCandidate> roi_candidates;
   std::vector<Candidate> candidates;
   std::vector<double> cost;
@@ -195,15 +195,13 @@ struct Engine::Impl {
            std::max(options.min_appearance_tolerance, options.appearance_tolerance * t.appearance);
   }
 
-  void StartTrack(Track* track, const cv::Mat& frame, const Circle& circle, double time_s,
-                  double quality) {
+  void StartTrack(Track* track, const Circle& circle, double time_s, double quality) {
     CircleMeasurement first;
     first.circle = circle;
     first.position_sigma_px = std::max(options.min_position_sigma_px, 0.5);
     first.radius_sigma_px = first.position_sigma_px;
     if (options.record_for_smoothing) track->filter.set_recorder(&track->smoother);
     track->filter.Init(first, time_s);
-    if (options.use_tracker) track->tracker.Init(frame, circle);
     track->status = MarkerStatus::kMeasured;
     track->quality = quality;
     track->last_measured = circle;
@@ -260,6 +258,7 @@ struct Engine::Impl {
     frame_type = frame.type();
     frame_index = first_frame_index;
     ToGray8(frame, &gray);
+    prev_gray.release();
     last_time_s = time_s;
     tracks.clear();
     tracks.reserve(static_cast<std::size_t>(options.max_markers));
@@ -341,40 +340,94 @@ struct Engine::Impl {
                             std::clamp(p.cy, 0.0, frame_size.height - 1.0), t->last_measured.r};
   }
 
+  // Cost of explaining candidate `d` as a measurement of followed marker `t`, or
+  // kForbiddenCost when it cannot be one.
+  double MeasurementCost(const Track& t, const CircleCandidate& d, double time_s) const {
+    // A coasting marker is about to be measured again after a gap: only a candidate of its
+    // own size and look, near where it can have drifted to, may take it (distractors wait
+    // nearby).
+    const bool coasting = t.status == MarkerStatus::kPredicted;
+    const Circle predicted = t.filter.circle();
+    const double reference_r = coasting ? t.last_measured.r : predicted.r;
+    const double min_score = coasting ? options.min_reacquire_score : options.min_detection_score;
+    if (d.score < min_score) return kForbiddenCost;
+    if (std::abs(d.circle.r - reference_r) > options.max_radius_change * reference_r + 0.75)
+      return kForbiddenCost;
+    if (coasting) {
+      const double coast_s = time_s - t.last_measured_time_s;
+      const double max_drift_px = reference_r + options.coast_drift_px_s * coast_s;
+      if (Distance(d.circle, predicted) > max_drift_px || !LooksLike(t, d)) return kForbiddenCost;
+    }
+    const CircleMeasurement m = MeasurementOf(d, predicted.r);
+    if (!t.filter.Gate(m)) return kForbiddenCost;
+    return t.filter.MahalanobisSquared(m) - 2.0 * std::log(std::max(d.score, 1e-3));
+  }
+
+  // The thesis's tracker gives the estimated ROI when the filter's window held no acceptable
+  // candidate: KCF + LK are seeded on last frame's detected circle and follow the marker into
+  // this frame, and the detector searches again around their estimate. Returns the index of
+  // the accepted candidate, or -1.
+  //
+  // The tracker runs only then, not on every frame: on the synthetic presets the filter's
+  // window already holds the marker on almost every frame, and the tracker costs about as
+  // much as the whole per-marker budget (see the engine notes in the README).
+  int TrackAndDetectAgain(const cv::Mat& frame, int index, double time_s) {
+    Track& t = tracks[index];
+    if (t.status != MarkerStatus::kMeasured || prev_gray.empty()) return -1;
+    t.tracker.Init(prev_gray, t.last_measured);
+    const Circle predicted = t.filter.circle();
+    const TrackResult tr = t.tracker.Update(gray, cv::Point2d(predicted.cx, predicted.cy));
+    if (tr.status != TrackStatus::kTracking) return -1;
+    t.estimate = tr.estimate;
+    if (!(t.estimate.r > 0)) t.estimate.r = predicted.r;
+    const double half = options.search_radius_scale * t.estimate.r;
+    t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
+    if (t.search.area() == 0) return -1;
+    roi_candidates.clear();
+    detector.Detect(frame, t.search, t.estimate, std::max(0.5, 0.25 * t.estimate.r),
+                    &roi_candidates);
+    int best = -1;
+    double best_cost = kForbiddenCost;
+    for (std::size_t c = 0; c < roi_candidates.size(); ++c) {
+      const CircleCandidate& d = roi_candidates[c];
+      if (InsideFraction(d.circle) < options.min_inside_fraction) continue;
+      if (NearOtherTrack(index, d.circle)) continue;
+      const double cost_c = MeasurementCost(t, d, time_s);
+      if (cost_c < best_cost) {
+        best_cost = cost_c;
+        best = static_cast<int>(c);
+      }
+    }
+    if (best < 0) return -1;
+    candidates.push_back({roi_candidates[best], index});
+    return static_cast<int>(candidates.size()) - 1;
+  }
+
+  bool NearOtherTrack(int index, const Circle& c) const {
+    for (std::size_t j = 0; j < tracks.size(); ++j) {
+      if (static_cast<int>(j) == index || tracks[j].status == MarkerStatus::kLost) continue;
+      const Circle tc = tracks[j].filter.circle();
+      if (Distance(tc, c) < options.min_separation_radii * std::max(tc.r, c.r)) return true;
+    }
+    return false;
+  }
+
   void Step(const cv::Mat& frame, double time_s) {
+    std::swap(gray, prev_gray);
     ToGray8(frame, &gray);
     candidates.clear();
     bool any_lost = false;
 
-    // 1-3: predict, track, detect in each marker's window.
+    // 1-3: predict, then detect in each marker's window.
     for (std::size_t i = 0; i < tracks.size(); ++i) {
       Track& t = tracks[i];
       t.filter.Predict(time_s);
       if (t.status == MarkerStatus::kLost) {
-        // Widening search around where the marker was lost.
         any_lost = true;
-        const double reach = ReachPx(t, time_s);
-        t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy,
-                                std::min(options.max_search_half_px, reach), frame_size);
-        DetectIn(&detector, frame, t.search, t.last_measured, std::max(reach, 1.0),
-                 static_cast<int>(i));
         continue;
       }
-      const Circle predicted = t.filter.circle();
       const double sigma_px = t.filter.PositionSigmaPx();
-      t.estimate = predicted;
-      // The tracker follows what it learned last frame; after a frame without a measurement it
-      // may be locked on an occluder, so a coasting marker is searched around its prediction.
-      if (options.use_tracker && t.status == MarkerStatus::kMeasured) {
-        const TrackResult tr = t.tracker.Update(gray, cv::Point2d(predicted.cx, predicted.cy));
-        if (tr.status == TrackStatus::kTracking &&
-            std::hypot(tr.estimate.cx - predicted.cx, tr.estimate.cy - predicted.cy) <=
-                options.search_sigmas * sigma_px + 0.5 * predicted.r) {
-          t.estimate.cx = tr.estimate.cx;
-          t.estimate.cy = tr.estimate.cy;
-          if (tr.estimate.r > 0) t.estimate.r = tr.estimate.r;
-        }
-      }
+      t.estimate = t.filter.circle();
       const double half = std::min(options.max_search_half_px,
                                    std::max(options.search_radius_scale * t.estimate.r,
                                             t.estimate.r + options.search_sigmas * sigma_px));
@@ -382,9 +435,25 @@ struct Engine::Impl {
       DetectIn(&detector, frame, t.search, t.estimate, std::max(sigma_px, 0.5),
                static_cast<int>(i));
     }
+    // Lost markers are searched for every few frames (a search costs milliseconds): in a
+    // window widening around where each was lost, or in the whole frame once a window would
+    // be that large.
     if (any_lost && ++frames_since_full_search >= options.full_frame_search_interval) {
       frames_since_full_search = 0;
-      FullFrameCandidates(frame);
+      bool whole_frame = false;
+      for (std::size_t i = 0; i < tracks.size() && !whole_frame; ++i) {
+        Track& t = tracks[i];
+        if (t.status != MarkerStatus::kLost) continue;
+        const double reach = ReachPx(t, time_s);
+        if (reach >= options.max_search_half_px) {
+          whole_frame = true;
+          break;
+        }
+        t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy, reach, frame_size);
+        DetectIn(&full_frame_detector, frame, t.search, t.last_measured, std::max(reach, 1.0),
+                 static_cast<int>(i));
+      }
+      if (whole_frame) FullFrameCandidates(frame);
     }
 
     // 4: assign candidates to the followed markers on the Mahalanobis cost.
@@ -394,29 +463,19 @@ struct Engine::Impl {
     for (int r = 0; r < rows; ++r) {
       const Track& t = tracks[r];
       if (t.status == MarkerStatus::kLost) continue;
-      // A coasting marker is about to be measured again after a gap: only a candidate of its
-      // own size, near where it can have drifted to, may take it (distractors wait nearby).
-      const bool coasting = t.status == MarkerStatus::kPredicted;
-      const double reference_r = coasting ? t.last_measured.r : t.filter.circle().r;
-      const double coast_s = time_s - t.last_measured_time_s;
-      const double max_drift_px = reference_r + options.coast_drift_px_s * coast_s;
-      const Circle predicted = t.filter.circle();
-      const double min_score = coasting ? options.min_reacquire_score : options.min_detection_score;
       for (int c = 0; c < cols; ++c) {
-        const CircleCandidate& d = candidates[c].detection;
-        if (d.score < min_score) continue;
-        if (std::abs(d.circle.r - reference_r) > options.max_radius_change * reference_r + 0.75)
-          continue;
-        if (coasting && (Distance(d.circle, predicted) > max_drift_px || !LooksLike(t, d)))
-          continue;
-        const CircleMeasurement m = MeasurementOf(d, predicted.r);
-        if (!t.filter.Gate(m)) continue;
-        cost[r * cols + c] =
-            t.filter.MahalanobisSquared(m) - 2.0 * std::log(std::max(d.score, 1e-3));
+        cost[r * cols + c] = MeasurementCost(t, candidates[c].detection, time_s);
       }
     }
     solver.Solve(cost, rows, cols, &assignment);
-    taken.assign(cols, 0);
+    if (options.use_tracker) {
+      for (int r = 0; r < rows; ++r) {
+        if (tracks[r].status != MarkerStatus::kLost && assignment[r] < 0) {
+          assignment[r] = TrackAndDetectAgain(frame, r, time_s);
+        }
+      }
+    }
+    taken.assign(candidates.size(), 0);
     for (int r = 0; r < rows; ++r) {
       if (assignment[r] >= 0) taken[assignment[r]] = 1;
     }
@@ -434,7 +493,6 @@ struct Engine::Impl {
         t.quality = d.score;
         t.last_measured = d.circle;
         t.last_measured_time_s = time_s;
-        if (options.use_tracker) t.tracker.Reseed(gray, d.circle);
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
                  InsideFraction(t.filter.circle()) > 0.0) {
         t.status = MarkerStatus::kPredicted;
@@ -476,7 +534,7 @@ struct Engine::Impl {
     for (int r = 0; r < rows; ++r) {
       if (assignment[r] < 0) continue;
       const CircleCandidate& d = candidates[assignment[r]].detection;
-      StartTrack(&tracks[lost_tracks[r]], gray, d.circle, time_s, d.score);
+      StartTrack(&tracks[lost_tracks[r]], d.circle, time_s, d.score);
     }
   }
 };
@@ -531,7 +589,7 @@ void Engine::Init(const cv::Mat& frame, double time_s, const std::vector<Circle>
   }
   for (std::size_t i = 0; i < circles.size(); ++i) {
     m.tracks.emplace_back(ids.empty() ? static_cast<int>(i) : ids[i], m.options);
-    m.StartTrack(&m.tracks.back(), frame, circles[i], time_s, 1.0);
+    m.StartTrack(&m.tracks.back(), circles[i], time_s, 1.0);
     m.Record(&m.tracks.back());
   }
   m.FillResult(&m.initial_result, time_s);
@@ -560,7 +618,7 @@ int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
     if (c.detection.score < m.options.min_reacquire_score) break;
     if (m.NearActiveTrack(c.detection.circle)) continue;
     m.tracks.emplace_back(found, m.options);
-    m.StartTrack(&m.tracks.back(), frame, c.detection.circle, time_s, c.detection.score);
+    m.StartTrack(&m.tracks.back(), c.detection.circle, time_s, c.detection.score);
     m.Record(&m.tracks.back());
     ++found;
   }

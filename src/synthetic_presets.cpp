@@ -255,7 +255,9 @@ SceneOptions ExitsOptions(int frame_count, std::uint64_t seed) {
   const double h = o.frame_size.height;
   for (int id = 0; id < 3; ++id) {
     const double period_s = rng.uniform(1.2, 2.0);
-    const double phase = rng.uniform(0.0, 2.0 * kPi);
+    // Every marker starts in view (trackers are initialised from frame 0, as in OTB's
+    // one-pass evaluation), then leaves and comes back.
+    const double phase = rng.uniform(-0.45, 0.45) + (id % 2 == 0 ? 0.0 : kPi);
     const double r = rng.uniform(9.0, 14.0);
     const bool horizontal = id != 2;
     const double across = horizontal ? rng.uniform(0.25, 0.75) * h : rng.uniform(0.25, 0.75) * w;
