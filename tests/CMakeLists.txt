@@ -83,7 +83,7 @@ sphere_add_test(marker_tracker SOURCES marker_tracker_test.cpp
   LIBS sphere_core sphere_synthetic opencv_tracking LABELS unit regression)
 
 # engine
-sphere_add_test(engine SOURCES engine_test.cpp LIBS sphere_core sphere_synthetic sphere_evaluation)
+sphere_add_test(engine SOURCES engine_test.cpp support/allocation_counter.cpp LIBS sphere_core sphere_synthetic sphere_evaluation)
 sphere_add_test(engine_presets SOURCES engine_presets_test.cpp
                 LIBS sphere_core sphere_synthetic sphere_evaluation LABELS regression TIMEOUT 900)
 sphere_add_test(engine_vs_peers SOURCES engine_vs_peers_test.cpp
@@ -91,7 +91,7 @@ sphere_add_test(engine_vs_peers SOURCES engine_vs_peers_test.cpp
 
 # streaming: queue, pool, streaming tracker
 sphere_add_test(frame_queue SOURCES frame_queue_test.cpp LIBS sphere_core)
-sphere_add_test(frame_pool SOURCES frame_pool_test.cpp LIBS sphere_core)
+sphere_add_test(frame_pool SOURCES frame_pool_test.cpp support/allocation_counter.cpp LIBS sphere_core)
 sphere_add_test(video_source SOURCES video_source_test.cpp LIBS sphere_core)
 # streaming_tracker is registered by hand, in three parts, because its realtime runs measure
 # latency: they get RUN_SERIAL so that no other test shares the 2 cores meanwhile, and the 60 s

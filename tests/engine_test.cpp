@@ -2,11 +2,13 @@
 #include "sphere/engine.hpp"
 
 #include <cmath>
+#include <iostream>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
 
 #include "sphere/metrics.hpp"
+#include "support/allocation_counter.hpp"
 #include "support/rendered_sequence.hpp"
 
 namespace sphere {
@@ -150,6 +152,34 @@ TEST(EngineTest, SmoothedTrajectoryHasOneRowPerMarkerPerFrame) {
   const SequenceMetrics f = Evaluate(seq.truth, filtered);
   const SequenceMetrics s = Evaluate(seq.truth, smoothed);
   EXPECT_LE(s.median_error_px, f.median_error_px + 0.02) << "smoothing must not hurt";
+}
+
+// Issue 6: Process allocates nothing in steady state (after the first frames have sized every
+// scratch buffer), on the ROI path the markers take on almost every frame.
+TEST(EngineTest, ProcessAllocatesNothingInSteadyState) {
+  constexpr int kWarmUpFrames = 30;
+  constexpr std::int64_t kMaxSteadyStateAllocations = 0;
+  const testing::RenderedSequence seq = testing::Render(TwoMarkerScene(90), false);
+  std::vector<Circle> circles;
+  std::vector<int> ids;
+  seq.FirstFrameCircles(&circles, &ids);
+  auto engine = Engine::Create({});
+  engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
+  for (int i = 1; i < kWarmUpFrames; ++i) engine->Process(seq.frames[i], seq.times_s[i]);
+  int measured = 0;
+  testing::AllocationCountingScope counting;
+  for (std::size_t i = kWarmUpFrames; i < seq.frames.size(); ++i) {
+    const FrameResult& r = engine->Process(seq.frames[i], seq.times_s[i]);
+    for (const MarkerState& m : r.markers) measured += m.status == MarkerStatus::kMeasured;
+  }
+  counting.Finish();
+  std::cout << "steady state: " << counting.HeapAllocations() << " heap and "
+            << counting.MatAllocations() << " cv::Mat allocations over "
+            << seq.frames.size() - kWarmUpFrames << " frames (" << measured
+            << " measured marker-frames)\n";
+  EXPECT_GT(measured, 0);
+  EXPECT_LE(counting.HeapAllocations(), kMaxSteadyStateAllocations);
+  EXPECT_LE(counting.MatAllocations(), kMaxSteadyStateAllocations);
 }
 
 }  // namespace

@@ -20,6 +20,11 @@ sphere_add_benchmark(tracker_bench SOURCES tracker_bench.cpp LIBS sphere_core op
 
 # engine
 sphere_add_benchmark(engine_bench SOURCES engine_bench.cpp LIBS sphere_core sphere_synthetic)
+# A plain main (not Google Benchmark): it times whole runs of the app against decoding alone.
+add_executable(tracker_app_bench tracker_app_bench.cpp)
+sphere_target_defaults(tracker_app_bench)
+target_link_libraries(tracker_app_bench PRIVATE sphere_tools)
+target_compile_definitions(tracker_app_bench PRIVATE SPHERE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # queue and streaming
 sphere_add_benchmark(queue_bench SOURCES queue_bench.cpp LIBS sphere_core)

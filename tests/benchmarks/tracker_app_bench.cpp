@@ -1,0 +1,78 @@
+// sphere_tracker end to end (issue 7): frames per second of the whole job (decode thread ->
+// queue -> engine -> CSV) against decoding alone, measured in the same process on the same
+// clip, as medians over repetitions, and the ratio of the two. Budget (design.md): >= 480 fps
+// with 6 markers on 848x480 H.264, and >= 70 % of the decode-only throughput.
+//
+//   tracker_app_bench [CLIP.mp4 GT.csv]   (default: the sample in data/)
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "sphere/tracker_app.hpp"
+#include "sphere/video_source.hpp"
+
+namespace {
+
+double Median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+double DecodeOnlyFps(const std::string& clip) {
+  const auto start = std::chrono::steady_clock::now();
+  auto source = sphere::VideoSource::Open(clip);
+  cv::Mat frame;
+  std::int64_t index = 0, frames = 0;
+  double t = 0;
+  std::string message;
+  while (source->Read(&frame, &index, &t, &message) != sphere::VideoSource::ReadStatus::kEnd) {
+    ++frames;
+  }
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return frames / s;
+}
+
+double TrackerFps(const std::string& clip, const std::string& gt, std::int64_t* frames) {
+  sphere::TrackerAppOptions o;
+  o.input = clip;
+  o.init_file = gt;
+  o.out_csv = "/tmp/sphere_tracker_app_bench.csv";
+  o.quiet = true;
+  const auto start = std::chrono::steady_clock::now();
+  if (sphere::RunTrackerApp(o) != sphere::kExitOk) return 0.0;
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  auto source = sphere::VideoSource::Open(clip);
+  *frames = source->FrameCountHint();
+  std::remove(o.out_csv.c_str());
+  return *frames / s;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const std::string clip = argc > 2 ? argv[1] : SPHERE_SOURCE_DIR "/data/athlete_sample.mp4";
+  const std::string gt = argc > 2 ? argv[2] : SPHERE_SOURCE_DIR "/data/athlete_sample_gt.csv";
+  constexpr int kRepetitions = 5;
+  constexpr double kMinFps = 480.0;
+  constexpr double kMinShareOfDecode = 0.70;
+  std::vector<double> decode, tracker;
+  std::int64_t frames = 0;
+  for (int i = 0; i < kRepetitions; ++i) {
+    decode.push_back(DecodeOnlyFps(clip));
+    tracker.push_back(TrackerFps(clip, gt, &frames));
+  }
+  const double d = Median(decode), t = Median(tracker);
+  std::printf("clip %s, %lld frames, %d repetitions (medians)\n", clip.c_str(),
+              static_cast<long long>(frames), kRepetitions);
+  std::printf("decode only      %8.1f fps\n", d);
+  std::printf("sphere_tracker   %8.1f fps   budget >= %.0f fps: %s\n", t, kMinFps,
+              t >= kMinFps ? "met" : "NOT met");
+  std::printf("ratio            %8.2f       budget >= %.2f: %s\n", t / d, kMinShareOfDecode,
+              t / d >= kMinShareOfDecode ? "met" : "NOT met");
+  return 0;
+}
