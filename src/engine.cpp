@@ -84,6 +84,8 @@ void Engine::Options::Validate() const {
   if (!(max_reacquire_radius_log_ratio > 0))
     throw std::invalid_argument(
         Describe("max_reacquire_radius_log_ratio", max_reacquire_radius_log_ratio, "> 0"));
+  if (acquisition_tile_px < 32)
+    throw std::invalid_argument(Describe("acquisition_tile_px", acquisition_tile_px, ">= 32 px"));
   if (!(min_separation_radii > 0))
     throw std::invalid_argument(Describe("min_separation_radii", min_separation_radii, "> 0"));
 }
@@ -323,6 +325,22 @@ struct Engine::Impl {
              std::nullopt, 0.0, -1);
   }
 
+  // Acquisition: the window detector over overlapping tiles of the whole frame. Measured on the
+  // athlete sample, the full-frame (HSV) path finds none of six gray markers on a dark
+  // background while the tiles find all six among the top candidates; it costs tens of
+  // milliseconds, once.
+  void TiledCandidates(const cv::Mat& frame) {
+    const int tile = std::max(32, options.acquisition_tile_px);
+    const int step = std::max(16, tile * 3 / 4);
+    for (int y = 0; y < frame_size.height; y += step) {
+      for (int x = 0; x < frame_size.width; x += step) {
+        const cv::Rect window =
+            cv::Rect(x, y, tile, tile) & cv::Rect(0, 0, frame_size.width, frame_size.height);
+        DetectIn(&detector, frame, window, std::nullopt, 0.0, -1);
+      }
+    }
+  }
+
   // How far a lost marker may be from where it was lost: it grows with the time since.
   double ReachPx(const Track& t, double time_s) const {
     return std::min(
@@ -428,9 +446,14 @@ struct Engine::Impl {
       }
       const double sigma_px = t.filter.PositionSigmaPx();
       t.estimate = t.filter.circle();
-      const double half = std::min(options.max_search_half_px,
-                                   std::max(options.search_radius_scale * t.estimate.r,
-                                            t.estimate.r + options.search_sigmas * sigma_px));
+      double half = std::min(options.max_search_half_px,
+                             std::max(options.search_radius_scale * t.estimate.r,
+                                      t.estimate.r + options.search_sigmas * sigma_px));
+      if (t.status == MarkerStatus::kPredicted) {
+        // Candidates beyond the coast's drift are refused anyway (MeasurementCost).
+        const double coast_s = time_s - t.last_measured_time_s;
+        half = std::min(half, 2.0 * t.last_measured.r + options.coast_drift_px_s * coast_s);
+      }
       t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
       DetectIn(&detector, frame, t.search, t.estimate, std::max(sigma_px, 0.5),
                static_cast<int>(i));
@@ -607,7 +630,7 @@ int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
   }
   m.BeginSequence(frame, time_s, first_frame_index);
   m.candidates.clear();
-  m.FullFrameCandidates(frame);
+  m.TiledCandidates(frame);
   std::stable_sort(m.candidates.begin(), m.candidates.end(),
                    [](const Impl::Candidate& a, const Impl::Candidate& b) {
                      return a.detection.score > b.detection.score;

@@ -31,6 +31,7 @@ void VisitEngineOptions(Visitor& v, Engine::Options* o) {
   v.Field("engine.min_position_sigma_px", &o->min_position_sigma_px);
   v.Field("engine.full_frame_search_interval", &o->full_frame_search_interval);
   v.Field("engine.min_separation_radii", &o->min_separation_radii);
+  v.Field("engine.acquisition_tile_px", &o->acquisition_tile_px);
   v.Field("engine.min_inside_fraction", &o->min_inside_fraction);
   v.Field("engine.reacquire_speed_px_s", &o->reacquire_speed_px_s);
   v.Field("engine.max_reacquire_distance_px", &o->max_reacquire_distance_px);
