@@ -84,6 +84,9 @@ void Engine::Options::Validate() const {
   if (!(max_reacquire_radius_log_ratio > 0))
     throw std::invalid_argument(
         Describe("max_reacquire_radius_log_ratio", max_reacquire_radius_log_ratio, "> 0"));
+  if (!(acquisition_interval_s > 0))
+    throw std::invalid_argument(
+        Describe("acquisition_interval_s", acquisition_interval_s, "> 0 s"));
   if (acquisition_tile_px < 32)
     throw std::invalid_argument(Describe("acquisition_tile_px", acquisition_tile_px, ">= 32 px"));
   if (!(min_separation_radii > 0))
@@ -139,6 +142,8 @@ struct Engine::Impl {
   std::int64_t frame_index = -1;
   double last_time_s = 0.0;
   std::int64_t frames_since_full_search = 0;
+  int acquisition_target = 0;       // markers asked for; more are acquired while fewer are known
+  double last_acquisition_s = 0.0;  // time of the last search for new markers
   FrameResult result;
   FrameResult initial_result;
 
@@ -339,6 +344,50 @@ struct Engine::Impl {
         DetectIn(&detector, frame, window, std::nullopt, 0.0, -1);
       }
     }
+  }
+
+  // Markers asked for but not found yet (not in view on the first frame, say) are searched
+  // for now and then; new ones get the next ids.
+  void AcquireNewMarkers(const cv::Mat& frame, double time_s) {
+    if (static_cast<int>(tracks.size()) >= acquisition_target) return;
+    if (time_s - last_acquisition_s < options.acquisition_interval_s) return;
+    last_acquisition_s = time_s;
+    candidates.clear();
+    TiledCandidates(frame);
+    std::stable_sort(candidates.begin(), candidates.end(),
+                     [](const Candidate& a, const Candidate& b) {
+                       return a.detection.score > b.detection.score;
+                     });
+    for (const Candidate& c : candidates) {
+      if (static_cast<int>(tracks.size()) >= acquisition_target) break;
+      if (c.detection.score < options.min_reacquire_score) break;
+      if (NearActiveTrack(c.detection.circle) || NearLostTrack(c.detection.circle, time_s))
+        continue;
+      int id = 0;
+      for (const Track& t : tracks) id = std::max(id, t.id + 1);
+      tracks.emplace_back(id, options);
+      StartTrack(&tracks.back(), c.detection.circle, time_s, c.detection.score);
+      // Earlier frames of a late marker are recorded as lost, so smoothing stays aligned.
+      if (options.record_for_smoothing && !tracks.front().recorded_frames.empty()) {
+        Track& t = tracks.back();
+        const Track& first = tracks.front();
+        for (std::size_t f = 0; f < first.recorded_frames.size(); ++f) {
+          t.recorded_frames.push_back(first.recorded_frames[f]);
+          t.recorded_status.push_back(MarkerStatus::kLost);
+          t.recorded_quality.push_back(0.0);
+          t.recorded_step.push_back(0);
+        }
+      }
+    }
+  }
+
+  // A candidate near where a lost marker may be is left to re-acquisition (same id).
+  bool NearLostTrack(const Circle& c, double time_s) const {
+    for (const Track& t : tracks) {
+      if (t.status == MarkerStatus::kLost && Distance(c, t.lost_anchor) <= ReachPx(t, time_s))
+        return true;
+    }
+    return false;
   }
 
   // How far a lost marker may be from where it was lost: it grows with the time since.
@@ -645,6 +694,8 @@ int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
     m.Record(&m.tracks.back());
     ++found;
   }
+  m.acquisition_target = count;
+  m.last_acquisition_s = time_s;
   m.FillResult(&m.initial_result, time_s);
   m.initial_result.markers_requested = count;
   m.result = m.initial_result;
@@ -687,6 +738,7 @@ const FrameResult& Engine::Process(const cv::Mat& frame, double time_s, std::int
     return m.result;
   }
   m.Step(frame, time_s);
+  m.AcquireNewMarkers(frame, time_s);
   m.last_time_s = time_s;
   for (Impl::Track& t : m.tracks) m.Record(&t);
   m.FillResult(&m.result, time_s);

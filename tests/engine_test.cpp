@@ -123,14 +123,18 @@ TEST(EngineTest, FollowsTwoMovingMarkersWithSubPixelAccuracyAndTheirIds) {
 }
 
 TEST(EngineTest, AcquiringMoreMarkersThanExistAcquiresWhatExistsAndSaysSo) {
-  const testing::RenderedSequence seq = testing::Render(TwoMarkerScene(2), false);
-  Engine::Options o;
-  auto engine = Engine::Create(o);
+  // No clutter: the scene holds exactly two spheres (clutter would add other balls).
+  synth::SceneOptions scene = TwoMarkerScene(2);
+  scene.clutter.enabled = false;
+  const testing::RenderedSequence seq = testing::Render(scene, false);
+  auto engine = Engine::Create({});
   const int found = engine->Acquire(seq.frames[0], seq.times_s[0], 6);
-  EXPECT_GE(found, 2);
-  EXPECT_LT(found, 6);
+  EXPECT_EQ(found, 2);
   EXPECT_EQ(engine->InitialResult().markers_requested, 6);
   EXPECT_EQ(engine->InitialResult().markers_found, found);
+  const FrameResult& next = engine->Process(seq.frames[1], seq.times_s[1]);
+  EXPECT_EQ(next.markers_requested, 6);
+  EXPECT_EQ(next.markers_found, 2);
 }
 
 TEST(EngineTest, SmoothedTrajectoryHasOneRowPerMarkerPerFrame) {

@@ -54,6 +54,8 @@ class Engine {
     double min_position_sigma_px = 0.15;   // px, floor of a measurement's position sigma, > 0
     int full_frame_search_interval = 4;    // frames between full-frame searches while any marker
                                            // is lost, >= 1
+    double acquisition_interval_s = 0.1;   // s, > 0: how often Acquire's missing markers are
+                                           // searched for again
     int acquisition_tile_px = 160;         // px, >= 32: side of the tiles searched by Acquire
     double min_separation_radii = 1.0;     // new markers must be this many radii apart, > 0
     double min_inside_fraction = 0.5;      // 0..1, share of a disc in the frame to be measured
