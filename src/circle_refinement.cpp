@@ -513,6 +513,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
   };
   // Geometric fit, Tukey biweight by IRLS (Gauss-Newton steps on d_i = |p_i - c| - r).
   constexpr double kTukeyC = 4.685;
+  constexpr double kRadiusPriorShare = 0.25;
   constexpr double kMadToSigma = 1.4826;
   const double scale_floor = options_.min_inlier_px / 2.5;
   *converged = false;
@@ -525,6 +526,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
     Eigen::Matrix3d jtj = Eigen::Matrix3d::Zero();
     Eigen::Vector3d jtr = Eigen::Vector3d::Zero();
     int used = 0;
+    double sum_weight = 0;
     for (const Ray& ray : rays_) {
       if (ray.active < 0) continue;
       const EdgePoint& p = ray.edges[ray.active];
@@ -538,12 +540,19 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
       const Eigen::Vector3d j(-ex / d, -ey / d, -1.0);
       jtj.noalias() += w * j * j.transpose();
       jtr.noalias() += w * res * j;
+      sum_weight += w;
       ++used;
     }
     if (used < 5) return false;
     if (radius_sigma_px > 0) {
-      // In units of one unit-weight edge point of the current robust scale.
-      const double k = (scale * scale) / (radius_sigma_px * radius_sigma_px);
+      // In units of unit-weight edge points of the current robust scale, but the edge points'
+      // errors are not independent: shading, the codec and blur shift whole arcs together,
+      // so the rim carries far less information about r than its point count says. Weighting
+      // the prior by a share of the points keeps a full rim in charge of r (it moves r by a
+      // few % of the disagreement) while a one-sided arc (dark limb lost in a dark
+      // background, half occlusion), whose r and centre trade off, leans on the prior.
+      const double points = std::max(1.0, kRadiusPriorShare * sum_weight);
+      const double k = points * (scale * scale) / (radius_sigma_px * radius_sigma_px);
       jtj(2, 2) += k;
       jtr(2) += k * (c.r - initial.r);
     }

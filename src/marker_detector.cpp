@@ -75,6 +75,10 @@ void MarkerDetector::Options::Validate() const {
 }
 
 namespace {
+// Share of the prior disc's area that the window's signature mask must reach for the colour
+// term to count (see Detect).
+constexpr double kMinColourEvidence = 0.2;
+
 HsvDetector::Options Shrunk(HsvDetector::Options o, int factor) {
   o.downscale = std::max(o.downscale, factor);
   return o;
@@ -141,7 +145,7 @@ bool MarkerDetector::RefineCandidate(const CircleCandidate& raw, const cv::Rect&
   out->fit_residual_px = fit.fit_residual_px;
   out->refined = true;
   if (hsv != nullptr) out->colour_score = hsv->ColourScore(out->circle);
-  out->score = Score(*out, prior, prior_sigma_px, hsv != nullptr);
+  out->score = Score(*out, prior, prior_sigma_px, hsv != nullptr && colour_informative_);
   return true;
 }
 
@@ -179,13 +183,27 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
 
   // ROI mode, fast path: the tracker's prediction is usually right, and one refinement from
   // it costs a fraction of running both detectors. Accept it alone when it scores well.
+  colour_informative_ = true;
+  if (!full && have_prior && use_hsv) {
+    hsv.ComputeMask(frame, roi);
+    // A window where almost nothing matches the signature says that the light has changed
+    // (a dark frame pushes a gray marker below the signature's V range, glare above it), not
+    // that the marker is absent: colour then scores nothing and drops out of the score
+    // instead of voting every candidate down. Measured as matched pixels against the
+    // expected disc area (a disc covering the whole window gives the window's matched share).
+    const double half_diagonal = 0.5 * std::hypot(roi.width, roi.height) + 1.0;
+    const double matched_share = hsv.ColourScore(
+        Circle{roi.x + 0.5 * (roi.width - 1), roi.y + 0.5 * (roi.height - 1), half_diagonal});
+    const double matched_px = matched_share * roi.area();
+    colour_informative_ = matched_px >= kMinColourEvidence * CV_PI * prior->r * prior->r;
+  }
   if (!full && have_prior && options_.seed_from_prior) {
-    if (use_hsv) hsv.ComputeMask(frame, roi);
     PrepareGray(frame, roi, prior->r);
     CircleCandidate seed, refined;
     seed.circle = *prior;
-    if (RefineCandidate(seed, gray_region_, radius_sigma, use_hsv ? &hsv : nullptr, prior,
-                        prior_sigma_px, &refined)) {
+    const bool seed_ok = RefineCandidate(seed, gray_region_, radius_sigma, use_hsv ? &hsv : nullptr,
+                                         prior, prior_sigma_px, &refined);
+    if (seed_ok) {
       if (refined.score >= options_.early_accept_score) {
         out->push_back(refined);
         return;
@@ -232,7 +250,7 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
         c = raw;
         c.refined = false;
         c.edge_support = 0;
-        c.score = Score(c, prior, prior_sigma_px, use_hsv);
+        c.score = Score(c, prior, prior_sigma_px, use_hsv && colour_informative_);
       }
       if (c.score >= options_.min_score) refined_.push_back(c);
     }

@@ -79,6 +79,7 @@ class MarkerDetector {
   cv::Rect gray_region_;
   const std::uint8_t* gray_source_ = nullptr;
   std::vector<CircleCandidate> raw_, refined_;
+  bool colour_informative_ = true;  // this call's window has signature pixels to score with
 };
 
 }  // namespace sphere
