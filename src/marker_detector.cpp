@@ -239,10 +239,21 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     PrepareGray(frame, roi, max_r);
     for (const CircleCandidate& raw : raw_) {
       CircleCandidate c;
-      // A size prior only where the candidate agrees with the expected size.
-      const double rs =
-          have_prior && std::abs(raw.circle.r - prior->r) < 0.3 * prior->r ? radius_sigma : 0.0;
-      if (!RefineCandidate(raw, gray_region_, rs, use_hsv ? &hsv : nullptr, prior, prior_sigma_px,
+      // ROI mode looks for the tracked marker, whose size the tracker knows: every candidate
+      // is refined from its own centre with the prior radius and under the radius prior. Why:
+      // the mask of a gray sphere in a dark frame, or Hough on its lit arc, proposes a disc
+      // shrunk toward the lit side; refined from its own small radius it settles on the lit
+      // arc (r -10..-25 %), the colour term prefers it, and it outranks the true disc.
+      // Full frame (no prior): a size prior only where the candidate agrees with it.
+      CircleCandidate seed = raw;
+      double rs = 0.0;
+      if (have_prior && !full) {
+        seed.circle.r = prior->r;
+        rs = radius_sigma;
+      } else if (have_prior && std::abs(raw.circle.r - prior->r) < 0.3 * prior->r) {
+        rs = radius_sigma;
+      }
+      if (!RefineCandidate(seed, gray_region_, rs, use_hsv ? &hsv : nullptr, prior, prior_sigma_px,
                            &c)) {
         // A colour blob without a clean rim (motion blur, a partly hidden marker) is still a
         // detection, only a coarse one: kept unrefined, scored without the edge term's help.
