@@ -586,7 +586,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
 }
 
 bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double radius_sigma_px,
-                           RefinedCircle* out) {
+                           double centre_sigma_px, RefinedCircle* out) {
   *out = RefinedCircle{};
   out->circle = initial;
   if (gray.empty() || gray.type() != CV_8UC1 || !(initial.r > 0)) return false;
@@ -600,8 +600,13 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
     const bool model = last && options_.edge_locator == EdgeLocator::kShadedProfile;
     double band_lo = 0, band_hi = 0;
     if (pass == 0) {
-      band_lo = c.r * (1 - options_.search_band);
-      band_hi = c.r * (1 + options_.search_band);
+      double half = c.r * options_.search_band;
+      if (centre_sigma_px > 0) {
+        const double r_sigma = radius_sigma_px > 0 ? radius_sigma_px : 0.1 * c.r;
+        half = std::min(half, std::max(2.0, 3.0 * (centre_sigma_px + r_sigma)));
+      }
+      band_lo = c.r - half;
+      band_hi = c.r + half;
     } else {
       const double half = last ? std::max(2.5, 0.15 * c.r) : std::max(2.0, 0.25 * c.r);
       band_lo = c.r - half;

@@ -129,14 +129,14 @@ double MarkerDetector::Score(const CircleCandidate& c, const std::optional<Circl
 }
 
 bool MarkerDetector::RefineCandidate(const CircleCandidate& raw, const cv::Rect& region,
-                                     double radius_sigma_px, HsvDetector* hsv,
-                                     const std::optional<Circle>& prior, double prior_sigma_px,
-                                     CircleCandidate* out) {
+                                     double radius_sigma_px, double centre_sigma_px,
+                                     HsvDetector* hsv, const std::optional<Circle>& prior,
+                                     double prior_sigma_px, CircleCandidate* out) {
   Circle local = raw.circle;
   local.cx -= region.x;
   local.cy -= region.y;
   RefinedCircle fit;
-  if (!refiner_.Refine(gray_, local, radius_sigma_px, &fit)) return false;
+  if (!refiner_.Refine(gray_, local, radius_sigma_px, centre_sigma_px, &fit)) return false;
   *out = raw;
   out->circle = fit.circle;
   out->circle.cx += region.x;
@@ -201,8 +201,8 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     PrepareGray(frame, roi, prior->r);
     CircleCandidate seed, refined;
     seed.circle = *prior;
-    const bool seed_ok = RefineCandidate(seed, gray_region_, radius_sigma, use_hsv ? &hsv : nullptr,
-                                         prior, prior_sigma_px, &refined);
+    const bool seed_ok = RefineCandidate(seed, gray_region_, radius_sigma, prior_sigma_px,
+                                         use_hsv ? &hsv : nullptr, prior, prior_sigma_px, &refined);
     if (seed_ok) {
       if (refined.score >= options_.early_accept_score) {
         out->push_back(refined);
@@ -253,8 +253,8 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       } else if (have_prior && std::abs(raw.circle.r - prior->r) < 0.3 * prior->r) {
         rs = radius_sigma;
       }
-      if (!RefineCandidate(seed, gray_region_, rs, use_hsv ? &hsv : nullptr, prior, prior_sigma_px,
-                           &c)) {
+      if (!RefineCandidate(seed, gray_region_, rs, 0.0, use_hsv ? &hsv : nullptr, prior,
+                           prior_sigma_px, &c)) {
         // A colour blob without a clean rim (motion blur, a partly hidden marker) is still a
         // detection, only a coarse one: kept unrefined, scored without the edge term's help.
         if (!options_.keep_unrefined || raw.fill_ratio <= 0) continue;

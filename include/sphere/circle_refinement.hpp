@@ -79,7 +79,16 @@ class CircleRefiner {
   // codec wipes it), only the lit arc is seen, and an arc of ~180 degrees fixes the centre only
   // as well as the radius is known; a tracker knows the radius from previous frames.
   bool Refine(const cv::Mat& gray, const Circle& initial, double radius_sigma_px,
-              RefinedCircle* out);
+              RefinedCircle* out) {
+    return Refine(gray, initial, radius_sigma_px, 0.0, out);
+  }
+  // As above, with the 1-sigma position uncertainty of `initial` (`centre_sigma_px` > 0; <= 0:
+  // unknown, the first pass searches search_band). Why: a tracker's prediction is good to a
+  // pixel or two, and the wide first search then finds a specular highlight or a clutter
+  // edge stronger than a low-contrast rim on many rays; the rim itself is only searched
+  // where the prior allows it (+-3 sigma of centre and radius, at least +-2 px).
+  bool Refine(const cv::Mat& gray, const Circle& initial, double radius_sigma_px,
+              double centre_sigma_px, RefinedCircle* out);
 
   // Diagnostics: the edge points the last Refine's final fit used, in `gray` coordinates.
   void LastEdgePoints(std::vector<cv::Point2d>* points) const;

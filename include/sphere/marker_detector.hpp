@@ -68,8 +68,8 @@ class MarkerDetector {
                bool have_colour) const;
   void PrepareGray(const cv::Mat& frame, const cv::Rect& roi, double max_radius_px);
   bool RefineCandidate(const CircleCandidate& raw, const cv::Rect& region, double radius_sigma_px,
-                       HsvDetector* hsv, const std::optional<Circle>& prior, double prior_sigma_px,
-                       CircleCandidate* out);
+                       double centre_sigma_px, HsvDetector* hsv, const std::optional<Circle>& prior,
+                       double prior_sigma_px, CircleCandidate* out);
 
   Options options_;
   HsvDetector roi_hsv_, full_hsv_;
