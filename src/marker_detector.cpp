@@ -211,33 +211,17 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       if (refined.score >= options_.min_score) refined_.push_back(refined);
     }
   }
-  if (use_hsv) hsv.Detect(frame, roi, &raw_);
-  if (use_hough) {
-    const std::size_t first = raw_.size();
-    hough.Detect(frame, roi, &raw_);
-    // A Hough circle on a marker the mask already found would be refined twice.
-    auto duplicate = [&](const CircleCandidate& h) {
-      for (std::size_t i = 0; i < first; ++i) {
-        const Circle& o = raw_[i].circle;
-        if (std::hypot(h.circle.cx - o.cx, h.circle.cy - o.cy) < 0.3 * o.r &&
-            std::abs(h.circle.r - o.r) < 0.3 * o.r) {
-          return true;
-        }
-      }
-      return false;
-    };
-    raw_.erase(
-        std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(), duplicate),
-        raw_.end());
-  }
-  if (raw_.size() > static_cast<std::size_t>(options_.max_refined)) {
-    raw_.resize(static_cast<std::size_t>(options_.max_refined));
-  }
-  if (!raw_.empty()) {
+  // Refines raw_[first..] into refined_; returns the best score reached.
+  auto refine_from = [&](std::size_t first) {
+    double best = 0.0;
+    const std::size_t limit = static_cast<std::size_t>(options_.max_refined);
+    if (raw_.size() > limit) raw_.resize(limit);
+    if (first >= raw_.size()) return best;
     double max_r = have_prior ? prior->r : 0.0;
     for (const CircleCandidate& c : raw_) max_r = std::max(max_r, c.circle.r);
     PrepareGray(frame, roi, max_r);
-    for (const CircleCandidate& raw : raw_) {
+    for (std::size_t i = first; i < raw_.size(); ++i) {
+      const CircleCandidate& raw = raw_[i];
       CircleCandidate c;
       // ROI mode looks for the tracked marker, whose size the tracker knows: every candidate
       // is refined from its own centre with the prior radius and under the radius prior. Why:
@@ -263,8 +247,40 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
         c.edge_support = 0;
         c.score = Score(c, prior, prior_sigma_px, use_hsv && colour_informative_);
       }
-      if (c.score >= options_.min_score) refined_.push_back(c);
+      if (c.score >= options_.min_score) {
+        refined_.push_back(c);
+        best = std::max(best, c.score);
+      }
     }
+    return best;
+  };
+  double best_score = 0.0;
+  for (const CircleCandidate& c : refined_) best_score = std::max(best_score, c.score);
+  if (use_hsv) {
+    hsv.Detect(frame, roi, &raw_);
+    best_score = std::max(best_score, refine_from(0));
+  }
+  // ROI mode: Hough costs more than the mask and its refinements together; once a mask
+  // candidate scores as well as an accepted prior fit, it has nothing left to add.
+  const bool settled = !full && have_prior && best_score >= options_.early_accept_score;
+  if (use_hough && !settled) {
+    const std::size_t first = raw_.size();
+    hough.Detect(frame, roi, &raw_);
+    // A Hough circle on a marker the mask already found would be refined twice.
+    auto duplicate = [&](const CircleCandidate& h) {
+      for (std::size_t i = 0; i < first; ++i) {
+        const Circle& o = raw_[i].circle;
+        if (std::hypot(h.circle.cx - o.cx, h.circle.cy - o.cy) < 0.3 * o.r &&
+            std::abs(h.circle.r - o.r) < 0.3 * o.r) {
+          return true;
+        }
+      }
+      return false;
+    };
+    raw_.erase(
+        std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(), duplicate),
+        raw_.end());
+    refine_from(first);
   }
   std::sort(refined_.begin(), refined_.end(),
             [](const CircleCandidate& a, const CircleCandidate& b) { return a.score > b.score; });
