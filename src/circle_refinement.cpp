@@ -603,7 +603,9 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
       double half = c.r * options_.search_band;
       if (centre_sigma_px > 0) {
         const double r_sigma = radius_sigma_px > 0 ? radius_sigma_px : 0.1 * c.r;
-        half = std::min(half, std::max(2.0, 3.0 * (centre_sigma_px + r_sigma)));
+        // A ray from the prior centre meets the rim at r + (centre error . direction) + radius
+        // error: 2.5 sigma of that sum covers ~99 % of rays.
+        half = std::min(half, std::max(2.0, 2.5 * std::hypot(centre_sigma_px, r_sigma)));
       }
       band_lo = c.r - half;
       band_hi = c.r + half;
