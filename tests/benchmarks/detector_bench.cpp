@@ -2,6 +2,7 @@
 // for r <= 20 px; full-frame 848x480 <= 5 ms.
 #include <benchmark/benchmark.h>
 
+#include <cmath>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -47,6 +48,36 @@ void BM_RoiDetectAndRefine(benchmark::State& state) {
   state.counters["budget_ms"] = 0.15;
 }
 BENCHMARK(BM_RoiDetectAndRefine)
+    ->Arg(6)
+    ->Arg(12)
+    ->Arg(20)
+    ->Unit(benchmark::kMillisecond)
+    ->Repetitions(5)
+    ->ReportAggregatesOnly(true);
+
+// The slow path: a prior so far off (0.5 r, as after a missed frame) that the fit from it is
+// rejected, so the mask (and Hough, unless a mask candidate settles it) runs.
+void BM_RoiDetectFarPrior(benchmark::State& state) {
+  const double r = static_cast<double>(state.range(0));
+  const sphere::Circle truth{424.3, 240.6, r};
+  const cv::Mat frame = Scene(848, 480, {truth});
+  sphere::MarkerDetector detector{sphere::MarkerDetector::Options{}};
+  const int half = static_cast<int>(1.6 * r) + 6;
+  const cv::Rect roi(static_cast<int>(truth.cx) - half, static_cast<int>(truth.cy) - half, 2 * half,
+                     2 * half);
+  std::vector<sphere::CircleCandidate> out;
+  out.reserve(16);
+  const sphere::Circle prior{truth.cx + 0.4 * r, truth.cy - 0.3 * r, r * 1.03};
+  for (auto _ : state) {
+    detector.Detect(frame, roi, prior, 0.2 * r, &out);
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.counters["found"] = static_cast<double>(out.size());
+  state.counters["error_px"] =
+      out.empty() ? -1.0 : std::hypot(out[0].circle.cx - truth.cx, out[0].circle.cy - truth.cy);
+  state.counters["budget_ms"] = 0.15;
+}
+BENCHMARK(BM_RoiDetectFarPrior)
     ->Arg(6)
     ->Arg(12)
     ->Arg(20)
