@@ -513,6 +513,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
   };
   // Geometric fit, Tukey biweight by IRLS (Gauss-Newton steps on d_i = |p_i - c| - r).
   constexpr double kTukeyC = 4.685;
+  constexpr double kRadiusPriorShare = 0.25;
   constexpr double kMadToSigma = 1.4826;
   const double scale_floor = options_.min_inlier_px / 2.5;
   *converged = false;
@@ -525,6 +526,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
     Eigen::Matrix3d jtj = Eigen::Matrix3d::Zero();
     Eigen::Vector3d jtr = Eigen::Vector3d::Zero();
     int used = 0;
+    double sum_weight = 0;
     for (const Ray& ray : rays_) {
       if (ray.active < 0) continue;
       const EdgePoint& p = ray.edges[ray.active];
@@ -538,12 +540,19 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
       const Eigen::Vector3d j(-ex / d, -ey / d, -1.0);
       jtj.noalias() += w * j * j.transpose();
       jtr.noalias() += w * res * j;
+      sum_weight += w;
       ++used;
     }
     if (used < 5) return false;
     if (radius_sigma_px > 0) {
-      // In units of one unit-weight edge point of the current robust scale.
-      const double k = (scale * scale) / (radius_sigma_px * radius_sigma_px);
+      // In units of unit-weight edge points of the current robust scale, but the edge points'
+      // errors are not independent: shading, the codec and blur shift whole arcs together,
+      // so the rim carries far less information about r than its point count says. Weighting
+      // the prior by a share of the points keeps a full rim in charge of r (it moves r by a
+      // few % of the disagreement) while a one-sided arc (dark limb lost in a dark
+      // background, half occlusion), whose r and centre trade off, leans on the prior.
+      const double points = std::max(1.0, kRadiusPriorShare * sum_weight);
+      const double k = points * (scale * scale) / (radius_sigma_px * radius_sigma_px);
       jtj(2, 2) += k;
       jtr(2) += k * (c.r - initial.r);
     }
@@ -577,7 +586,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
 }
 
 bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double radius_sigma_px,
-                           RefinedCircle* out) {
+                           double centre_sigma_px, RefinedCircle* out) {
   *out = RefinedCircle{};
   out->circle = initial;
   if (gray.empty() || gray.type() != CV_8UC1 || !(initial.r > 0)) return false;
@@ -591,8 +600,15 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
     const bool model = last && options_.edge_locator == EdgeLocator::kShadedProfile;
     double band_lo = 0, band_hi = 0;
     if (pass == 0) {
-      band_lo = c.r * (1 - options_.search_band);
-      band_hi = c.r * (1 + options_.search_band);
+      double half = c.r * options_.search_band;
+      if (centre_sigma_px > 0) {
+        const double r_sigma = radius_sigma_px > 0 ? radius_sigma_px : 0.1 * c.r;
+        // A ray from the prior centre meets the rim at r + (centre error . direction) + radius
+        // error: 2.5 sigma of that sum covers ~99 % of rays.
+        half = std::min(half, std::max(2.0, 2.5 * std::hypot(centre_sigma_px, r_sigma)));
+      }
+      band_lo = c.r - half;
+      band_hi = c.r + half;
     } else {
       const double half = last ? std::max(2.5, 0.15 * c.r) : std::max(2.0, 0.25 * c.r);
       band_lo = c.r - half;

@@ -75,6 +75,10 @@ void MarkerDetector::Options::Validate() const {
 }
 
 namespace {
+// Share of the prior disc's area that the window's signature mask must reach for the colour
+// term to count (see Detect).
+constexpr double kMinColourEvidence = 0.2;
+
 HsvDetector::Options Shrunk(HsvDetector::Options o, int factor) {
   o.downscale = std::max(o.downscale, factor);
   return o;
@@ -125,14 +129,14 @@ double MarkerDetector::Score(const CircleCandidate& c, const std::optional<Circl
 }
 
 bool MarkerDetector::RefineCandidate(const CircleCandidate& raw, const cv::Rect& region,
-                                     double radius_sigma_px, HsvDetector* hsv,
-                                     const std::optional<Circle>& prior, double prior_sigma_px,
-                                     CircleCandidate* out) {
+                                     double radius_sigma_px, double centre_sigma_px,
+                                     HsvDetector* hsv, const std::optional<Circle>& prior,
+                                     double prior_sigma_px, CircleCandidate* out) {
   Circle local = raw.circle;
   local.cx -= region.x;
   local.cy -= region.y;
   RefinedCircle fit;
-  if (!refiner_.Refine(gray_, local, radius_sigma_px, &fit)) return false;
+  if (!refiner_.Refine(gray_, local, radius_sigma_px, centre_sigma_px, &fit)) return false;
   *out = raw;
   out->circle = fit.circle;
   out->circle.cx += region.x;
@@ -141,7 +145,7 @@ bool MarkerDetector::RefineCandidate(const CircleCandidate& raw, const cv::Rect&
   out->fit_residual_px = fit.fit_residual_px;
   out->refined = true;
   if (hsv != nullptr) out->colour_score = hsv->ColourScore(out->circle);
-  out->score = Score(*out, prior, prior_sigma_px, hsv != nullptr);
+  out->score = Score(*out, prior, prior_sigma_px, hsv != nullptr && colour_informative_);
   return true;
 }
 
@@ -179,13 +183,27 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
 
   // ROI mode, fast path: the tracker's prediction is usually right, and one refinement from
   // it costs a fraction of running both detectors. Accept it alone when it scores well.
+  colour_informative_ = true;
+  if (!full && have_prior && use_hsv) {
+    hsv.ComputeMask(frame, roi);
+    // A window where almost nothing matches the signature says that the light has changed
+    // (a dark frame pushes a gray marker below the signature's V range, glare above it), not
+    // that the marker is absent: colour then scores nothing and drops out of the score
+    // instead of voting every candidate down. Measured as matched pixels against the
+    // expected disc area (a disc covering the whole window gives the window's matched share).
+    const double half_diagonal = 0.5 * std::hypot(roi.width, roi.height) + 1.0;
+    const double matched_share = hsv.ColourScore(
+        Circle{roi.x + 0.5 * (roi.width - 1), roi.y + 0.5 * (roi.height - 1), half_diagonal});
+    const double matched_px = matched_share * roi.area();
+    colour_informative_ = matched_px >= kMinColourEvidence * CV_PI * prior->r * prior->r;
+  }
   if (!full && have_prior && options_.seed_from_prior) {
-    if (use_hsv) hsv.ComputeMask(frame, roi);
     PrepareGray(frame, roi, prior->r);
     CircleCandidate seed, refined;
     seed.circle = *prior;
-    if (RefineCandidate(seed, gray_region_, radius_sigma, use_hsv ? &hsv : nullptr, prior,
-                        prior_sigma_px, &refined)) {
+    const bool seed_ok = RefineCandidate(seed, gray_region_, radius_sigma, prior_sigma_px,
+                                         use_hsv ? &hsv : nullptr, prior, prior_sigma_px, &refined);
+    if (seed_ok) {
       if (refined.score >= options_.early_accept_score) {
         out->push_back(refined);
         return;
@@ -193,8 +211,59 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       if (refined.score >= options_.min_score) refined_.push_back(refined);
     }
   }
-  if (use_hsv) hsv.Detect(frame, roi, &raw_);
-  if (use_hough) {
+  // Refines raw_[first..] into refined_; returns the best score reached.
+  auto refine_from = [&](std::size_t first) {
+    double best = 0.0;
+    const std::size_t limit = static_cast<std::size_t>(options_.max_refined);
+    if (raw_.size() > limit) raw_.resize(limit);
+    if (first >= raw_.size()) return best;
+    double max_r = have_prior ? prior->r : 0.0;
+    for (const CircleCandidate& c : raw_) max_r = std::max(max_r, c.circle.r);
+    PrepareGray(frame, roi, max_r);
+    for (std::size_t i = first; i < raw_.size(); ++i) {
+      const CircleCandidate& raw = raw_[i];
+      CircleCandidate c;
+      // ROI mode looks for the tracked marker, whose size the tracker knows: every candidate
+      // is refined from its own centre with the prior radius and under the radius prior. Why:
+      // the mask of a gray sphere in a dark frame, or Hough on its lit arc, proposes a disc
+      // shrunk toward the lit side; refined from its own small radius it settles on the lit
+      // arc (r -10..-25 %), the colour term prefers it, and it outranks the true disc.
+      // Full frame (no prior): a size prior only where the candidate agrees with it.
+      CircleCandidate seed = raw;
+      double rs = 0.0;
+      if (have_prior && !full) {
+        seed.circle.r = prior->r;
+        rs = radius_sigma;
+      } else if (have_prior && std::abs(raw.circle.r - prior->r) < 0.3 * prior->r) {
+        rs = radius_sigma;
+      }
+      if (!RefineCandidate(seed, gray_region_, rs, 0.0, use_hsv ? &hsv : nullptr, prior,
+                           prior_sigma_px, &c)) {
+        // A colour blob without a clean rim (motion blur, a partly hidden marker) is still a
+        // detection, only a coarse one: kept unrefined, scored without the edge term's help.
+        if (!options_.keep_unrefined || raw.fill_ratio <= 0) continue;
+        c = raw;
+        c.refined = false;
+        c.edge_support = 0;
+        c.score = Score(c, prior, prior_sigma_px, use_hsv && colour_informative_);
+      }
+      if (c.score >= options_.min_score) {
+        refined_.push_back(c);
+        best = std::max(best, c.score);
+      }
+    }
+    return best;
+  };
+  double best_score = 0.0;
+  for (const CircleCandidate& c : refined_) best_score = std::max(best_score, c.score);
+  if (use_hsv) {
+    hsv.Detect(frame, roi, &raw_);
+    best_score = std::max(best_score, refine_from(0));
+  }
+  // ROI mode: Hough costs more than the mask and its refinements together; once a mask
+  // candidate scores as well as an accepted prior fit, it has nothing left to add.
+  const bool settled = !full && have_prior && best_score >= options_.early_accept_score;
+  if (use_hough && !settled) {
     const std::size_t first = raw_.size();
     hough.Detect(frame, roi, &raw_);
     // A Hough circle on a marker the mask already found would be refined twice.
@@ -211,31 +280,7 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     raw_.erase(
         std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(), duplicate),
         raw_.end());
-  }
-  if (raw_.size() > static_cast<std::size_t>(options_.max_refined)) {
-    raw_.resize(static_cast<std::size_t>(options_.max_refined));
-  }
-  if (!raw_.empty()) {
-    double max_r = have_prior ? prior->r : 0.0;
-    for (const CircleCandidate& c : raw_) max_r = std::max(max_r, c.circle.r);
-    PrepareGray(frame, roi, max_r);
-    for (const CircleCandidate& raw : raw_) {
-      CircleCandidate c;
-      // A size prior only where the candidate agrees with the expected size.
-      const double rs =
-          have_prior && std::abs(raw.circle.r - prior->r) < 0.3 * prior->r ? radius_sigma : 0.0;
-      if (!RefineCandidate(raw, gray_region_, rs, use_hsv ? &hsv : nullptr, prior, prior_sigma_px,
-                           &c)) {
-        // A colour blob without a clean rim (motion blur, a partly hidden marker) is still a
-        // detection, only a coarse one: kept unrefined, scored without the edge term's help.
-        if (!options_.keep_unrefined || raw.fill_ratio <= 0) continue;
-        c = raw;
-        c.refined = false;
-        c.edge_support = 0;
-        c.score = Score(c, prior, prior_sigma_px, use_hsv);
-      }
-      if (c.score >= options_.min_score) refined_.push_back(c);
-    }
+    refine_from(first);
   }
   std::sort(refined_.begin(), refined_.end(),
             [](const CircleCandidate& a, const CircleCandidate& b) { return a.score > b.score; });
