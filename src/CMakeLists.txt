@@ -34,7 +34,7 @@ target_sources(sphere_core PRIVATE
 
 # trackers and filter: Kalman + RTS, LK point tracker, KCF, combined tracker
 target_sources(sphere_core PRIVATE kalman_filter.cpp rts_smoother.cpp patch_sampling.cpp
-  kcf_tracker.cpp point_tracker.cpp marker_tracker.cpp)
+  real_fft2d.cpp patch_lk.cpp kcf_tracker.cpp point_tracker.cpp marker_tracker.cpp)
 
 # engine and its config file
 target_sources(sphere_core PRIVATE engine.cpp engine_config.cpp)

@@ -20,16 +20,6 @@ namespace {
 
 bool IsPowerOfTwo(int n) { return n > 0 && (n & (n - 1)) == 0; }
 
-// Sum of |X|^2 over a full complex spectrum divided by N: Parseval's ||x||^2.
-double SquaredNormFromSpectrum(const cv::Mat& spectrum) {
-  double sum = 0.0;
-  for (int r = 0; r < spectrum.rows; ++r) {
-    const cv::Vec2f* row = spectrum.ptr<cv::Vec2f>(r);
-    for (int c = 0; c < spectrum.cols; ++c) sum += row[c][0] * row[c][0] + row[c][1] * row[c][1];
-  }
-  return sum / static_cast<double>(spectrum.total());
-}
-
 // Index of a circular shift, wrapped to [-n/2, n/2).
 int Wrap(int i, int n) { return i >= n / 2 ? i - n : i; }
 
@@ -76,8 +66,8 @@ void KcfTracker::Options::Validate() const {
   }
 }
 
-KcfTracker::KcfTracker(const Options& options) : options_(options) {
-  options_.Validate();
+KcfTracker::KcfTracker(const Options& options)
+    : options_((options.Validate(), options)), fft_(options.template_size) {
   const int n = options_.template_size;
   cv::createHanningWindow(window_, cv::Size(n, n), CV_32F);
   // Gaussian regression target with its peak at shift (0, 0), wrapped circularly, so the
@@ -93,7 +83,7 @@ KcfTracker::KcfTracker(const Options& options) : options_(options) {
           static_cast<float>(std::exp(-0.5 * (dx * dx + dy * dy) / (sigma * sigma)));
     }
   }
-  cv::dft(label, label_f_, cv::DFT_COMPLEX_OUTPUT);
+  fft_.Forward(label, &label_f_);
 }
 
 internal::PatchFrame KcfTracker::FrameAt(const cv::Point2d& centre) const {
@@ -108,25 +98,43 @@ void KcfTracker::set_radius_px(double radius_px) {
   if (radius_px > 0.0 && std::isfinite(radius_px)) radius_px_ = radius_px;
 }
 
-void KcfTracker::ExtractFeatures(const cv::Mat& frame, const internal::PatchFrame& where,
-                                 cv::Mat* spectrum, double* squared_norm) {
+void KcfTracker::SampleFeatures(const cv::Mat& frame, const internal::PatchFrame& where,
+                                cv::Mat* features, double* squared_norm) {
   internal::SamplePatch(frame, where, &patch8_);
-  patch8_.convertTo(features_, CV_32F);
   // Contrast normalisation makes the model indifferent to the global gain and offset changes
   // of the brightness and low-light footage; the window suppresses the circular-shift seams.
   cv::Scalar mean, stddev;
-  cv::meanStdDev(features_, mean, stddev);
-  const double scale = 1.0 / std::max(stddev[0], 1.0);
-  features_.convertTo(features_, CV_32F, scale, -mean[0] * scale);
-  cv::multiply(features_, window_, features_);
-  *squared_norm = features_.dot(features_);
-  cv::dft(features_, *spectrum, cv::DFT_COMPLEX_OUTPUT);
+  cv::meanStdDev(patch8_, mean, stddev);
+  const float scale = static_cast<float>(1.0 / std::max(stddev[0], 1.0));
+  const float offset = static_cast<float>(mean[0]);
+  const int n = options_.template_size;
+  features->create(n, n, CV_32FC1);
+  double sum_sq = 0.0;
+  for (int r = 0; r < n; ++r) {
+    const unsigned char* in = patch8_.ptr<unsigned char>(r);
+    const float* w = window_.ptr<float>(r);
+    float* out = features->ptr<float>(r);
+    for (int c = 0; c < n; ++c) {
+      out[c] = (static_cast<float>(in[c]) - offset) * scale * w[c];
+      sum_sq += static_cast<double>(out[c]) * out[c];
+    }
+  }
+  *squared_norm = sum_sq;
 }
 
 void KcfTracker::GaussianCorrelation(const cv::Mat& xf, double xx, const cv::Mat& yf, double yy,
                                      cv::Mat* kf) {
-  cv::mulSpectrums(xf, yf, product_, 0, /*conjB=*/true);
-  cv::dft(product_, spatial_, cv::DFT_INVERSE | cv::DFT_SCALE | cv::DFT_REAL_OUTPUT);
+  product_.create(xf.size(), CV_32FC2);
+  for (int r = 0; r < xf.rows; ++r) {
+    const cv::Vec2f* x = xf.ptr<cv::Vec2f>(r);
+    const cv::Vec2f* y = yf.ptr<cv::Vec2f>(r);
+    cv::Vec2f* p = product_.ptr<cv::Vec2f>(r);
+    for (int c = 0; c < xf.cols; ++c) {  // x * conj(y)
+      p[c][0] = x[c][0] * y[c][0] + x[c][1] * y[c][1];
+      p[c][1] = x[c][1] * y[c][0] - x[c][0] * y[c][1];
+    }
+  }
+  fft_.Inverse(product_, &spatial_);
   const double numel = static_cast<double>(spatial_.total());
   const double inv = -1.0 / (options_.kernel_sigma * options_.kernel_sigma * numel);
   for (int r = 0; r < spatial_.rows; ++r) {
@@ -137,7 +145,7 @@ void KcfTracker::GaussianCorrelation(const cv::Mat& xf, double xx, const cv::Mat
     }
   }
   cv::exp(spatial_, spatial_);
-  cv::dft(spatial_, *kf, cv::DFT_COMPLEX_OUTPUT);
+  fft_.Forward(spatial_, kf);
 }
 
 void KcfTracker::Init(const cv::Mat& frame, const Circle& circle) {
@@ -163,18 +171,37 @@ void KcfTracker::Init(const cv::Mat& frame, const Circle& circle) {
 
 void KcfTracker::Learn(const cv::Mat& frame, const Circle& circle, double rate) {
   if (!initialized_) return;
+  has_deferred_ = false;  // superseded: this learns from a newer or better patch
   set_radius_px(circle.r);
   double xx = 0.0;
-  ExtractFeatures(frame, FrameAt({circle.cx, circle.cy}), &xf_, &xx);
+  SampleFeatures(frame, FrameAt({circle.cx, circle.cy}), &features_, &xx);
+  LearnFeatures(features_, xx, rate);
+}
+
+void KcfTracker::LearnDeferred(const cv::Mat& frame, const Circle& circle, double rate) {
+  if (!initialized_) return;
+  set_radius_px(circle.r);
+  SampleFeatures(frame, FrameAt({circle.cx, circle.cy}), &deferred_features_, &deferred_xx_);
+  deferred_rate_ = rate;
+  has_deferred_ = true;
+}
+
+void KcfTracker::ApplyDeferredLearn() {
+  if (!has_deferred_) return;
+  has_deferred_ = false;
+  LearnFeatures(deferred_features_, deferred_xx_, deferred_rate_);
+}
+
+void KcfTracker::LearnFeatures(const cv::Mat& features, double xx, double rate) {
+  fft_.Forward(features, &xf_);
   GaussianCorrelation(xf_, xx, xf_, xx, &kf_);
   // alpha_f = y_f / (k_f + lambda), a complex division per frequency (paper, eq. 17).
-  cv::Mat alphaf = product_;  // reuse the scratch spectrum
-  alphaf.create(kf_.size(), CV_32FC2);
+  alphaf_.create(kf_.size(), CV_32FC2);
   const float lambda = static_cast<float>(options_.lambda);
   for (int r = 0; r < kf_.rows; ++r) {
     const cv::Vec2f* k = kf_.ptr<cv::Vec2f>(r);
     const cv::Vec2f* y = label_f_.ptr<cv::Vec2f>(r);
-    cv::Vec2f* a = alphaf.ptr<cv::Vec2f>(r);
+    cv::Vec2f* a = alphaf_.ptr<cv::Vec2f>(r);
     for (int c = 0; c < kf_.cols; ++c) {
       const float kr = k[c][0] + lambda, ki = k[c][1];
       const float inv = 1.0f / (kr * kr + ki * ki);
@@ -184,12 +211,21 @@ void KcfTracker::Learn(const cv::Mat& frame, const Circle& circle, double rate) 
   }
   if (rate >= 1.0 || model_xf_.empty()) {
     xf_.copyTo(model_xf_);
-    alphaf.copyTo(model_alphaf_);
+    alphaf_.copyTo(model_alphaf_);
   } else {
-    cv::addWeighted(model_xf_, 1.0 - rate, xf_, rate, 0.0, model_xf_);
-    cv::addWeighted(model_alphaf_, 1.0 - rate, alphaf, rate, 0.0, model_alphaf_);
+    const float keep = static_cast<float>(1.0 - rate), take = static_cast<float>(rate);
+    for (int r = 0; r < xf_.rows; ++r) {
+      const float* x = xf_.ptr<float>(r);
+      const float* a = alphaf_.ptr<float>(r);
+      float* mx = model_xf_.ptr<float>(r);
+      float* ma = model_alphaf_.ptr<float>(r);
+      for (int c = 0; c < 2 * xf_.cols; ++c) {
+        mx[c] = keep * mx[c] + take * x[c];
+        ma[c] = keep * ma[c] + take * a[c];
+      }
+    }
   }
-  model_xx_ = SquaredNormFromSpectrum(model_xf_);
+  model_xx_ = fft_.FullSpectrumEnergy(model_xf_) / (static_cast<double>(features.total()));
 }
 
 KcfResult KcfTracker::DetectOnce(const cv::Mat& frame, const cv::Point2d& search_centre) {
@@ -198,10 +234,19 @@ KcfResult KcfTracker::DetectOnce(const cv::Mat& frame, const cv::Point2d& search
   if (!initialized_) return result;
   const internal::PatchFrame where = FrameAt(search_centre);
   double zz = 0.0;
-  ExtractFeatures(frame, where, &zf_, &zz);
+  SampleFeatures(frame, where, &features_, &zz);
+  fft_.Forward(features_, &zf_);
   GaussianCorrelation(zf_, zz, model_xf_, model_xx_, &kf_);
-  cv::mulSpectrums(model_alphaf_, kf_, product_, 0);
-  cv::dft(product_, response_, cv::DFT_INVERSE | cv::DFT_SCALE | cv::DFT_REAL_OUTPUT);
+  for (int r = 0; r < kf_.rows; ++r) {
+    const cv::Vec2f* a = model_alphaf_.ptr<cv::Vec2f>(r);
+    const cv::Vec2f* k = kf_.ptr<cv::Vec2f>(r);
+    cv::Vec2f* p = product_.ptr<cv::Vec2f>(r);
+    for (int c = 0; c < kf_.cols; ++c) {
+      p[c][0] = a[c][0] * k[c][0] - a[c][1] * k[c][1];
+      p[c][1] = a[c][0] * k[c][1] + a[c][1] * k[c][0];
+    }
+  }
+  fft_.Inverse(product_, &response_);
 
   double max_value = 0.0;
   cv::Point max_loc;
@@ -244,6 +289,7 @@ KcfResult KcfTracker::DetectOnce(const cv::Mat& frame, const cv::Point2d& search
 }
 
 KcfResult KcfTracker::Detect(const cv::Mat& frame, const cv::Point2d& search_centre) {
+  ApplyDeferredLearn();
   KcfResult result = DetectOnce(frame, search_centre);
   // The cosine window, applied around the search centre, attenuates the far side of a marker
   // that moved and so biases the peak towards the centre (by ~1 % of the displacement here).
@@ -273,7 +319,10 @@ void KcfTracker::Reseed(const cv::Mat& frame, const Circle& circle) {
     Init(frame, circle);
     return;
   }
-  if (!(circle.r > 0.0) || !std::isfinite(circle.r)) return;
+  if (!(circle.r > 0.0) || !std::isfinite(circle.r)) {
+    ApplyDeferredLearn();
+    return;
+  }
   Learn(frame, circle, options_.reseed_interp_factor);
 }
 

@@ -147,7 +147,9 @@ TrackResult MarkerTracker::Update(const cv::Mat& frame,
   circle_ = Circle{centre.x, centre.y, radius};
   points_.SetEstimate(circle_);
   kcf_.set_radius_px(radius);
-  if (!kcf.lost) kcf_.Learn(frame, circle_, options_.kcf.interp_factor);
+  // Deferred: when the engine re-seeds on a detection of this frame next, that learning
+  // replaces this one and the step saves three of its DFTs.
+  if (!kcf.lost) kcf_.LearnDeferred(frame, circle_, options_.kcf.interp_factor);
 
   const double psr_part = std::clamp(
       (kcf.psr - options_.kcf.min_psr) / (options_.full_confidence_psr - options_.kcf.min_psr), 0.0,

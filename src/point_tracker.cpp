@@ -7,7 +7,6 @@
 #include <stdexcept>
 
 #include <opencv2/imgproc.hpp>
-#include <opencv2/video/tracking.hpp>
 
 #include "sphere/frame_format.hpp"
 
@@ -59,16 +58,23 @@ void PointTracker::SuppressBackground(cv::Mat* patch) const {
 
 void PointTracker::ToEdgeStrength(cv::Mat* patch) {
   if (!options_.track_gradient_magnitude) return;
-  cv::Sobel(*patch, grad_x_, CV_16S, 1, 0, 3);
-  cv::Sobel(*patch, grad_y_, CV_16S, 0, 1, 3);
-  // |gx| + |gy| (L1) is enough for LK and cheaper than the Euclidean norm; 8-bit with a fixed
-  // scale so both patches of a comparison are mapped alike.
-  for (int r = 0; r < patch->rows; ++r) {
-    const short* gx = grad_x_.ptr<short>(r);
-    const short* gy = grad_y_.ptr<short>(r);
+  // 3x3 Sobel (reflect-101 border, as cv::Sobel) by hand: cv::Sobel builds and allocates a
+  // filter engine on every call, which on a 48x48 patch costs more than the filtering.
+  patch->copyTo(edge_source_);
+  const int rows = patch->rows, cols = patch->cols;
+  auto reflect = [](int i, int n) { return i < 0 ? -i : (i >= n ? 2 * n - 2 - i : i); };
+  for (int r = 0; r < rows; ++r) {
+    const unsigned char* a = edge_source_.ptr<unsigned char>(reflect(r - 1, rows));
+    const unsigned char* b = edge_source_.ptr<unsigned char>(r);
+    const unsigned char* c = edge_source_.ptr<unsigned char>(reflect(r + 1, rows));
     unsigned char* out = patch->ptr<unsigned char>(r);
-    for (int c = 0; c < patch->cols; ++c) {
-      out[c] = cv::saturate_cast<unsigned char>((std::abs(gx[c]) + std::abs(gy[c])) / 4);
+    for (int x = 0; x < cols; ++x) {
+      const int l = reflect(x - 1, cols), rr = reflect(x + 1, cols);
+      const int gx = (a[rr] - a[l]) + 2 * (b[rr] - b[l]) + (c[rr] - c[l]);
+      const int gy = (c[l] - a[l]) + 2 * (c[x] - a[x]) + (c[rr] - a[rr]);
+      // |gx| + |gy| (L1) is enough for LK and cheaper than the Euclidean norm; 8-bit with a
+      // fixed scale so both patches of a comparison are mapped alike.
+      out[x] = cv::saturate_cast<unsigned char>((std::abs(gx) + std::abs(gy)) / 4);
     }
   }
 }
@@ -137,9 +143,7 @@ PointTracker::PointTracker(const Options& options) : options_(options) {
   back_patch_pts_.reserve(n);
   track_index_.reserve(n);
   status_.reserve(n);
-  back_status_.reserve(n);
   errors_.reserve(n);
-  back_errors_.reserve(n);
   kept_offsets_.reserve(n);
   kept_points_.reserve(n);
   dx_.reserve(n);
@@ -206,6 +210,7 @@ void PointTracker::Seed(const cv::Mat& frame, const Circle& circle) {
   NormalizeContrast(&ref_patch_);
   SuppressBackground(&ref_patch_);
   ToEdgeStrength(&ref_patch_);
+  ref_pyramid_.Build(ref_patch_, options_.pyramid_levels);
   offsets_.clear();
   const double rim_r = options_.rim_ring_fraction * circle.r;
   for (int i = 0; i < options_.rim_points; ++i) {
@@ -294,20 +299,34 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& e
     track_ref_pts_.push_back(ref_patch_pts_[i]);
     track_index_.push_back(i);
   }
-  cur_patch_pts_.assign(track_ref_pts_.begin(), track_ref_pts_.end());
-  const cv::Size window(options_.window_size, options_.window_size);
-  const cv::TermCriteria criteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 20, 0.01);
-  cv::calcOpticalFlowPyrLK(ref_patch_, cur_patch_, track_ref_pts_, cur_patch_pts_, status_, errors_,
-                           window, options_.pyramid_levels, criteria, cv::OPTFLOW_USE_INITIAL_FLOW);
-  back_patch_pts_.assign(track_ref_pts_.begin(), track_ref_pts_.end());
-  cv::calcOpticalFlowPyrLK(cur_patch_, ref_patch_, cur_patch_pts_, back_patch_pts_, back_status_,
-                           back_errors_, window, options_.pyramid_levels, criteria,
-                           cv::OPTFLOW_USE_INITIAL_FLOW);
+  cur_pyramid_.Build(cur_patch_, options_.pyramid_levels);
+  internal::LkSettings lk;
+  lk.window_size = options_.window_size;
+  const std::size_t count = track_ref_pts_.size();
+  cur_patch_pts_.resize(count);
+  back_patch_pts_.resize(count);
+  status_.resize(count);
+  errors_.resize(count);
+  for (std::size_t k = 0; k < count; ++k) {
+    // Forward from the reference into the current patch, then back (Kalal et al. 2010); both
+    // start where the point would be if the estimate were exact.
+    cur_patch_pts_[k] = track_ref_pts_[k];
+    back_patch_pts_[k] = track_ref_pts_[k];
+    float back_error = 0.0f;
+    errors_[k] = 0.0f;
+    status_[k] = internal::TrackLk(ref_pyramid_, cur_pyramid_, track_ref_pts_[k],
+                                   &cur_patch_pts_[k], &errors_[k], lk) &&
+                 internal::TrackLk(cur_pyramid_, ref_pyramid_, cur_patch_pts_[k],
+                                   &back_patch_pts_[k], &back_error, lk);
+  }
   // Photometric check: a point whose window changed much more than the others' (background
   // moving in behind the rim, an occluder) is not trusted, even if LK converged on it.
   float max_photometric = std::numeric_limits<float>::max();
-  if (!errors_.empty()) {
-    sorted_residuals_.assign(errors_.begin(), errors_.end());
+  sorted_residuals_.clear();
+  for (std::size_t k = 0; k < count; ++k) {
+    if (status_[k]) sorted_residuals_.push_back(errors_[k]);
+  }
+  if (!sorted_residuals_.empty()) {
     max_photometric =
         static_cast<float>(options_.max_photometric_error_ratio * Median(&sorted_residuals_));
   }
@@ -320,9 +339,8 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& e
   for (std::size_t k = 0; k < track_index_.size(); ++k) {
     const cv::Point2f fb = back_patch_pts_[k] - track_ref_pts_[k];
     const cv::Point2f& q = cur_patch_pts_[k];
-    const bool ok = status_[k] && back_status_[k] && fb.dot(fb) <= max_fb_sq &&
-                    errors_[k] <= max_photometric && q.x >= 0.0f && q.y >= 0.0f && q.x <= limit &&
-                    q.y <= limit;
+    const bool ok = status_[k] && fb.dot(fb) <= max_fb_sq && errors_[k] <= max_photometric &&
+                    q.x >= 0.0f && q.y >= 0.0f && q.x <= limit && q.y <= limit;
     if (!ok) {
       if (options_.drop_failed_points) active_[track_index_[k]] = 0;
       continue;

@@ -10,6 +10,7 @@
 #include <opencv2/core.hpp>
 
 #include "sphere/internal/patch_sampling.hpp"
+#include "sphere/internal/real_fft2d.hpp"
 #include "sphere/types.hpp"
 
 namespace sphere {
@@ -66,7 +67,14 @@ class KcfTracker {
   // Response peak around `search_centre`, without learning.
   KcfResult Detect(const cv::Mat& frame, const cv::Point2d& search_centre);
   // Blends the model with the patch on `circle` at `rate` in (0, 1] and adopts its radius.
+  // Supersedes a pending LearnDeferred.
   void Learn(const cv::Mat& frame, const Circle& circle, double rate);
+  // Same result as Learn, but only the patch is sampled now (frame need not outlive the call);
+  // the model update runs at the next Detect/Update. A Learn or Reseed before then replaces it:
+  // when the engine re-seeds on a detected circle right after tracking the same frame, the
+  // detection's patch is the better one to learn from, and the tracked estimate's learning
+  // (3 of the ~7 small DFTs of a step) is skipped.
+  void LearnDeferred(const cv::Mat& frame, const Circle& circle, double rate);
   // Re-learns on a detected circle (model interpolation at reseed_interp_factor).
   void Reseed(const cv::Mat& frame, const Circle& circle);
 
@@ -79,9 +87,11 @@ class KcfTracker {
  private:
   KcfResult DetectOnce(const cv::Mat& frame, const cv::Point2d& search_centre);
   internal::PatchFrame FrameAt(const cv::Point2d& centre) const;
-  // Samples the patch at `where` into features_ and its spectrum into `spectrum`.
-  void ExtractFeatures(const cv::Mat& frame, const internal::PatchFrame& where, cv::Mat* spectrum,
-                       double* squared_norm);
+  // Samples the patch at `where`, contrast-normalised and windowed, into `features` (CV_32F).
+  void SampleFeatures(const cv::Mat& frame, const internal::PatchFrame& where, cv::Mat* features,
+                      double* squared_norm);
+  void LearnFeatures(const cv::Mat& features, double xx, double rate);
+  void ApplyDeferredLearn();
   // Spectrum of the Gaussian kernel correlation of two feature spectra (paper, eq. 31).
   void GaussianCorrelation(const cv::Mat& xf, double xx, const cv::Mat& yf, double yy, cv::Mat* kf);
 
@@ -90,11 +100,16 @@ class KcfTracker {
   double radius_px_ = 0.0;
   int exclusion_half_width_ = 2;
 
-  // Model (frequency domain, CV_32FC2) and constant buffers.
+  internal::RealFft2d fft_;
+  // Model (half spectra, CV_32FC2, see RealFft2d) and constant buffers.
   cv::Mat model_xf_, model_alphaf_, label_f_, window_;
   double model_xx_ = 0.0;
+  // LearnDeferred's patch, learnt at the next detection unless superseded.
+  cv::Mat deferred_features_;
+  double deferred_xx_ = 0.0, deferred_rate_ = 0.0;
+  bool has_deferred_ = false;
   // Scratch, reused every frame.
-  cv::Mat patch8_, features_, zf_, xf_, kf_, product_, spatial_, response_;
+  cv::Mat patch8_, features_, zf_, xf_, kf_, alphaf_, product_, spatial_, response_;
 };
 
 }  // namespace sphere

@@ -1,6 +1,6 @@
 // Point tracker for a marker's translation and scale: pyramidal Lucas-Kanade (Bouguet 2000,
-// cv::calcOpticalFlowPyrLK) on points seeded on the marker, a forward-backward error check
-// (Kalal, Mikolajczyk & Matas 2010), translation from the median displacement and scale from
+// internal/patch_lk.hpp, allocation-free) on points seeded on the marker, a forward-backward error
+// check (Kalal, Mikolajczyk & Matas 2010), translation from the median displacement and scale from
 // the median ratio of pairwise distances (MedianFlow, Kalal et al. 2010).
 //
 // Points are tracked in a small scale-normalised patch (the marker's radius maps to
@@ -21,6 +21,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "sphere/internal/patch_lk.hpp"
 #include "sphere/internal/patch_sampling.hpp"
 #include "sphere/types.hpp"
 
@@ -141,15 +142,16 @@ class PointTracker {
   // Scratch, reused every frame.
   std::vector<cv::Point2f> track_ref_pts_, cur_patch_pts_, back_patch_pts_;
   std::vector<std::size_t> track_index_;
-  std::vector<unsigned char> status_, back_status_;
-  std::vector<float> errors_, back_errors_;
+  std::vector<unsigned char> status_;
+  std::vector<float> errors_;
   std::vector<cv::Point2d> kept_offsets_, kept_points_;
   std::vector<double> dx_, dy_, ratios_, residuals_, sorted_residuals_;
   std::vector<std::size_t> kept_index_;
   double scale_from_seed_ = 1.0;
   cv::Point2d centre_;
   cv::Mat background_weight_, band_mask_;  // fixed, from the options
-  cv::Mat grad_x_, grad_y_;
+  cv::Mat edge_source_;
+  internal::LkPyramid ref_pyramid_, cur_pyramid_;
 };
 
 }  // namespace sphere

@@ -1,0 +1,180 @@
+#include "sphere/internal/patch_lk.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace sphere::internal {
+namespace {
+
+constexpr int kMaxWindow = 31;
+
+// Reflect-101 border, as OpenCV's default.
+inline int Reflect(int i, int n) {
+  if (i < 0) return std::min(-i, n - 1);
+  if (i >= n) return std::max(2 * n - 2 - i, 0);
+  return i;
+}
+
+// 5-tap binomial [1 4 6 4 1] / 16 low-pass and 2x decimation, as cv::pyrDown.
+void Downsample(const cv::Mat& src, cv::Mat* tmp, cv::Mat* dst) {
+  const int w = src.cols, h = src.rows;
+  const int dw = (w + 1) / 2, dh = (h + 1) / 2;
+  tmp->create(h, dw, CV_32F);
+  dst->create(dh, dw, CV_32F);
+  for (int r = 0; r < h; ++r) {
+    const float* s = src.ptr<float>(r);
+    float* t = tmp->ptr<float>(r);
+    for (int c = 0; c < dw; ++c) {
+      const int x = 2 * c;
+      t[c] = (s[Reflect(x - 2, w)] + 4.0f * s[Reflect(x - 1, w)] + 6.0f * s[x] +
+              4.0f * s[Reflect(x + 1, w)] + s[Reflect(x + 2, w)]) *
+             (1.0f / 16.0f);
+    }
+  }
+  for (int r = 0; r < dh; ++r) {
+    const int y = 2 * r;
+    const float* t0 = tmp->ptr<float>(Reflect(y - 2, h));
+    const float* t1 = tmp->ptr<float>(Reflect(y - 1, h));
+    const float* t2 = tmp->ptr<float>(y);
+    const float* t3 = tmp->ptr<float>(Reflect(y + 1, h));
+    const float* t4 = tmp->ptr<float>(Reflect(y + 2, h));
+    float* d = dst->ptr<float>(r);
+    for (int c = 0; c < dw; ++c) {
+      d[c] = (t0[c] + 4.0f * t1[c] + 6.0f * t2[c] + 4.0f * t3[c] + t4[c]) * (1.0f / 16.0f);
+    }
+  }
+}
+
+// Scharr derivatives (3, 10, 3) / 32: intensity per px.
+void Gradients(const cv::Mat& img, cv::Mat* gx, cv::Mat* gy) {
+  const int w = img.cols, h = img.rows;
+  gx->create(h, w, CV_32F);
+  gy->create(h, w, CV_32F);
+  for (int r = 0; r < h; ++r) {
+    const float* a = img.ptr<float>(Reflect(r - 1, h));
+    const float* b = img.ptr<float>(r);
+    const float* c = img.ptr<float>(Reflect(r + 1, h));
+    float* ox = gx->ptr<float>(r);
+    float* oy = gy->ptr<float>(r);
+    for (int x = 0; x < w; ++x) {
+      const int l = Reflect(x - 1, w), rr = Reflect(x + 1, w);
+      ox[x] =
+          (3.0f * (a[rr] - a[l]) + 10.0f * (b[rr] - b[l]) + 3.0f * (c[rr] - c[l])) * (1.0f / 32.0f);
+      oy[x] =
+          (3.0f * (c[l] - a[l]) + 10.0f * (c[x] - a[x]) + 3.0f * (c[rr] - a[rr])) * (1.0f / 32.0f);
+    }
+  }
+}
+
+// Bilinear samples of the win x win window centred on `p` into `out` (row-major). Inside the
+// image the rows are contiguous loops the compiler vectorises; a window reaching over the
+// border clamps its indices (replicated border).
+void SampleWindow(const cv::Mat& img, const cv::Point2f& p, int win, float* out) {
+  const int half = win / 2;
+  const float fx = std::floor(p.x), fy = std::floor(p.y);
+  const int x0 = static_cast<int>(fx) - half, y0 = static_cast<int>(fy) - half;
+  const float ax = p.x - fx, ay = p.y - fy;
+  const float w00 = (1 - ax) * (1 - ay), w01 = ax * (1 - ay), w10 = (1 - ax) * ay, w11 = ax * ay;
+  if (x0 >= 0 && y0 >= 0 && x0 + win < img.cols && y0 + win < img.rows) {
+    const std::size_t step = img.step1();
+    const float* row = img.ptr<float>(y0) + x0;
+    for (int i = 0; i < win; ++i, row += step, out += win) {
+      const float* r0 = row;
+      const float* r1 = row + step;
+      for (int j = 0; j < win; ++j) {
+        out[j] = w00 * r0[j] + w01 * r0[j + 1] + w10 * r1[j] + w11 * r1[j + 1];
+      }
+    }
+    return;
+  }
+  int c0[kMaxWindow], c1[kMaxWindow];
+  for (int j = 0; j < win; ++j) {
+    c0[j] = std::clamp(x0 + j, 0, img.cols - 1);
+    c1[j] = std::clamp(x0 + j + 1, 0, img.cols - 1);
+  }
+  for (int i = 0; i < win; ++i, out += win) {
+    const float* r0 = img.ptr<float>(std::clamp(y0 + i, 0, img.rows - 1));
+    const float* r1 = img.ptr<float>(std::clamp(y0 + i + 1, 0, img.rows - 1));
+    for (int j = 0; j < win; ++j) {
+      out[j] = w00 * r0[c0[j]] + w01 * r0[c1[j]] + w10 * r1[c0[j]] + w11 * r1[c1[j]];
+    }
+  }
+}
+
+}  // namespace
+
+void LkPyramid::Build(const cv::Mat& patch8, int levels) {
+  levels_ = std::clamp(levels, 0, 5);
+  const std::size_t count = static_cast<std::size_t>(levels_) + 1;
+  if (images_.size() < count) {
+    images_.resize(count);
+    grad_x_.resize(count);
+    grad_y_.resize(count);
+  }
+  patch8.convertTo(images_[0], CV_32F);
+  for (std::size_t l = 1; l < count; ++l) Downsample(images_[l - 1], &blurred_, &images_[l]);
+  for (std::size_t l = 0; l < count; ++l) Gradients(images_[l], &grad_x_[l], &grad_y_[l]);
+}
+
+bool TrackLk(const LkPyramid& prev, const LkPyramid& next, const cv::Point2f& from, cv::Point2f* to,
+             float* error, const LkSettings& settings) {
+  const int win = std::min(settings.window_size | 1, kMaxWindow);
+  const int half = win / 2;
+  const int area = win * win;
+  const int levels = std::min(prev.levels(), next.levels());
+  float template_i[kMaxWindow * kMaxWindow], template_x[kMaxWindow * kMaxWindow],
+      template_y[kMaxWindow * kMaxWindow], moved[kMaxWindow * kMaxWindow];
+  const float eps_sq = static_cast<float>(settings.epsilon_px * settings.epsilon_px);
+  auto outside = [half](const cv::Point2f& q, const cv::Mat& img) {
+    return !(q.x >= -half && q.y >= -half && q.x <= img.cols - 1 + half &&
+             q.y <= img.rows - 1 + half);  // also catches NaN
+  };
+  cv::Point2f flow = (*to - from) * (1.0f / static_cast<float>(1 << levels));
+  for (int level = levels; level >= 0; --level) {
+    const cv::Point2f p = from * (1.0f / static_cast<float>(1 << level));
+    const cv::Mat& target = next.image(level);
+    if (outside(p, prev.image(level))) return false;
+    SampleWindow(prev.image(level), p, win, template_i);
+    SampleWindow(prev.grad_x(level), p, win, template_x);
+    SampleWindow(prev.grad_y(level), p, win, template_y);
+    float gxx = 0.0f, gxy = 0.0f, gyy = 0.0f;
+    for (int k = 0; k < area; ++k) {
+      gxx += template_x[k] * template_x[k];
+      gxy += template_x[k] * template_y[k];
+      gyy += template_y[k] * template_y[k];
+    }
+    const double dxx = gxx, dxy = gxy, dyy = gyy;
+    const double min_eig =
+        0.5 * (dxx + dyy - std::sqrt((dxx - dyy) * (dxx - dyy) + 4.0 * dxy * dxy));
+    const double det = dxx * dyy - dxy * dxy;
+    if (min_eig / area < settings.min_eigenvalue || !(det > 0.0)) return false;
+    const double inv_det = 1.0 / det;
+    for (int it = 0; it < settings.max_iterations; ++it) {
+      const cv::Point2f q = p + flow;
+      if (outside(q, target)) return false;
+      SampleWindow(target, q, win, moved);
+      float bx = 0.0f, by = 0.0f;
+      for (int k = 0; k < area; ++k) {
+        const float diff = template_i[k] - moved[k];
+        bx += diff * template_x[k];
+        by += diff * template_y[k];
+      }
+      const float step_x = static_cast<float>((dyy * bx - dxy * by) * inv_det);
+      const float step_y = static_cast<float>((dxx * by - dxy * bx) * inv_det);
+      flow.x += step_x;
+      flow.y += step_y;
+      if (step_x * step_x + step_y * step_y < eps_sq) break;
+    }
+    if (level > 0) flow *= 2.0f;
+  }
+  *to = from + flow;
+  if (outside(*to, next.image(0))) return false;
+  // The loop ends on level 0, so the template holds the level-0 window at `from`.
+  SampleWindow(next.image(0), *to, win, moved);
+  float err = 0.0f;
+  for (int k = 0; k < area; ++k) err += std::abs(template_i[k] - moved[k]);
+  *error = err / static_cast<float>(area);
+  return true;
+}
+
+}  // namespace sphere::internal
