@@ -64,6 +64,9 @@ void KcfTracker::Options::Validate() const {
   if (refine_passes < 0 || refine_passes > 3) {
     ThrowOption("refine_passes", refine_passes, "lie in [0, 3]");
   }
+  if (!(refine_min_shift_cells >= 0.0) || !std::isfinite(refine_min_shift_cells)) {
+    ThrowOption("refine_min_shift_cells", refine_min_shift_cells, "be finite and >= 0");
+  }
 }
 
 KcfTracker::KcfTracker(const Options& options)
@@ -298,7 +301,7 @@ KcfResult KcfTracker::Detect(const cv::Mat& frame, const cv::Point2d& search_cen
     const double moved_cells =
         std::hypot(result.centre.x - search_centre.x, result.centre.y - search_centre.y) *
         FrameAt(search_centre).cells_per_px;
-    if (moved_cells < 0.25) break;
+    if (moved_cells < options_.refine_min_shift_cells) break;
     const KcfResult refined = DetectOnce(frame, result.centre);
     if (refined.lost) break;
     result = refined;

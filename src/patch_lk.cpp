@@ -15,29 +15,43 @@ inline int Reflect(int i, int n) {
   return i;
 }
 
+// Copies `src` (CV_32F) into `padded` with a one-pixel reflect-101 border, so the 3x3 and
+// 5-tap filters below run branch-free (and vectorised) loops over the interior.
+void PadReflect(const cv::Mat& src, int border, cv::Mat* padded) {
+  const int w = src.cols, h = src.rows;
+  padded->create(h + 2 * border, w + 2 * border, CV_32F);
+  for (int r = -border; r < h + border; ++r) {
+    const float* s = src.ptr<float>(Reflect(r, h));
+    float* d = padded->ptr<float>(r + border) + border;
+    std::copy(s, s + w, d);
+    for (int b = 1; b <= border; ++b) {
+      d[-b] = s[Reflect(-b, w)];
+      d[w - 1 + b] = s[Reflect(w - 1 + b, w)];
+    }
+  }
+}
+
 // 5-tap binomial [1 4 6 4 1] / 16 low-pass and 2x decimation, as cv::pyrDown.
-void Downsample(const cv::Mat& src, cv::Mat* tmp, cv::Mat* dst) {
+void Downsample(const cv::Mat& src, cv::Mat* padded, cv::Mat* tmp, cv::Mat* dst) {
   const int w = src.cols, h = src.rows;
   const int dw = (w + 1) / 2, dh = (h + 1) / 2;
-  tmp->create(h, dw, CV_32F);
+  PadReflect(src, 2, padded);
+  tmp->create(h + 4, dw, CV_32F);
   dst->create(dh, dw, CV_32F);
-  for (int r = 0; r < h; ++r) {
-    const float* s = src.ptr<float>(r);
+  for (int r = 0; r < h + 4; ++r) {
+    const float* s = padded->ptr<float>(r) + 2;
     float* t = tmp->ptr<float>(r);
     for (int c = 0; c < dw; ++c) {
-      const int x = 2 * c;
-      t[c] = (s[Reflect(x - 2, w)] + 4.0f * s[Reflect(x - 1, w)] + 6.0f * s[x] +
-              4.0f * s[Reflect(x + 1, w)] + s[Reflect(x + 2, w)]) *
-             (1.0f / 16.0f);
+      const float* q = s + 2 * c;
+      t[c] = (q[-2] + 4.0f * q[-1] + 6.0f * q[0] + 4.0f * q[1] + q[2]) * (1.0f / 16.0f);
     }
   }
   for (int r = 0; r < dh; ++r) {
-    const int y = 2 * r;
-    const float* t0 = tmp->ptr<float>(Reflect(y - 2, h));
-    const float* t1 = tmp->ptr<float>(Reflect(y - 1, h));
-    const float* t2 = tmp->ptr<float>(y);
-    const float* t3 = tmp->ptr<float>(Reflect(y + 1, h));
-    const float* t4 = tmp->ptr<float>(Reflect(y + 2, h));
+    const float* t0 = tmp->ptr<float>(2 * r);
+    const float* t1 = tmp->ptr<float>(2 * r + 1);
+    const float* t2 = tmp->ptr<float>(2 * r + 2);
+    const float* t3 = tmp->ptr<float>(2 * r + 3);
+    const float* t4 = tmp->ptr<float>(2 * r + 4);
     float* d = dst->ptr<float>(r);
     for (int c = 0; c < dw; ++c) {
       d[c] = (t0[c] + 4.0f * t1[c] + 6.0f * t2[c] + 4.0f * t3[c] + t4[c]) * (1.0f / 16.0f);
@@ -46,22 +60,24 @@ void Downsample(const cv::Mat& src, cv::Mat* tmp, cv::Mat* dst) {
 }
 
 // Scharr derivatives (3, 10, 3) / 32: intensity per px.
-void Gradients(const cv::Mat& img, cv::Mat* gx, cv::Mat* gy) {
+void Gradients(const cv::Mat& img, cv::Mat* padded, cv::Mat* gx, cv::Mat* gy) {
   const int w = img.cols, h = img.rows;
+  PadReflect(img, 1, padded);
   gx->create(h, w, CV_32F);
   gy->create(h, w, CV_32F);
   for (int r = 0; r < h; ++r) {
-    const float* a = img.ptr<float>(Reflect(r - 1, h));
-    const float* b = img.ptr<float>(r);
-    const float* c = img.ptr<float>(Reflect(r + 1, h));
+    const float* a = padded->ptr<float>(r) + 1;
+    const float* b = padded->ptr<float>(r + 1) + 1;
+    const float* c = padded->ptr<float>(r + 2) + 1;
     float* ox = gx->ptr<float>(r);
     float* oy = gy->ptr<float>(r);
     for (int x = 0; x < w; ++x) {
-      const int l = Reflect(x - 1, w), rr = Reflect(x + 1, w);
-      ox[x] =
-          (3.0f * (a[rr] - a[l]) + 10.0f * (b[rr] - b[l]) + 3.0f * (c[rr] - c[l])) * (1.0f / 32.0f);
+      ox[x] = (3.0f * (a[x + 1] - a[x - 1]) + 10.0f * (b[x + 1] - b[x - 1]) +
+               3.0f * (c[x + 1] - c[x - 1])) *
+              (1.0f / 32.0f);
       oy[x] =
-          (3.0f * (c[l] - a[l]) + 10.0f * (c[x] - a[x]) + 3.0f * (c[rr] - a[rr])) * (1.0f / 32.0f);
+          (3.0f * (c[x - 1] - a[x - 1]) + 10.0f * (c[x] - a[x]) + 3.0f * (c[x + 1] - a[x + 1])) *
+          (1.0f / 32.0f);
     }
   }
 }
@@ -112,8 +128,10 @@ void LkPyramid::Build(const cv::Mat& patch8, int levels) {
     grad_y_.resize(count);
   }
   patch8.convertTo(images_[0], CV_32F);
-  for (std::size_t l = 1; l < count; ++l) Downsample(images_[l - 1], &blurred_, &images_[l]);
-  for (std::size_t l = 0; l < count; ++l) Gradients(images_[l], &grad_x_[l], &grad_y_[l]);
+  for (std::size_t l = 1; l < count; ++l) {
+    Downsample(images_[l - 1], &padded_, &blurred_, &images_[l]);
+  }
+  for (std::size_t l = 0; l < count; ++l) Gradients(images_[l], &padded_, &grad_x_[l], &grad_y_[l]);
 }
 
 bool TrackLk(const LkPyramid& prev, const LkPyramid& next, const cv::Point2f& from, cv::Point2f* to,
@@ -121,7 +139,7 @@ bool TrackLk(const LkPyramid& prev, const LkPyramid& next, const cv::Point2f& fr
   const int win = std::min(settings.window_size | 1, kMaxWindow);
   const int half = win / 2;
   const int area = win * win;
-  const int levels = std::min(prev.levels(), next.levels());
+  const int levels = std::clamp(std::min(prev.levels(), next.levels()), 0, settings.max_level);
   float template_i[kMaxWindow * kMaxWindow], template_x[kMaxWindow * kMaxWindow],
       template_y[kMaxWindow * kMaxWindow], moved[kMaxWindow * kMaxWindow];
   const float eps_sq = static_cast<float>(settings.epsilon_px * settings.epsilon_px);

@@ -50,11 +50,12 @@ void Sample(const cv::Mat& frame, const PatchFrame& where, cv::Mat* patch) {
     unsigned char* out = patch->ptr<unsigned char>(v);
     for (int u = 0; u < size; ++u) {
       const float fx = wx[u];
-      const float top = Gray<T, C>(row0 + col0[u], to8) +
-                        fx * (Gray<T, C>(row0 + col1[u], to8) - Gray<T, C>(row0 + col0[u], to8));
-      const float bottom = Gray<T, C>(row1 + col0[u], to8) +
-                           fx * (Gray<T, C>(row1 + col1[u], to8) - Gray<T, C>(row1 + col0[u], to8));
-      out[u] = cv::saturate_cast<unsigned char>(top + fy * (bottom - top));
+      const float g00 = Gray<T, C>(row0 + col0[u], to8), g01 = Gray<T, C>(row0 + col1[u], to8);
+      const float g10 = Gray<T, C>(row1 + col0[u], to8), g11 = Gray<T, C>(row1 + col1[u], to8);
+      const float top = g00 + fx * (g01 - g00);
+      const float bottom = g10 + fx * (g11 - g10);
+      // A convex combination of values in [0, 255]: rounding needs no saturation.
+      out[u] = static_cast<unsigned char>(std::min(top + fy * (bottom - top) + 0.5f, 255.0f));
     }
   }
 }

@@ -30,51 +30,64 @@ double Median(std::vector<double>* values) {
 
 constexpr double kTwoPi = 6.283185307179586;
 
-// Maps the patch to a fixed mean and contrast. LK assumes constant brightness, which mains
-// flicker (alternating frame to frame at 240 fps) and gain changes break; normalising both
-// patches the same way restores it.
-void NormalizeContrast(cv::Mat* patch) {
-  cv::Scalar mean, stddev;
-  cv::meanStdDev(*patch, mean, stddev);
-  const double alpha = 40.0 / std::max(stddev[0], 1.0);
-  patch->convertTo(*patch, CV_8U, alpha, 128.0 - alpha * mean[0]);
-}
-
 }  // namespace
 
-void PointTracker::SuppressBackground(cv::Mat* patch) const {
-  if (background_weight_.empty()) return;
-  // Fill value: the mean of the band just outside the marker, so the marker's own edge keeps
-  // its contrast and the blend creates no new edge.
-  const double fill = cv::mean(*patch, band_mask_)[0];
+// Maps the patch to a fixed mean and contrast, then fades the background, in one pass.
+// Contrast: LK assumes constant brightness, which mains flicker (alternating frame to frame at
+// 240 fps) and gain changes break; normalising both patches the same way restores it.
+// Background: faded to the mean of the band just outside the marker, so the marker's own edge
+// keeps its contrast and the blend creates no new edge.
+void PointTracker::NormalizeAndSuppressBackground(cv::Mat* patch) const {
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(*patch, mean, stddev);
+  const float alpha = static_cast<float>(40.0 / std::max(stddev[0], 1.0));
+  const float beta = static_cast<float>(128.0 - alpha * mean[0]);
+  const bool fade = !background_weight_.empty();
+  float fill = 0.0f;
+  if (fade) {
+    double band_sum = 0.0;
+    for (const int i : band_pixels_) band_sum += patch->data[i];
+    const double band_mean =
+        band_pixels_.empty() ? mean[0] : band_sum / static_cast<double>(band_pixels_.size());
+    fill = std::clamp(static_cast<float>(alpha * band_mean + beta), 0.0f, 255.0f);
+  }
   for (int r = 0; r < patch->rows; ++r) {
     unsigned char* row = patch->ptr<unsigned char>(r);
-    const float* w = background_weight_.ptr<float>(r);
+    const float* w = fade ? background_weight_.ptr<float>(r) : nullptr;
     for (int c = 0; c < patch->cols; ++c) {
-      row[c] = cv::saturate_cast<unsigned char>(w[c] * row[c] + (1.0f - w[c]) * fill);
+      float v = std::clamp(alpha * row[c] + beta, 0.0f, 255.0f);
+      if (fade) v = w[c] * v + (1.0f - w[c]) * fill;
+      row[c] = static_cast<unsigned char>(v + 0.5f);
     }
   }
 }
 
 void PointTracker::ToEdgeStrength(cv::Mat* patch) {
   if (!options_.track_gradient_magnitude) return;
-  // 3x3 Sobel (reflect-101 border, as cv::Sobel) by hand: cv::Sobel builds and allocates a
-  // filter engine on every call, which on a 48x48 patch costs more than the filtering.
-  patch->copyTo(edge_source_);
+  // 3x3 Sobel (reflect-101 border, as cv::Sobel) by hand on a padded copy: cv::Sobel builds
+  // and allocates a filter engine on every call, which on a 48x48 patch costs more than the
+  // filtering.
   const int rows = patch->rows, cols = patch->cols;
+  edge_source_.create(rows + 2, cols + 2, CV_8U);
   auto reflect = [](int i, int n) { return i < 0 ? -i : (i >= n ? 2 * n - 2 - i : i); };
+  for (int r = -1; r <= rows; ++r) {
+    const unsigned char* s = patch->ptr<unsigned char>(reflect(r, rows));
+    unsigned char* d = edge_source_.ptr<unsigned char>(r + 1);
+    std::copy(s, s + cols, d + 1);
+    d[0] = s[1];
+    d[cols + 1] = s[cols - 2];
+  }
   for (int r = 0; r < rows; ++r) {
-    const unsigned char* a = edge_source_.ptr<unsigned char>(reflect(r - 1, rows));
-    const unsigned char* b = edge_source_.ptr<unsigned char>(r);
-    const unsigned char* c = edge_source_.ptr<unsigned char>(reflect(r + 1, rows));
+    const unsigned char* a = edge_source_.ptr<unsigned char>(r) + 1;
+    const unsigned char* b = edge_source_.ptr<unsigned char>(r + 1) + 1;
+    const unsigned char* c = edge_source_.ptr<unsigned char>(r + 2) + 1;
     unsigned char* out = patch->ptr<unsigned char>(r);
     for (int x = 0; x < cols; ++x) {
-      const int l = reflect(x - 1, cols), rr = reflect(x + 1, cols);
-      const int gx = (a[rr] - a[l]) + 2 * (b[rr] - b[l]) + (c[rr] - c[l]);
-      const int gy = (c[l] - a[l]) + 2 * (c[x] - a[x]) + (c[rr] - a[rr]);
+      const int gx = (a[x + 1] - a[x - 1]) + 2 * (b[x + 1] - b[x - 1]) + (c[x + 1] - c[x - 1]);
+      const int gy = (c[x - 1] - a[x - 1]) + 2 * (c[x] - a[x]) + (c[x + 1] - a[x + 1]);
       // |gx| + |gy| (L1) is enough for LK and cheaper than the Euclidean norm; 8-bit with a
       // fixed scale so both patches of a comparison are mapped alike.
-      out[x] = cv::saturate_cast<unsigned char>((std::abs(gx) + std::abs(gy)) / 4);
+      out[x] = static_cast<unsigned char>(std::min((std::abs(gx) + std::abs(gy)) / 4, 255));
     }
   }
 }
@@ -160,14 +173,13 @@ PointTracker::PointTracker(const Options& options) : options_(options) {
     const double r0 = options_.background_fade_start * options_.normalized_radius_px;
     const double r1 = options_.background_fade_end * options_.normalized_radius_px;
     background_weight_.create(size, size, CV_32F);
-    band_mask_.create(size, size, CV_8U);
     for (int r = 0; r < size; ++r) {
       for (int c = 0; c < size; ++c) {
         const double d = std::hypot(r - half, c - half);
         const double t = std::clamp((d - r0) / (r1 - r0), 0.0, 1.0);
         background_weight_.at<float>(r, c) =
             static_cast<float>(0.5 + 0.5 * std::cos(t * 3.141592653589793));
-        band_mask_.at<unsigned char>(r, c) = (d >= r0 && d <= r1) ? 255 : 0;
+        if (d >= r0 && d <= r1) band_pixels_.push_back(r * size + c);
       }
     }
   }
@@ -207,8 +219,7 @@ void PointTracker::Seed(const cv::Mat& frame, const Circle& circle) {
   seed_radius_px_ = circle.r;
   ref_frame_ = FrameFor({circle.cx, circle.cy}, circle.r);
   internal::SamplePatch(frame, ref_frame_, &ref_patch_);
-  NormalizeContrast(&ref_patch_);
-  SuppressBackground(&ref_patch_);
+  NormalizeAndSuppressBackground(&ref_patch_);
   ToEdgeStrength(&ref_patch_);
   ref_pyramid_.Build(ref_patch_, options_.pyramid_levels);
   offsets_.clear();
@@ -286,8 +297,7 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& e
   // into scale drift; the reference is renewed on every reseed.
   const internal::PatchFrame cur_frame = FrameFor(expected_centre, circle_.r);
   internal::SamplePatch(frame, cur_frame, &cur_patch_);
-  NormalizeContrast(&cur_patch_);
-  SuppressBackground(&cur_patch_);
+  NormalizeAndSuppressBackground(&cur_patch_);
   ToEdgeStrength(&cur_patch_);
 
   // In patch coordinates a point of the reference sits where it would be if the estimate were
@@ -302,6 +312,10 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& e
   cur_pyramid_.Build(cur_patch_, options_.pyramid_levels);
   internal::LkSettings lk;
   lk.window_size = options_.window_size;
+  // The backward pass starts at the reference point itself, its expected answer, so it needs
+  // no pyramid: level 0 alone saves a third of the LK work.
+  internal::LkSettings lk_back = lk;
+  lk_back.max_level = 0;
   const std::size_t count = track_ref_pts_.size();
   cur_patch_pts_.resize(count);
   back_patch_pts_.resize(count);
@@ -317,7 +331,7 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& e
     status_[k] = internal::TrackLk(ref_pyramid_, cur_pyramid_, track_ref_pts_[k],
                                    &cur_patch_pts_[k], &errors_[k], lk) &&
                  internal::TrackLk(cur_pyramid_, ref_pyramid_, cur_patch_pts_[k],
-                                   &back_patch_pts_[k], &back_error, lk);
+                                   &back_patch_pts_[k], &back_error, lk_back);
   }
   // Photometric check: a point whose window changed much more than the others' (background
   // moving in behind the rim, an occluder) is not trusted, even if LK converged on it.

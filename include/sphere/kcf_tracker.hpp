@@ -48,6 +48,11 @@ class KcfTracker {
     // [0, 3]: extra detections from the found centre, which remove the cosine window's pull
     // towards the search centre (each costs a detection, ~4 small DFTs).
     int refine_passes = 1;
+    // cells, >= 0: no refinement pass when the peak moved less than this from the search
+    // centre. The window's pull is ~1 % of the shift, so below a cell it is < 0.01 cell (0.03
+    // px at r = 20), while a pass costs a whole detection; with a Kalman prediction as the
+    // search centre most frames need none.
+    double refine_min_shift_cells = 1.0;
     // Throws std::invalid_argument naming the first bad field, its value and the rule.
     void Validate() const;
   };

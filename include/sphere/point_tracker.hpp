@@ -123,7 +123,7 @@ class PointTracker {
  private:
   internal::PatchFrame FrameFor(const cv::Point2d& centre, double radius_px) const;
   void Seed(const cv::Mat& frame, const Circle& circle);
-  void SuppressBackground(cv::Mat* patch) const;
+  void NormalizeAndSuppressBackground(cv::Mat* patch) const;
   void ToEdgeStrength(cv::Mat* patch);
   // Scale since the seed and centre from kept_offsets_/kept_points_; false when too few.
   bool EstimateSimilarity(double* scale_from_seed, cv::Point2d* centre);
@@ -149,7 +149,8 @@ class PointTracker {
   std::vector<std::size_t> kept_index_;
   double scale_from_seed_ = 1.0;
   cv::Point2d centre_;
-  cv::Mat background_weight_, band_mask_;  // fixed, from the options
+  cv::Mat background_weight_;     // fixed, from the options
+  std::vector<int> band_pixels_;  // fixed: indices of the band just outside the marker
   cv::Mat edge_source_;
   internal::LkPyramid ref_pyramid_, cur_pyramid_;
 };

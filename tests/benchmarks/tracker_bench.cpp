@@ -114,9 +114,10 @@ BENCHMARK(BM_MarkerTrackerStep)
     ->ArgNames({"r", "bgr"})
     ->Unit(benchmark::kMillisecond);
 
-// The engine's pattern: track, then re-seed on the detected circle, every frame.
+// The engine's pattern: track, then re-seed on the detected circle, every frame. The engine
+// converts each frame to gray once and passes gray (bgr:0); bgr:1 is the cost without that.
 void BM_MarkerTrackerStepWithReseed(benchmark::State& state) {
-  const Frames f = MakeFrames(static_cast<double>(state.range(0)), true);
+  const Frames f = MakeFrames(static_cast<double>(state.range(0)), state.range(1) != 0);
   MarkerTracker tracker;
   tracker.Init(f.frames[0], f.circles[0]);
   std::size_t i = 1;
@@ -128,7 +129,10 @@ void BM_MarkerTrackerStepWithReseed(benchmark::State& state) {
   }
   state.counters["budget_ms"] = kTrackerBudgetMs;
 }
-BENCHMARK(BM_MarkerTrackerStepWithReseed)->Arg(20)->ArgName("r")->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_MarkerTrackerStepWithReseed)
+    ->ArgsProduct({{7, 12, 20, 42}, {0, 1}})
+    ->ArgNames({"r", "bgr"})
+    ->Unit(benchmark::kMillisecond);
 
 void BM_KcfUpdate(benchmark::State& state) {
   const Frames f = MakeFrames(static_cast<double>(state.range(0)), false);

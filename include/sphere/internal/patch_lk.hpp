@@ -26,11 +26,12 @@ class LkPyramid {
  private:
   int levels_ = 0;
   std::vector<cv::Mat> images_, grad_x_, grad_y_;
-  cv::Mat blurred_;  // scratch of the horizontal pass of the down-sampling filter
+  cv::Mat padded_, blurred_;  // scratch of the filters
 };
 
 struct LkSettings {
   int window_size = 9;       // px, odd
+  int max_level = 5;         // highest pyramid level used (capped by the pyramids' levels)
   int max_iterations = 20;   // per level
   double epsilon_px = 0.01;  // stop when an update is smaller
   // (intensity/px)^2: smallest eigenvalue of the window's gradient matrix, per window pixel,
