@@ -51,13 +51,19 @@ void PointTracker::NormalizeAndSuppressBackground(cv::Mat* patch) const {
         band_pixels_.empty() ? mean[0] : band_sum / static_cast<double>(band_pixels_.size());
     fill = std::clamp(static_cast<float>(alpha * band_mean + beta), 0.0f, 255.0f);
   }
-  for (int r = 0; r < patch->rows; ++r) {
+  const int rows = patch->rows, cols = patch->cols;
+  for (int r = 0; r < rows; ++r) {
     unsigned char* row = patch->ptr<unsigned char>(r);
-    const float* w = fade ? background_weight_.ptr<float>(r) : nullptr;
-    for (int c = 0; c < patch->cols; ++c) {
-      float v = std::clamp(alpha * row[c] + beta, 0.0f, 255.0f);
-      if (fade) v = w[c] * v + (1.0f - w[c]) * fill;
-      row[c] = static_cast<unsigned char>(v + 0.5f);
+    if (fade) {
+      const float* w = background_weight_.ptr<float>(r);
+      for (int c = 0; c < cols; ++c) {
+        const float v = std::clamp(alpha * row[c] + beta, 0.0f, 255.0f);
+        row[c] = static_cast<unsigned char>(w[c] * v + (1.0f - w[c]) * fill + 0.5f);
+      }
+    } else {
+      for (int c = 0; c < cols; ++c) {
+        row[c] = static_cast<unsigned char>(std::clamp(alpha * row[c] + beta, 0.0f, 255.0f) + 0.5f);
+      }
     }
   }
 }

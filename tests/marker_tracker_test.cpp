@@ -20,6 +20,8 @@ namespace {
 constexpr double kMaxScaleError = 0.10;
 constexpr int kMaxFailureEvents = 0;
 constexpr int kApproachFrames = 240;  // 1 s at 240 fps: radius 7 -> 42 px
+// Seeds 2..kLastApproachSeed run ours alone (seed 1 is the comparison with OpenCV's KCF).
+constexpr int kLastApproachSeed = 5;
 
 struct RunSummary {
   int failure_events = 0;
@@ -97,6 +99,45 @@ TEST(MarkerTracker, ApproachWithoutDetectionBeatsOpenCvKcf) {
   EXPECT_LE(ours_summary.max_scale_error, kMaxScaleError);
   EXPECT_GT(opencv_summary.failure_events, kMaxFailureEvents)
       << "cv::TrackerKCF was expected to lose the growing marker";
+}
+
+// Tracking alone on the approach preset, ours only: the failure events and the largest scale
+// error over the run.
+RunSummary RunApproachAlone(int seed) {
+  const synth::SceneRenderer renderer(synth::PresetOptions("approach", kApproachFrames, seed));
+  cv::Mat frame;
+  std::vector<GroundTruthRow> truth;
+  renderer.Render(0, &frame, &truth);
+  MarkerTracker tracker;
+  tracker.Init(frame, truth.at(0).circle);
+  RunSummary summary;
+  FailureCounter failures;
+  double error_sum = 0.0;
+  for (int i = 1; i < kApproachFrames; ++i) {
+    renderer.Render(i, &frame, &truth);
+    const Circle& t = truth.at(0).circle;
+    const TrackResult r = tracker.Update(frame);
+    const double e = std::hypot(r.estimate.cx - t.cx, r.estimate.cy - t.cy);
+    failures.Add(r.status != TrackStatus::kTracking || e > t.r, &summary);
+    summary.max_scale_error = std::max(summary.max_scale_error, std::abs(r.estimate.r / t.r - 1.0));
+    error_sum += e;
+  }
+  summary.mean_centre_error_px = error_sum / (kApproachFrames - 1);
+  return summary;
+}
+
+// The first round's scale error was chaotic across seeds (13.2/6.4/8.3/4.1/5.8 % for seeds 1-5,
+// and 1e-7 px in the LK start moved seed 1 from 13 % to 21 %), so one seed proves little.
+TEST(MarkerTracker, ApproachScaleErrorHoldsOverSeeds) {
+  for (int seed = 2; seed <= kLastApproachSeed; ++seed) {
+    const RunSummary s = RunApproachAlone(seed);
+    std::printf(
+        "approach seed %d: failure events %d, max scale error %5.1f %%, mean centre error %.2f "
+        "px\n",
+        seed, s.failure_events, 100.0 * s.max_scale_error, s.mean_centre_error_px);
+    EXPECT_LE(s.failure_events, kMaxFailureEvents) << "seed " << seed;
+    EXPECT_LE(s.max_scale_error, kMaxScaleError) << "seed " << seed;
+  }
 }
 
 TEST(MarkerTracker, InitRejectsAnEmptyBoxOrOneOutsideTheFrame) {
