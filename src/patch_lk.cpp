@@ -126,12 +126,18 @@ void LkPyramid::Build(const cv::Mat& patch8, int levels) {
     images_.resize(count);
     grad_x_.resize(count);
     grad_y_.resize(count);
+    padded_.resize(2 * count);
+    blurred_.resize(count);
   }
+  // Scratch per level and filter: a buffer shared between sizes would be reallocated on
+  // every call.
   patch8.convertTo(images_[0], CV_32F);
   for (std::size_t l = 1; l < count; ++l) {
-    Downsample(images_[l - 1], &padded_, &blurred_, &images_[l]);
+    Downsample(images_[l - 1], &padded_[2 * l], &blurred_[l], &images_[l]);
   }
-  for (std::size_t l = 0; l < count; ++l) Gradients(images_[l], &padded_, &grad_x_[l], &grad_y_[l]);
+  for (std::size_t l = 0; l < count; ++l) {
+    Gradients(images_[l], &padded_[2 * l + 1], &grad_x_[l], &grad_y_[l]);
+  }
 }
 
 bool TrackLk(const LkPyramid& prev, const LkPyramid& next, const cv::Point2f& from, cv::Point2f* to,

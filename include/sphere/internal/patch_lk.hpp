@@ -26,7 +26,7 @@ class LkPyramid {
  private:
   int levels_ = 0;
   std::vector<cv::Mat> images_, grad_x_, grad_y_;
-  cv::Mat padded_, blurred_;  // scratch of the filters
+  std::vector<cv::Mat> padded_, blurred_;  // scratch of the filters, per level
 };
 
 struct LkSettings {
