@@ -2,12 +2,14 @@
 // the radius-normalised template, and bad input.
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <stdexcept>
 #include <vector>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "sphere/internal/real_fft2d.hpp"
 #include "sphere/kcf_tracker.hpp"
 #include "tracking_test_scene.hpp"
 
@@ -17,10 +19,35 @@ namespace {
 constexpr double kMaxMedianCentreErrorPx = 0.25;
 constexpr double kMaxCentreErrorPx = 1.0;
 constexpr double kMinPsrOnTarget = 8.0;
+// Float FFTs of a 32x32 image of unit-variance values: agreement to float rounding.
+constexpr double kMaxFftRelativeError = 1e-5;
 
 double Median(std::vector<double> v) {
   std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
   return v[v.size() / 2];
+}
+
+// The hand-written half-spectrum FFT against cv::dft: the same columns 0..n/2, and the inverse
+// gives the image back.
+TEST(RealFft2d, MatchesCvDftAndInvertsExactly) {
+  for (const int n : {16, 32, 64}) {
+    cv::Mat image(n, n, CV_32F);
+    cv::RNG rng(static_cast<std::uint64_t>(n));
+    rng.fill(image, cv::RNG::NORMAL, 0.0, 1.0);
+    internal::RealFft2d fft(n);
+    cv::Mat half, full, back;
+    fft.Forward(image, &half);
+    cv::dft(image, full, cv::DFT_COMPLEX_OUTPUT);
+    const double scale = cv::norm(full, cv::NORM_INF);
+    EXPECT_LE(cv::norm(half, full.colRange(0, n / 2 + 1), cv::NORM_INF),
+              kMaxFftRelativeError * scale)
+        << "n " << n;
+    EXPECT_NEAR(fft.FullSpectrumEnergy(half), cv::norm(full, cv::NORM_L2SQR),
+                kMaxFftRelativeError * cv::norm(full, cv::NORM_L2SQR));
+    fft.Inverse(half, &back);
+    EXPECT_LE(cv::norm(back, image, cv::NORM_INF), kMaxFftRelativeError * 10.0) << "n " << n;
+  }
+  EXPECT_THROW(internal::RealFft2d(24), std::invalid_argument);
 }
 
 TEST(KcfTracker, FollowsAMovingBallToSubPixelAccuracy) {
