@@ -7,7 +7,6 @@
 #include <stdexcept>
 
 #include <opencv2/imgproc.hpp>
-#include <opencv2/video/tracking.hpp>
 
 #include "sphere/frame_format.hpp"
 
@@ -31,44 +30,70 @@ double Median(std::vector<double>* values) {
 
 constexpr double kTwoPi = 6.283185307179586;
 
-// Maps the patch to a fixed mean and contrast. LK assumes constant brightness, which mains
-// flicker (alternating frame to frame at 240 fps) and gain changes break; normalising both
-// patches the same way restores it.
-void NormalizeContrast(cv::Mat* patch) {
-  cv::Scalar mean, stddev;
-  cv::meanStdDev(*patch, mean, stddev);
-  const double alpha = 40.0 / std::max(stddev[0], 1.0);
-  patch->convertTo(*patch, CV_8U, alpha, 128.0 - alpha * mean[0]);
-}
-
 }  // namespace
 
-void PointTracker::SuppressBackground(cv::Mat* patch) const {
-  if (background_weight_.empty()) return;
-  // Fill value: the mean of the band just outside the marker, so the marker's own edge keeps
-  // its contrast and the blend creates no new edge.
-  const double fill = cv::mean(*patch, band_mask_)[0];
-  for (int r = 0; r < patch->rows; ++r) {
+// Maps the patch to a fixed mean and contrast, then fades the background, in one pass.
+// Contrast: LK assumes constant brightness, which mains flicker (alternating frame to frame at
+// 240 fps) and gain changes break; normalising both patches the same way restores it.
+// Background: faded to the mean of the band just outside the marker, so the marker's own edge
+// keeps its contrast and the blend creates no new edge.
+void PointTracker::NormalizeAndSuppressBackground(cv::Mat* patch) const {
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(*patch, mean, stddev);
+  const float alpha = static_cast<float>(40.0 / std::max(stddev[0], 1.0));
+  const float beta = static_cast<float>(128.0 - alpha * mean[0]);
+  const bool fade = !background_weight_.empty();
+  float fill = 0.0f;
+  if (fade) {
+    double band_sum = 0.0;
+    for (const int i : band_pixels_) band_sum += patch->data[i];
+    const double band_mean =
+        band_pixels_.empty() ? mean[0] : band_sum / static_cast<double>(band_pixels_.size());
+    fill = std::clamp(static_cast<float>(alpha * band_mean + beta), 0.0f, 255.0f);
+  }
+  const int rows = patch->rows, cols = patch->cols;
+  for (int r = 0; r < rows; ++r) {
     unsigned char* row = patch->ptr<unsigned char>(r);
-    const float* w = background_weight_.ptr<float>(r);
-    for (int c = 0; c < patch->cols; ++c) {
-      row[c] = cv::saturate_cast<unsigned char>(w[c] * row[c] + (1.0f - w[c]) * fill);
+    if (fade) {
+      const float* w = background_weight_.ptr<float>(r);
+      for (int c = 0; c < cols; ++c) {
+        const float v = std::clamp(alpha * row[c] + beta, 0.0f, 255.0f);
+        row[c] = static_cast<unsigned char>(w[c] * v + (1.0f - w[c]) * fill + 0.5f);
+      }
+    } else {
+      for (int c = 0; c < cols; ++c) {
+        row[c] = static_cast<unsigned char>(std::clamp(alpha * row[c] + beta, 0.0f, 255.0f) + 0.5f);
+      }
     }
   }
 }
 
 void PointTracker::ToEdgeStrength(cv::Mat* patch) {
   if (!options_.track_gradient_magnitude) return;
-  cv::Sobel(*patch, grad_x_, CV_16S, 1, 0, 3);
-  cv::Sobel(*patch, grad_y_, CV_16S, 0, 1, 3);
-  // |gx| + |gy| (L1) is enough for LK and cheaper than the Euclidean norm; 8-bit with a fixed
-  // scale so both patches of a comparison are mapped alike.
-  for (int r = 0; r < patch->rows; ++r) {
-    const short* gx = grad_x_.ptr<short>(r);
-    const short* gy = grad_y_.ptr<short>(r);
+  // 3x3 Sobel (reflect-101 border, as cv::Sobel) by hand on a padded copy: cv::Sobel builds
+  // and allocates a filter engine on every call, which on a 48x48 patch costs more than the
+  // filtering.
+  const int rows = patch->rows, cols = patch->cols;
+  edge_source_.create(rows + 2, cols + 2, CV_8U);
+  auto reflect = [](int i, int n) { return i < 0 ? -i : (i >= n ? 2 * n - 2 - i : i); };
+  for (int r = -1; r <= rows; ++r) {
+    const unsigned char* s = patch->ptr<unsigned char>(reflect(r, rows));
+    unsigned char* d = edge_source_.ptr<unsigned char>(r + 1);
+    std::copy(s, s + cols, d + 1);
+    d[0] = s[1];
+    d[cols + 1] = s[cols - 2];
+  }
+  for (int r = 0; r < rows; ++r) {
+    const unsigned char* a = edge_source_.ptr<unsigned char>(r) + 1;
+    const unsigned char* b = edge_source_.ptr<unsigned char>(r + 1) + 1;
+    const unsigned char* c = edge_source_.ptr<unsigned char>(r + 2) + 1;
     unsigned char* out = patch->ptr<unsigned char>(r);
-    for (int c = 0; c < patch->cols; ++c) {
-      out[c] = cv::saturate_cast<unsigned char>((std::abs(gx[c]) + std::abs(gy[c])) / 4);
+    for (int x = 0; x < cols; ++x) {
+      const int gx = (a[x + 1] - a[x - 1]) + 2 * (b[x + 1] - b[x - 1]) + (c[x + 1] - c[x - 1]);
+      const int gy = (c[x - 1] - a[x - 1]) + 2 * (c[x] - a[x]) + (c[x + 1] - a[x + 1]);
+      // |gx| + |gy| (L1) is enough for LK and cheaper than the Euclidean norm; 8-bit with a
+      // fixed scale so both patches of a comparison are mapped alike.
+      out[x] = static_cast<unsigned char>(std::min((std::abs(gx) + std::abs(gy)) / 4, 255));
     }
   }
 }
@@ -137,9 +162,7 @@ PointTracker::PointTracker(const Options& options) : options_(options) {
   back_patch_pts_.reserve(n);
   track_index_.reserve(n);
   status_.reserve(n);
-  back_status_.reserve(n);
   errors_.reserve(n);
-  back_errors_.reserve(n);
   kept_offsets_.reserve(n);
   kept_points_.reserve(n);
   dx_.reserve(n);
@@ -156,14 +179,13 @@ PointTracker::PointTracker(const Options& options) : options_(options) {
     const double r0 = options_.background_fade_start * options_.normalized_radius_px;
     const double r1 = options_.background_fade_end * options_.normalized_radius_px;
     background_weight_.create(size, size, CV_32F);
-    band_mask_.create(size, size, CV_8U);
     for (int r = 0; r < size; ++r) {
       for (int c = 0; c < size; ++c) {
         const double d = std::hypot(r - half, c - half);
         const double t = std::clamp((d - r0) / (r1 - r0), 0.0, 1.0);
         background_weight_.at<float>(r, c) =
             static_cast<float>(0.5 + 0.5 * std::cos(t * 3.141592653589793));
-        band_mask_.at<unsigned char>(r, c) = (d >= r0 && d <= r1) ? 255 : 0;
+        if (d >= r0 && d <= r1) band_pixels_.push_back(r * size + c);
       }
     }
   }
@@ -203,9 +225,9 @@ void PointTracker::Seed(const cv::Mat& frame, const Circle& circle) {
   seed_radius_px_ = circle.r;
   ref_frame_ = FrameFor({circle.cx, circle.cy}, circle.r);
   internal::SamplePatch(frame, ref_frame_, &ref_patch_);
-  NormalizeContrast(&ref_patch_);
-  SuppressBackground(&ref_patch_);
+  NormalizeAndSuppressBackground(&ref_patch_);
   ToEdgeStrength(&ref_patch_);
+  ref_pyramid_.Build(ref_patch_, options_.pyramid_levels);
   offsets_.clear();
   const double rim_r = options_.rim_ring_fraction * circle.r;
   for (int i = 0; i < options_.rim_points; ++i) {
@@ -281,8 +303,7 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& e
   // into scale drift; the reference is renewed on every reseed.
   const internal::PatchFrame cur_frame = FrameFor(expected_centre, circle_.r);
   internal::SamplePatch(frame, cur_frame, &cur_patch_);
-  NormalizeContrast(&cur_patch_);
-  SuppressBackground(&cur_patch_);
+  NormalizeAndSuppressBackground(&cur_patch_);
   ToEdgeStrength(&cur_patch_);
 
   // In patch coordinates a point of the reference sits where it would be if the estimate were
@@ -294,20 +315,38 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& e
     track_ref_pts_.push_back(ref_patch_pts_[i]);
     track_index_.push_back(i);
   }
-  cur_patch_pts_.assign(track_ref_pts_.begin(), track_ref_pts_.end());
-  const cv::Size window(options_.window_size, options_.window_size);
-  const cv::TermCriteria criteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 20, 0.01);
-  cv::calcOpticalFlowPyrLK(ref_patch_, cur_patch_, track_ref_pts_, cur_patch_pts_, status_, errors_,
-                           window, options_.pyramid_levels, criteria, cv::OPTFLOW_USE_INITIAL_FLOW);
-  back_patch_pts_.assign(track_ref_pts_.begin(), track_ref_pts_.end());
-  cv::calcOpticalFlowPyrLK(cur_patch_, ref_patch_, cur_patch_pts_, back_patch_pts_, back_status_,
-                           back_errors_, window, options_.pyramid_levels, criteria,
-                           cv::OPTFLOW_USE_INITIAL_FLOW);
+  cur_pyramid_.Build(cur_patch_, options_.pyramid_levels);
+  internal::LkSettings lk;
+  lk.window_size = options_.window_size;
+  // The backward pass starts at the reference point itself, its expected answer, so it needs
+  // no pyramid: level 0 alone saves a third of the LK work.
+  internal::LkSettings lk_back = lk;
+  lk_back.max_level = 0;
+  const std::size_t count = track_ref_pts_.size();
+  cur_patch_pts_.resize(count);
+  back_patch_pts_.resize(count);
+  status_.resize(count);
+  errors_.resize(count);
+  for (std::size_t k = 0; k < count; ++k) {
+    // Forward from the reference into the current patch, then back (Kalal et al. 2010); both
+    // start where the point would be if the estimate were exact.
+    cur_patch_pts_[k] = track_ref_pts_[k];
+    back_patch_pts_[k] = track_ref_pts_[k];
+    float back_error = 0.0f;
+    errors_[k] = 0.0f;
+    status_[k] = internal::TrackLk(ref_pyramid_, cur_pyramid_, track_ref_pts_[k],
+                                   &cur_patch_pts_[k], &errors_[k], lk) &&
+                 internal::TrackLk(cur_pyramid_, ref_pyramid_, cur_patch_pts_[k],
+                                   &back_patch_pts_[k], &back_error, lk_back);
+  }
   // Photometric check: a point whose window changed much more than the others' (background
   // moving in behind the rim, an occluder) is not trusted, even if LK converged on it.
   float max_photometric = std::numeric_limits<float>::max();
-  if (!errors_.empty()) {
-    sorted_residuals_.assign(errors_.begin(), errors_.end());
+  sorted_residuals_.clear();
+  for (std::size_t k = 0; k < count; ++k) {
+    if (status_[k]) sorted_residuals_.push_back(errors_[k]);
+  }
+  if (!sorted_residuals_.empty()) {
     max_photometric =
         static_cast<float>(options_.max_photometric_error_ratio * Median(&sorted_residuals_));
   }
@@ -320,9 +359,8 @@ PointTrackResult PointTracker::Update(const cv::Mat& frame, const cv::Point2d& e
   for (std::size_t k = 0; k < track_index_.size(); ++k) {
     const cv::Point2f fb = back_patch_pts_[k] - track_ref_pts_[k];
     const cv::Point2f& q = cur_patch_pts_[k];
-    const bool ok = status_[k] && back_status_[k] && fb.dot(fb) <= max_fb_sq &&
-                    errors_[k] <= max_photometric && q.x >= 0.0f && q.y >= 0.0f && q.x <= limit &&
-                    q.y <= limit;
+    const bool ok = status_[k] && fb.dot(fb) <= max_fb_sq && errors_[k] <= max_photometric &&
+                    q.x >= 0.0f && q.y >= 0.0f && q.x <= limit && q.y <= limit;
     if (!ok) {
       if (options_.drop_failed_points) active_[track_index_[k]] = 0;
       continue;
