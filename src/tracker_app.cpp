@@ -249,6 +249,16 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
         }
       }
     }
+    // An unwritable summary would otherwise only show after the whole run.
+    if (!options.summary_json.empty()) {
+      const std::string probe = options.summary_json + ".tmp";
+      if (!std::ofstream(probe, std::ios::trunc)) {
+        throw std::runtime_error("cannot write the summary " + options.summary_json +
+                                 ": check the folder exists and is writable");
+      }
+      std::error_code ignored;
+      std::filesystem::remove(probe, ignored);
+    }
     source = VideoSource::Open(options.input);
   } catch (const CsvError& e) {
     std::cerr << "sphere_tracker: " << e.what() << "\n";

@@ -115,6 +115,12 @@ gtest_discover_tests(streaming_tracker_test TEST_PREFIX "streaming_tracker/"
 # calibration
 
 # apps end to end
+# tracker_app: bad inputs, interruption and library equivalence through the real sphere_tracker
+if(TARGET sphere_tracker)
+  sphere_add_test(tracker_app SOURCES tracker_app_test.cpp LIBS sphere_core)
+  target_compile_definitions(tracker_app_test PRIVATE SPHERE_TRACKER_APP="$<TARGET_FILE:sphere_tracker>")
+  add_dependencies(tracker_app_test sphere_tracker)
+endif()
 
 # installed package: a tiny consumer project links the installed static library
 add_test(NAME package/consumer_links_installed_library

@@ -30,3 +30,19 @@ add_test(NAME fuzz/csv_smoke
   COMMAND csv_fuzzer -runs=20000 -max_len=2048 -dict=${CMAKE_CURRENT_SOURCE_DIR}/csv.dict
           ${CMAKE_CURRENT_BINARY_DIR}/corpus/csv ${CMAKE_CURRENT_SOURCE_DIR}/corpus/csv)
 set_tests_properties(fuzz/csv_smoke PROPERTIES LABELS unit TIMEOUT 120)
+
+# The config loader and the detector need most of sphere_core (Options::Validate of every
+# component, the detectors' helpers), so they link it. The fuzz preset compiles the whole build
+# with -fsanitize=fuzzer-no-link, so sphere_core is instrumented for coverage too.
+sphere_add_fuzzer(config_fuzzer SOURCES config_fuzzer.cpp LIBS sphere_core)
+sphere_add_fuzzer(detector_fuzzer SOURCES detector_fuzzer.cpp LIBS sphere_core)
+file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/corpus/config ${CMAKE_CURRENT_BINARY_DIR}/corpus/detector)
+# Short runs, bounded in time so CI's fuzz stage stays under 2 minutes with the CSV one;
+# tests/fuzz/README.md gives the longer runs.
+add_test(NAME fuzz/config_smoke
+  COMMAND config_fuzzer -max_total_time=30 -max_len=4096 -dict=${CMAKE_CURRENT_SOURCE_DIR}/config.dict
+          ${CMAKE_CURRENT_BINARY_DIR}/corpus/config ${CMAKE_CURRENT_SOURCE_DIR}/corpus/config)
+add_test(NAME fuzz/detector_smoke
+  COMMAND detector_fuzzer -max_total_time=40 -max_len=24576 -timeout=10
+          ${CMAKE_CURRENT_BINARY_DIR}/corpus/detector ${CMAKE_CURRENT_SOURCE_DIR}/corpus/detector)
+set_tests_properties(fuzz/config_smoke fuzz/detector_smoke PROPERTIES LABELS unit TIMEOUT 120)

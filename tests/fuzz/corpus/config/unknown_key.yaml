@@ -1,0 +1,4 @@
+%YAML:1.0
+---
+engine:
+  max_markerz: 4
