@@ -270,6 +270,23 @@ Engine::Options ParseStorage(cv::FileStorage& fs, const std::string& source_name
   return options;
 }
 
+// "line N: what" from a cv::FileStorage parse error. OpenCV 4.6 passes its parser's message as
+// the exception's function name and the function name as its description (err = "parseValue",
+// func = "<name>(N): Missing , between the elements"), and in memory mode <name> is the whole
+// buffer; so the message is looked for in both fields, after the last "(N): ".
+std::string DescribeParseError(const cv::Exception& e) {
+  for (const std::string* field : {&e.func, &e.err}) {
+    const std::size_t close = field->rfind("): ");
+    if (close == std::string::npos) continue;
+    const std::size_t open = field->rfind('(', close);
+    if (open == std::string::npos || open + 1 >= close) continue;
+    const std::string line = field->substr(open + 1, close - open - 1);
+    if (line.find_first_not_of("0123456789") != std::string::npos) continue;
+    return "line " + line + ": " + field->substr(close + 3);
+  }
+  return e.err;
+}
+
 }  // namespace
 
 Engine::Options ParseEngineConfig(const std::string& text, const std::string& source_name) {
@@ -279,7 +296,8 @@ Engine::Options ParseEngineConfig(const std::string& text, const std::string& so
       throw ConfigError(source_name + ": not a YAML or JSON config");
     }
   } catch (const cv::Exception& e) {
-    throw ConfigError(source_name + ": syntax error: " + e.err);
+    throw ConfigError(source_name + ": syntax error at " + DescribeParseError(e) +
+                      "; expected YAML (first line %YAML:1.0) or JSON ({ ... })");
   }
   return ParseStorage(fs, source_name);
 }

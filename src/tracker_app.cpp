@@ -304,7 +304,7 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
     } else {
       const int wanted = options.markers > 0 ? options.markers : engine_options.max_markers;
       const int found = engine->Acquire(frame, time_s, wanted, frame_index);
-      if (found < wanted && !options.quiet) {
+      if (found > 0 && found < wanted && !options.quiet) {
         std::cerr << "sphere_tracker: asked for " << wanted << " markers, found " << found
                   << " on frame " << frame_index << "; tracking those\n";
       }
@@ -382,11 +382,17 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
       const VideoSource::ReadStatus status = source->Read(&frame, &frame_index, &time_s, &message);
       if (status == VideoSource::ReadStatus::kEnd) break;
       if (status != VideoSource::ReadStatus::kFrame) {
+        if (status == VideoSource::ReadStatus::kSizeChanged) {
+          // The frame is tracked like the others, so it and every frame after it have rows; the
+          // engine marks frames of another size than the first as errors with every marker lost.
+          message +=
+              " Tracking needs the first frame's size: frames of another size are written "
+              "with every marker lost.";
+        }
         input_problems.push_back(message);
         if (!options.quiet)
           std::cerr << (interactive ? "\n" : "") << "sphere_tracker: warning: " << message << "\n";
-        if (status == VideoSource::ReadStatus::kSizeChanged) continue;
-        continue;
+        if (status != VideoSource::ReadStatus::kSizeChanged) continue;
       }
       ++frames_read;
       if (stream.Push(frame, time_s, frame_index) != StreamingTracker::PushStatus::kQueued) break;

@@ -189,7 +189,9 @@ std::string ReadWholeFile(const std::string& path) {
     throw std::runtime_error(path + ": is a directory, not a CSV file");
   }
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::runtime_error(path + ": cannot open for reading");
+  if (!in)
+    throw std::runtime_error(path +
+                             ": cannot open for reading: check the path and its permissions");
   std::ostringstream content;
   content << in.rdbuf();
   if (in.bad()) throw std::runtime_error(path + ": read error");
@@ -364,7 +366,9 @@ void WriteGroundTruthCsv(const std::string& path, const std::vector<GroundTruthR
     text += '\n';
   }
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  if (!out) throw std::runtime_error(path + ": cannot open for writing");
+  if (!out)
+    throw std::runtime_error(path +
+                             ": cannot open for writing: check the folder exists and is writable");
   out << text;
   out.flush();
   if (!out) throw std::runtime_error(path + ": write error");
@@ -381,7 +385,9 @@ void WriteTrajectoryCsv(const std::string& path, const std::vector<TrajectoryRow
 
 TrajectoryCsvWriter::TrajectoryCsvWriter(const std::string& path) : path_(path) {
   file_ = std::fopen(path.c_str(), "wb");
-  if (file_ == nullptr) throw std::runtime_error(path + ": cannot open for writing");
+  if (file_ == nullptr)
+    throw std::runtime_error(path +
+                             ": cannot open for writing: check the folder exists and is writable");
   // Room for a frame of a few dozen markers, so steady state does not grow the buffer.
   buffer_.reserve(4096);
   buffer_.append(kTrajectoryHeader);

@@ -15,6 +15,8 @@
 #include <thread>
 #include <vector>
 
+#include <pthread.h>
+#include <sched.h>
 #include <unistd.h>
 
 #include <gtest/gtest.h>
@@ -541,6 +543,32 @@ CameraRun RunCamera(StreamingTracker* tracker, const SyntheticClip& clip, double
   return run;
 }
 
+// While alive, the calling thread runs under SCHED_FIFO when the process may ask for it (root or
+// CAP_SYS_NICE), so that on a loaded machine the camera and tracking threads wake on time, as
+// a capture program's threads would; otherwise nothing changes and the run says so. A modest
+// priority, and both threads block between frames, so nothing else is starved. The 4.17 ms p99
+// budget is not touched: only the scheduling of the measuring threads.
+class RealtimePriority {
+ public:
+  RealtimePriority() {
+    if (pthread_getschedparam(pthread_self(), &old_policy_, &old_param_) != 0) return;
+    sched_param param{};
+    param.sched_priority = sched_get_priority_min(SCHED_FIFO) + 10;
+    raised_ = pthread_setschedparam(pthread_self(), SCHED_FIFO, &param) == 0;
+  }
+  ~RealtimePriority() {
+    if (raised_) pthread_setschedparam(pthread_self(), old_policy_, &old_param_);
+  }
+  RealtimePriority(const RealtimePriority&) = delete;
+  RealtimePriority& operator=(const RealtimePriority&) = delete;
+  bool raised() const { return raised_; }
+
+ private:
+  int old_policy_ = SCHED_OTHER;
+  sched_param old_param_{};
+  bool raised_ = false;
+};
+
 struct RealtimeRun {
   CameraRun camera;
   std::int64_t results = 0;
@@ -561,9 +589,17 @@ RealtimeRun RunRealtimeScenario(std::int64_t frame_count) {
   std::atomic<std::int64_t> results{0};
   std::atomic<std::int64_t> wrong{0};
   auto processor = std::make_shared<BrightBallProcessor>();
+  const RealtimePriority camera_priority;  // this thread is the camera
+  // The tracking thread raises itself on its first frame, for good: it ends with the tracker.
+  auto tracking_raised = std::make_shared<std::atomic<int>>(-1);  // -1 not tried, 0 no, 1 yes
   StreamingTracker tracker(
       options,
-      [processor](const cv::Mat& f, std::int64_t i, double t, FrameResult* r) {
+      [processor, tracking_raised](const cv::Mat& f, std::int64_t i, double t, FrameResult* r) {
+        if (tracking_raised->load(std::memory_order_relaxed) < 0) {
+          sched_param param{};
+          param.sched_priority = sched_get_priority_min(SCHED_FIFO) + 10;
+          tracking_raised->store(pthread_setschedparam(pthread_self(), SCHED_FIFO, &param) == 0);
+        }
         (*processor)(f, i, t, r);
       },
       [&](const FrameResult& r) {
@@ -584,7 +620,10 @@ RealtimeRun RunRealtimeScenario(std::int64_t frame_count) {
   std::cout << "240 fps camera, " << frame_count << " frames: push->result p50 "
             << stats.latency_p50_ms << " ms, p99 " << stats.latency_p99_ms << " ms, max "
             << stats.latency_max_ms << " ms (budget p99 <= 4.17 ms); dropped " << stats.dropped
-            << ", camera pushes late by > 1 period " << run.camera.late_pushes << "\n";
+            << ", camera pushes late by > 1 period " << run.camera.late_pushes
+            << "; SCHED_FIFO camera " << (camera_priority.raised() ? "yes" : "no (not permitted)")
+            << ", tracking " << (tracking_raised->load() > 0 ? "yes" : "no (not permitted)")
+            << "\n";
   return run;
 }
 

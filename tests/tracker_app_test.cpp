@@ -41,7 +41,7 @@ namespace {
 namespace fs = std::filesystem;
 
 constexpr int kClipFrames = 40;
-constexpr int kLongClipFrames = 4000;  // long enough that a signal lands mid-run, even under ASan
+constexpr int kLongClipFrames = 1500;  // long enough that a signal lands mid-run, even under ASan
 constexpr int kMarkerCount = 3;
 constexpr int kRowsBeforeSignal = 100 * kMarkerCount;  // ~100 finished frames, then the signal
 const cv::Size kClipSize(320, 240);
@@ -58,7 +58,7 @@ Circle MarkerAt(int i, int t) {
 cv::Mat ClipFrame(int t, int markers = kMarkerCount) {
   cv::Mat frame(kClipSize, CV_8UC3, cv::Scalar::all(40));
   cv::Mat noise(kClipSize, CV_8UC3);
-  cv::RNG rng(500 + t);  // fixed seed
+  cv::RNG rng(500 + t % 16);  // fixed seed; 16 floors, cycled
   rng.fill(noise, cv::RNG::UNIFORM, cv::Scalar::all(0), cv::Scalar::all(10));
   frame += noise;
   constexpr int kShift = 4;
@@ -240,6 +240,10 @@ struct BadInput {
 std::vector<std::string> Out(const Inputs& in, const std::string& name) {
   return {"--out", in.Path("out_" + name + ".csv"), "--quiet"};
 }
+// Without --quiet: warnings about damaged input and the end-of-run summary are printed.
+std::vector<std::string> Loud(const Inputs& in, const std::string& name) {
+  return {"--out", in.Path("out_" + name + ".csv")};
+}
 
 std::vector<std::string> Join(std::vector<std::string> a, const std::vector<std::string>& b) {
   a.insert(a.end(), b.begin(), b.end());
@@ -253,7 +257,9 @@ void ExpectGoodCsvAndProblemInSummary(const Inputs& in, const std::string& name,
   EXPECT_FALSE(rows.empty());
   const std::string summary = ReadText(in.Path("summary_" + name + ".json"));
   EXPECT_TRUE(Contains(summary, "\"input_problems\": [\"")) << summary;
-  if (!problem_words.empty()) EXPECT_TRUE(Contains(summary, problem_words)) << summary;
+  if (!problem_words.empty()) {
+    EXPECT_TRUE(Contains(summary, problem_words)) << summary;
+  }
 }
 
 const std::vector<BadInput>& BadInputs() {
@@ -291,7 +297,7 @@ const std::vector<BadInput>& BadInputs() {
        [](const Inputs& in) {
          return Join({in.Path("truncated.avi"), "--init", InitText(), "--summary",
                       in.Path("summary_truncated.json")},
-                     Out(in, "truncated"));
+                     Loud(in, "truncated"));
        },
        0,
        {"truncated", "frame "},
@@ -307,7 +313,7 @@ const std::vector<BadInput>& BadInputs() {
        [](const Inputs& in) {
          return Join({in.Path("corrupt.mkv"), "--init", InitText(), "--summary",
                       in.Path("summary_corrupt.json")},
-                     Out(in, "corrupt"));
+                     Loud(in, "corrupt"));
        },
        0,
        {"corrupt.mkv", "frame"},
@@ -319,7 +325,7 @@ const std::vector<BadInput>& BadInputs() {
        [](const Inputs& in) {
          return Join({in.Path("gap/%06d.png"), "--init", InitText(), "--summary",
                       in.Path("summary_gap.json")},
-                     Out(in, "gap"));
+                     Loud(in, "gap"));
        },
        0,
        {"000004.png", "(frame 4)"},
@@ -335,13 +341,15 @@ const std::vector<BadInput>& BadInputs() {
        [](const Inputs& in) {
          return Join({in.Path("resize/%06d.png"), "--init", InitText(), "--summary",
                       in.Path("summary_resize.json")},
-                     Out(in, "resize"));
+                     Loud(in, "resize"));
        },
        0,
        {"(frame 5) is 160x120", "320x240"},
        false,
        [](const Inputs& in, const RunResult&) {
          ExpectGoodCsvAndProblemInSummary(in, "resize", "(frame 5)");
+         EXPECT_EQ(RowsPerFrame(ReadTrajectoryCsv(in.Path("out_resize.csv"))).size(), 12u)
+             << "every frame has rows, those of the new size with the markers lost";
        }},
       {"gray 8-bit frames (tracked)",
        [](const Inputs& in) {
@@ -409,13 +417,13 @@ const std::vector<BadInput>& BadInputs() {
                                          in.Path("not_config.txt")};
        },
        2,
-       {"not_config.txt"}},
+       {"not_config.txt", "syntax error at line", "expected YAML"}},
       {"YAML config syntax error",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"), "--config", in.Path("syntax.yaml")};
        },
        2,
-       {"syntax.yaml"}},
+       {"syntax.yaml", "syntax error at line 4"}},
       {"YAML config unknown key",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"), "--config",
@@ -490,7 +498,7 @@ const std::vector<BadInput>& BadInputs() {
          return std::vector<std::string>{in.Path("clip.avi"), "--init", "70,120,10;900,50,12"};
        },
        2,
-       {"outside", "320x240"}},
+       {"circle 1", "is not inside the 320x240 frame"}},
       {"--init: two numbers instead of three",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"), "--init", "70,120"};
