@@ -298,8 +298,17 @@ Engine::Options ParseEngineConfig(const std::string& text, const std::string& so
   } catch (const cv::Exception& e) {
     throw ConfigError(source_name + ": syntax error at " + DescribeParseError(e) +
                       "; expected YAML (first line %YAML:1.0) or JSON ({ ... })");
+  } catch (const std::exception& e) {
+    // Found by config_fuzzer: on some malformed YAML (a key-less "  :" line among mapping
+    // entries) OpenCV's parser lets a std::length_error out instead of a parse error.
+    throw ConfigError(source_name + ": syntax error: the YAML/JSON parser gave up (" + e.what() +
+                      "); check for a line without a key or an unclosed bracket");
   }
-  return ParseStorage(fs, source_name);
+  try {
+    return ParseStorage(fs, source_name);
+  } catch (const cv::Exception& e) {
+    throw ConfigError(source_name + ": cannot read the config: " + e.what());
+  }
 }
 
 Engine::Options LoadEngineConfig(const std::string& path) {

@@ -204,6 +204,8 @@ class Inputs {
     WriteText(Path("wrong_type.json"), "{ \"engine\": { \"max_markers\": [1, 2] } }\n");
     WriteText(Path("out_of_range.json"), "{ \"engine\": { \"max_coast_s\": -1.0 } }\n");
     WriteText(Path("not_config.txt"), "max_markers = 4\n");
+    fs::copy_file(SPHERE_SOURCE_DIR "/tests/fuzz/corpus/config/crash_length_error.yaml",
+                  Path("parser_gives_up.yaml"));
 
     WriteText(Path("malformed_gt.csv"),
               "frame,id,cx,cy,r,visible\n0,0,70,120,10,1\n0,1,16x,120,12,1\n");
@@ -424,6 +426,13 @@ const std::vector<BadInput>& BadInputs() {
        },
        2,
        {"syntax.yaml", "syntax error at line 4"}},
+      {"YAML config on which OpenCV's parser throws std::length_error (found by config_fuzzer)",
+       [](const Inputs& in) {
+         return std::vector<std::string>{in.Path("clip.avi"), "--config",
+                                         in.Path("parser_gives_up.yaml")};
+       },
+       2,
+       {"parser_gives_up.yaml", "syntax error", "line without a key"}},
       {"YAML config unknown key",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"), "--config",
