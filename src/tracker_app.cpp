@@ -249,6 +249,16 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
         }
       }
     }
+    // An unwritable summary would otherwise only show after the whole run.
+    if (!options.summary_json.empty()) {
+      const std::string probe = options.summary_json + ".tmp";
+      if (!std::ofstream(probe, std::ios::trunc)) {
+        throw std::runtime_error("cannot write the summary " + options.summary_json +
+                                 ": check the folder exists and is writable");
+      }
+      std::error_code ignored;
+      std::filesystem::remove(probe, ignored);
+    }
     source = VideoSource::Open(options.input);
   } catch (const CsvError& e) {
     std::cerr << "sphere_tracker: " << e.what() << "\n";
@@ -294,7 +304,7 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
     } else {
       const int wanted = options.markers > 0 ? options.markers : engine_options.max_markers;
       const int found = engine->Acquire(frame, time_s, wanted, frame_index);
-      if (found < wanted && !options.quiet) {
+      if (found > 0 && found < wanted && !options.quiet) {
         std::cerr << "sphere_tracker: asked for " << wanted << " markers, found " << found
                   << " on frame " << frame_index << "; tracking those\n";
       }
@@ -378,11 +388,17 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
       const VideoSource::ReadStatus status = source->Read(&frame, &frame_index, &time_s, &message);
       if (status == VideoSource::ReadStatus::kEnd) break;
       if (status != VideoSource::ReadStatus::kFrame) {
+        if (status == VideoSource::ReadStatus::kSizeChanged) {
+          // The frame is tracked like the others, so it and every frame after it have rows; the
+          // engine marks frames of another size than the first as errors with every marker lost.
+          message +=
+              " Tracking needs the first frame's size: frames of another size are written "
+              "with every marker lost.";
+        }
         input_problems.push_back(message);
         if (!options.quiet)
           std::cerr << (interactive ? "\n" : "") << "sphere_tracker: warning: " << message << "\n";
-        if (status == VideoSource::ReadStatus::kSizeChanged) continue;
-        continue;
+        if (status != VideoSource::ReadStatus::kSizeChanged) continue;
       }
       ++frames_read;
       if (stream.Push(frame, time_s, frame_index) != StreamingTracker::PushStatus::kQueued) break;
