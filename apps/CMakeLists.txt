@@ -20,5 +20,6 @@ install(TARGETS sphere_eval RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 # sphere_calibrate: learn a config from annotated frames
 
 # sphere_bench: the comparison suite
+sphere_add_app(sphere_bench SOURCES sphere_bench.cpp LIBS sphere_benchmarking)
 
 install(TARGETS sphere_tracker RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

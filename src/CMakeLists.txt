@@ -68,6 +68,14 @@ install(TARGETS sphere_evaluation EXPORT SphereTrackerTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 
 # ---------------------------------------------------------------------------
+# sphere_benchmarking: the comparison suite behind sphere_bench (engine vs OpenCV peers vs
+# per-frame Hough, brightness study), so a test can run a tiny configuration.
+# ---------------------------------------------------------------------------
+add_library(sphere_benchmarking STATIC comparison_suite.cpp)
+sphere_target_defaults(sphere_benchmarking)
+target_link_libraries(sphere_benchmarking PUBLIC sphere_evaluation sphere_synthetic sphere_core)
+
+# ---------------------------------------------------------------------------
 # sphere_calib: offline calibration with Ceres. Never linked by sphere_core.
 # ---------------------------------------------------------------------------
 

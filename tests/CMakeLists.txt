@@ -81,6 +81,9 @@ sphere_add_test(video_source SOURCES video_source_test.cpp LIBS sphere_core)
 
 # calibration
 
+# comparison suite (sphere_bench)
+sphere_add_test(comparison_suite SOURCES comparison_suite_test.cpp LIBS sphere_benchmarking)
+
 # apps end to end
 
 # installed package: a tiny consumer project links the installed static library
