@@ -43,6 +43,10 @@ int main(int argc, char** argv) {
   app.add_option("--peers", peer_names, "OpenCV trackers (default: all six)")->delimiter(',');
   app.add_option("--repeats", options.peer_repeats, "runs of each OpenCV tracker per clip")
       ->capture_default_str();
+  std::vector<std::string> repeated_names;
+  app.add_option("--repeat-peers", repeated_names,
+                 "OpenCV trackers run --repeats times (default: kcf; 'all' or 'none')")
+      ->delimiter(',');
   app.add_option("--engine-repeats", options.engine_repeats, "runs of our engine per clip")
       ->capture_default_str();
   app.add_option("--gains", options.brightness_gains, "brightness study gains")
@@ -75,6 +79,22 @@ int main(int argc, char** argv) {
         return kExitBadInput;
       }
       options.peers.push_back(*kind);
+    }
+  }
+  if (app.count("--repeat-peers") > 0) {
+    options.repeated_peers.clear();
+    for (const std::string& name : repeated_names) {
+      if (name == "none") continue;
+      if (name == "all") {
+        options.repeated_peers = sphere::AllPeerKinds();
+        continue;
+      }
+      const std::optional<sphere::PeerKind> kind = sphere::PeerKindFromString(name);
+      if (!kind) {
+        std::cerr << "sphere_bench: unknown peer \"" << name << "\" in --repeat-peers\n";
+        return kExitBadInput;
+      }
+      options.repeated_peers.push_back(*kind);
     }
   }
   options.brightness_study = !no_brightness;

@@ -11,6 +11,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include <time.h>
+
 #include <opencv2/core.hpp>
 #include <opencv2/core/utility.hpp>
 #include <opencv2/imgproc.hpp>
@@ -41,6 +43,15 @@ using Clock = std::chrono::steady_clock;
 
 double SecondsSince(Clock::time_point start) {
   return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+// Tracking speed is measured in this thread's CPU time: the machine is shared, and wall time
+// would charge a tracker for other processes' load. With one OpenCV thread all of a tracker's
+// work runs in the calling thread, so CPU time is its whole cost.
+double ThreadCpuSeconds() {
+  timespec now{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &now);
+  return static_cast<double>(now.tv_sec) + 1e-9 * static_cast<double>(now.tv_nsec);
 }
 
 std::string PeerName(PeerKind kind) { return std::string("OpenCV ") + ToString(kind); }
@@ -105,15 +116,15 @@ TimedRows RunEngine(const Clip& clip) {
   auto engine = Engine::Create({});
   // Rows are appended outside the timed span so that only the engine's work is measured.
   double tracking_s = 0.0;
-  Clock::time_point start = Clock::now();
+  double start_s = ThreadCpuSeconds();
   engine->Init(clip.frames[0], clip.times_s[0], circles, ids);
-  tracking_s += SecondsSince(start);
+  tracking_s += ThreadCpuSeconds() - start_s;
   append(engine->InitialResult());
   for (std::size_t i = 1; i < clip.frames.size(); ++i) {
-    start = Clock::now();
+    start_s = ThreadCpuSeconds();
     const FrameResult& result =
         engine->Process(clip.frames[i], clip.times_s[i], static_cast<std::int64_t>(i));
-    tracking_s += SecondsSince(start);
+    tracking_s += ThreadCpuSeconds() - start_s;
     append(result);
   }
   out.fps = static_cast<double>(clip.frames.size()) / std::max(tracking_s, 1e-9);
@@ -127,9 +138,9 @@ TimedRows RunOpenCvPeer(PeerKind kind, const Clip& clip) {
     return true;
   };
   TimedRows out;
-  const Clock::time_point start = Clock::now();
+  const double start_s = ThreadCpuSeconds();
   out.rows = RunPeer(kind, frames, clip.fps, clip.initial);
-  out.fps = static_cast<double>(clip.frames.size()) / std::max(SecondsSince(start), 1e-9);
+  out.fps = static_cast<double>(clip.frames.size()) / std::max(ThreadCpuSeconds() - start_s, 1e-9);
   return out;
 }
 
@@ -149,7 +160,7 @@ TimedRows RunHoughBaseline(const Clip& clip) {
   double tracking_s = 0.0;
   for (std::size_t i = 0; i < clip.frames.size(); ++i) {
     const cv::Mat& frame = clip.frames[i];
-    const Clock::time_point start = Clock::now();
+    const double start_s = ThreadCpuSeconds();
     std::vector<std::pair<Circle, MarkerStatus>> outcome(tracks.size());
     if (i == 0) {
       for (std::size_t t = 0; t < tracks.size(); ++t) {
@@ -178,7 +189,7 @@ TimedRows RunHoughBaseline(const Clip& clip) {
         }
       }
     }
-    tracking_s += SecondsSince(start);
+    tracking_s += ThreadCpuSeconds() - start_s;
     for (std::size_t t = 0; t < tracks.size(); ++t) {
       TrajectoryRow row;
       row.frame = static_cast<std::int64_t>(i);
@@ -252,7 +263,10 @@ ScenarioRun RunTrackers(const ComparisonOptions& options, const std::string& sce
   };
   if (options.engine) add(kEngineName, options.engine_repeats, [&] { return RunEngine(clip); });
   for (PeerKind kind : options.peers) {
-    add(PeerName(kind), options.peer_repeats, [&] { return RunOpenCvPeer(kind, clip); });
+    const bool repeated =
+        std::count(options.repeated_peers.begin(), options.repeated_peers.end(), kind) > 0;
+    add(PeerName(kind), repeated ? options.peer_repeats : 1,
+        [&] { return RunOpenCvPeer(kind, clip); });
   }
   if (options.hough_baseline) add(kHoughName, 1, [&] { return RunHoughBaseline(clip); });
   return run;
@@ -642,13 +656,19 @@ std::string FormatComparisonMarkdown(const ComparisonReport& report,
   if (!command_line.empty()) out << "Command: `" << command_line << "`\n\n";
   out << "Machine: " << report.machine << ". Wall time " << Fixed(report.elapsed_s, 0)
       << " s, one OpenCV thread.\n\n";
+  std::string repeated;
+  for (PeerKind kind : o.repeated_peers)
+    repeated += (repeated.empty() ? "" : ", ") + PeerName(kind);
   out << "Protocol: " << o.frames << " frames per scenario (seed " << o.seed << "), "
       << (o.through_h264 ? "H.264-compressed then decoded" : "lossless")
-      << "; every tracker starts from the frame-0 ground truth (OTB one-pass). OpenCV trackers "
-         "run "
-      << o.peer_repeats << " times, our engine " << o.engine_repeats
-      << " time(s); a cell shows the mean and, when runs differ, (min–max). fps = frames / "
-         "tracking time (all markers of the clip, rendering and decoding excluded). "
+      << "; every tracker starts from the frame-0 ground truth (OTB one-pass). "
+      << (repeated.empty() ? std::string("Every tracker runs once")
+                           : repeated + " (output varies from run to run) run " +
+                                 std::to_string(o.peer_repeats) + " times, the other peers once")
+      << ", our engine " << o.engine_repeats
+      << " time(s); a cell shows the mean and, when runs differ, (min–max). "
+         "fps = frames / tracking CPU time of the one thread (all markers of the clip; "
+         "rendering and decoding excluded; CPU time because the machine is shared). "
          "P@k = share of scored (marker, frame) pairs with centre error <= k px; failures = "
          "tracked-to-lost switches; AUC = OTB success AUC (perfect = 0.952).\n\n";
 

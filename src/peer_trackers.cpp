@@ -110,17 +110,20 @@ bool PeerTracker::Init(const cv::Mat& frame, const Circle& circle) {
         impl_->legacy = cv::legacy::TrackerMOSSE::create();
         break;
     }
+    // The modern API takes integer boxes: round the corner and the side, keeping the centre.
+    const int side = static_cast<int>(std::lround(box.width));
+    const cv::Rect int_box(static_cast<int>(std::lround(circle.cx - side / 2.0 + 0.5)),
+                           static_cast<int>(std::lround(circle.cy - side / 2.0 + 0.5)), side, side);
     if (impl_->legacy) {
-      if (!impl_->legacy->init(impl_->bgr, box)) {
+      // Boosting crashes (SIGSEGV in TrackerStateEstimatorAdaBoosting, OpenCV 4.6) when its
+      // box has fractional coordinates: give it the integer box too.
+      const cv::Rect2d legacy_box = kind_ == PeerKind::kBoosting ? cv::Rect2d(int_box) : box;
+      if (!impl_->legacy->init(impl_->bgr, legacy_box)) {
         impl_->legacy.reset();
         return false;
       }
       return true;
     }
-    // The modern API takes integer boxes: round the corner and the side, keeping the centre.
-    const int side = static_cast<int>(std::lround(box.width));
-    const cv::Rect int_box(static_cast<int>(std::lround(circle.cx - side / 2.0 + 0.5)),
-                           static_cast<int>(std::lround(circle.cy - side / 2.0 + 0.5)), side, side);
     impl_->modern->init(impl_->bgr, int_box);
     return true;
   } catch (const cv::Exception&) {

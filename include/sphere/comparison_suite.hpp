@@ -44,7 +44,10 @@ struct ComparisonOptions {
   std::vector<PeerKind> peers = AllPeerKinds();  // OpenCV trackers to run, each at most once
   bool hough_baseline = true;                    // run the per-frame Hough baseline
   int engine_repeats = 1;                        // runs of our engine per clip, 1..20
-  int peer_repeats = 3;                          // runs of each OpenCV tracker per clip, 1..20
+  int peer_repeats = 3;  // runs of each repeated OpenCV tracker per clip, 1..20
+  // OpenCV trackers whose output varies from run to run on the same clip (KCF, opencv_contrib
+  // #3893); they run peer_repeats times, the others once (their runs were found identical).
+  std::vector<PeerKind> repeated_peers{PeerKind::kKcf};
 
   bool brightness_study = true;
   std::string brightness_preset = "athlete";  // preset whose gain is swept
