@@ -98,11 +98,11 @@ def main():
               "starts from the frame-0 ground truth (OTB one-pass) and is scored by the same "
               "`Evaluate()`. One process, one OpenCV thread. P@k = share of scored (marker, frame) "
               "pairs with centre error ≤ k px; failures = tracked→lost switches; AUC = OTB success "
-              "AUC (perfect 0.952). OpenCV's KCF varies from run to run, so it runs %d times: "
-              "mean (min–max).\n"
+              "AUC (perfect 0.952). OpenCV's %s vary from run to run, so they run %d times per "
+              "scenario: mean (min–max); fps is per-thread CPU time, tracking only.\n"
               % (report["frames"], report["seed"],
                  "H.264-compressed like real footage" if report["through_h264"] else "lossless",
-                 report["peer_repeats"]))
+                 ", ".join(report.get("repeated_peers", [])), report["peer_repeats"]))
 
     def table(results):
         md.append("| tracker | P@1 | P@2 | median error px | failures | success AUC | fps |")

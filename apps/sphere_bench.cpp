@@ -56,6 +56,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--brightness-preset", options.brightness_preset, "preset of the gain sweep")
       ->capture_default_str();
+  app.add_option("--jobs", options.jobs, "clips run concurrently (each tracker on one thread)")
+      ->capture_default_str();
   app.add_option("--seed", options.seed, "renderer seed")->capture_default_str();
   app.add_flag("--no-brightness", no_brightness, "skip the brightness study");
   app.add_flag("--no-hough", no_hough, "skip the per-frame Hough baseline");

@@ -1,6 +1,7 @@
 #include "sphere/comparison_suite.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -8,8 +9,11 @@
 #include <fstream>
 #include <iomanip>
 #include <map>
+#include <mutex>
+#include <optional>
 #include <sstream>
 #include <stdexcept>
+#include <thread>
 
 #include <time.h>
 
@@ -35,9 +39,17 @@ constexpr int kPooledIdStride = 100000;
 // beyond it the detection belongs to something else (the fastest preset moves ~25 px/frame).
 constexpr double kHoughGateRadii = 2.5;
 constexpr double kHoughGateMarginPx = 20.0;
+// Radius range of the Hough baseline, as shares of the smallest and largest followed radius.
+constexpr double kHoughRadiusLow = 0.7;
+constexpr double kHoughRadiusHigh = 1.5;
 // Share of the marker radius over which its brightness (V) is averaged: the rim is blurred
 // into the background.
 constexpr double kValueDiscShare = 0.7;
+// Lost trackers have median errors of hundreds of px; the error plot is capped so that the
+// differences that matter (tenths of a px to a few px) stay readable.
+constexpr double kErrorPlotCapPx = 10.0;
+// State of cv::theRNG() before the first repeat of an OpenCV tracker (then + repeat index).
+constexpr std::uint64_t kPeerRngSeed = 0x5eed2019;
 
 using Clock = std::chrono::steady_clock;
 
@@ -145,30 +157,49 @@ TimedRows RunOpenCvPeer(PeerKind kind, const Clip& clip) {
 }
 
 // The naive detector-only baseline the thesis's loop improves on: no prediction, no tracker,
-// no refinement, the whole frame searched every frame.
+// no refinement, the whole frame searched every frame at full resolution. Its only prior is the
+// size of the markers it follows (as the thesis's offline-learned Hough radius range): the
+// radius range spans the current radii, so it follows markers that grow or shrink.
 TimedRows RunHoughBaseline(const Clip& clip) {
-  HoughDetector detector(HoughDetector::Options{});
   struct Track {
     int id;
     Circle last;
   };
   std::vector<Track> tracks;
   for (const GroundTruthRow& row : clip.initial) tracks.push_back({row.id, row.circle});
+  HoughDetector::Options hough;
+  std::optional<HoughDetector> detector;
+  auto configure = [&hough, &detector, &tracks] {
+    double r_min = 1e9, r_max = 0.0;
+    for (const Track& t : tracks) {
+      r_min = std::min(r_min, t.last.r);
+      r_max = std::max(r_max, t.last.r);
+    }
+    // Whole px so that the detector is rebuilt only when the range really moves.
+    const double low = std::max(2.0, std::floor(kHoughRadiusLow * r_min));
+    const double high = std::max(low + 1.0, std::ceil(kHoughRadiusHigh * r_max));
+    if (detector && low == hough.min_radius_px && high == hough.max_radius_px) return;
+    hough.min_radius_px = low;
+    hough.max_radius_px = high;
+    hough.min_dist_px = std::max(2.0, low);
+    detector.emplace(hough);
+  };
   TimedRows out;
   out.rows.reserve(clip.frames.size() * tracks.size());
   std::vector<CircleCandidate> candidates;
+  std::vector<std::pair<Circle, MarkerStatus>> outcome(tracks.size());
   double tracking_s = 0.0;
   for (std::size_t i = 0; i < clip.frames.size(); ++i) {
     const cv::Mat& frame = clip.frames[i];
     const double start_s = ThreadCpuSeconds();
-    std::vector<std::pair<Circle, MarkerStatus>> outcome(tracks.size());
     if (i == 0) {
       for (std::size_t t = 0; t < tracks.size(); ++t) {
         outcome[t] = {tracks[t].last, MarkerStatus::kMeasured};
       }
     } else {
+      configure();
       candidates.clear();
-      detector.Detect(frame, cv::Rect(0, 0, frame.cols, frame.rows), &candidates);
+      detector->Detect(frame, cv::Rect(0, 0, frame.cols, frame.rows), &candidates);
       for (std::size_t t = 0; t < tracks.size(); ++t) {
         Track& track = tracks[t];
         const double gate_px = kHoughGateRadii * track.last.r + kHoughGateMarginPx;
@@ -237,9 +268,10 @@ struct ScenarioRun {
 };
 
 ScenarioRun RunTrackers(const ComparisonOptions& options, const std::string& scenario,
-                        const Clip& clip, const ProgressSink& progress) {
+                        const Clip& clip, int peer_repeats, const ProgressSink& progress) {
   ScenarioRun run;
-  auto add = [&](const std::string& name, int repeats, const std::function<TimedRows()>& once) {
+  auto add = [&](const std::string& name, int repeats,
+                 const std::function<TimedRows(int repeat)>& once) {
     TrackerResult result;
     result.scenario = scenario;
     result.tracker = name;
@@ -247,7 +279,7 @@ ScenarioRun RunTrackers(const ComparisonOptions& options, const std::string& sce
     result.frames = static_cast<int>(clip.frames.size());
     std::vector<std::vector<TrajectoryRow>> all_rows;
     for (int r = 0; r < repeats; ++r) {
-      TimedRows timed = once();
+      TimedRows timed = once(r);
       SequenceMetrics metrics = Evaluate(clip.truth, timed.rows);
       metrics.name = name;
       result.runs.push_back(std::move(metrics));
@@ -261,14 +293,20 @@ ScenarioRun RunTrackers(const ComparisonOptions& options, const std::string& sce
     run.results.push_back(std::move(result));
     run.rows.push_back(std::move(all_rows));
   };
-  if (options.engine) add(kEngineName, options.engine_repeats, [&] { return RunEngine(clip); });
+  if (options.engine) {
+    add(kEngineName, options.engine_repeats, [&](int) { return RunEngine(clip); });
+  }
   for (PeerKind kind : options.peers) {
     const bool repeated =
         std::count(options.repeated_peers.begin(), options.repeated_peers.end(), kind) > 0;
-    add(PeerName(kind), repeated ? options.peer_repeats : 1,
-        [&] { return RunOpenCvPeer(kind, clip); });
+    add(PeerName(kind), repeated ? peer_repeats : 1, [&](int repeat) {
+      // theRNG() is per thread: a fixed state per repeat makes the run reproducible whichever
+      // worker thread runs it and whatever ran on that thread before.
+      cv::theRNG().state = kPeerRngSeed + static_cast<std::uint64_t>(repeat);
+      return RunOpenCvPeer(kind, clip);
+    });
   }
-  if (options.hough_baseline) add(kHoughName, 1, [&] { return RunHoughBaseline(clip); });
+  if (options.hough_baseline) add(kHoughName, 1, [&](int) { return RunHoughBaseline(clip); });
   return run;
 }
 
@@ -450,6 +488,13 @@ void ComparisonOptions::Validate() const {
     fail("ComparisonOptions::plot_height_px is " + std::to_string(plot_height_px) +
          "; it must be in 180..4000.");
   }
+  if (brightness_peer_repeats < 1 || brightness_peer_repeats > 20) {
+    fail("ComparisonOptions::brightness_peer_repeats is " +
+         std::to_string(brightness_peer_repeats) + "; it must be in 1..20.");
+  }
+  if (jobs < 1 || jobs > 16) {
+    fail("ComparisonOptions::jobs is " + std::to_string(jobs) + "; it must be in 1..16.");
+  }
   if (!engine && peers.empty() && !hough_baseline) {
     fail("ComparisonOptions runs no tracker; enable engine, peers or hough_baseline.");
   }
@@ -520,26 +565,86 @@ ComparisonReport RunComparison(const ComparisonOptions& options, const ProgressS
   ComparisonReport report;
   report.options = options;
   report.machine = DescribeMachine();
-  auto say = [&progress, start](const std::string& line) {
-    if (progress) progress("[" + Fixed(SecondsSince(start), 0) + " s] " + line);
+  std::mutex progress_mutex;
+  const ProgressSink say = [&progress, &progress_mutex, start](const std::string& line) {
+    if (!progress) return;
+    const std::lock_guard<std::mutex> lock(progress_mutex);
+    progress("[" + Fixed(SecondsSince(start), 0) + " s] " + line);
   };
 
-  // Pooled evaluation input, per tracker position and repeat.
-  std::vector<GroundTruthRow> pooled_truth;
-  std::vector<std::vector<std::vector<TrajectoryRow>>> pooled_rows;
-  std::vector<TrackerResult> pooled;
-  for (std::size_t s = 0; s < options.presets.size(); ++s) {
-    const std::string& preset = options.presets[s];
-    say(preset + ": rendering " + std::to_string(options.frames) + " frames" +
-        (options.through_h264 ? " through H.264" : ""));
-    const Clip clip = RenderClip(synth::PresetOptions(preset, options.frames, options.seed),
-                                 options.through_h264);
-    ScenarioRun run = RunTrackers(options, preset, clip, say);
-    report.scenarios.push_back(preset);
+  // One work item per clip: the scenarios, then the gains of the brightness study. Items are
+  // independent; with jobs > 1 they run on worker threads, each tracker still on one thread.
+  struct Item {
+    std::string label;
+    synth::SceneOptions scene;
+    std::size_t frames = 0;
+    int peer_repeats = 1;
+    ScenarioRun run;
+    std::vector<GroundTruthRow> truth;
+    double marker_value_mean = 0.0;
+    std::exception_ptr failure;
+  };
+  std::vector<Item> items;
+  for (const std::string& preset : options.presets) {
+    Item item;
+    item.label = preset;
+    item.scene = synth::PresetOptions(preset, options.frames, options.seed);
+    item.frames = static_cast<std::size_t>(options.frames);
+    item.peer_repeats = options.peer_repeats;
+    items.push_back(std::move(item));
+  }
+  const std::size_t scenario_count = items.size();
+  if (options.brightness_study) {
+    for (double gain : options.brightness_gains) {
+      synth::SceneOptions scene =
+          synth::PresetOptions(options.brightness_preset, options.brightness_frames, options.seed);
+      scene.gain = gain;
+      scene.gain_end.reset();
+      Item item;
+      item.label = "gain " + Fixed(gain, 2);
+      item.scene = std::move(scene);
+      item.frames = static_cast<std::size_t>(options.brightness_frames);
+      item.peer_repeats = options.brightness_peer_repeats;
+      items.push_back(std::move(item));
+    }
+  }
+  std::atomic<std::size_t> next{0};
+  auto work = [&] {
+    for (std::size_t k = next++; k < items.size(); k = next++) {
+      Item& item = items[k];
+      try {
+        say(item.label + ": rendering " + std::to_string(item.frames) + " frames" +
+            (options.through_h264 ? " through H.264" : ""));
+        Clip clip = RenderClip(item.scene, options.through_h264);
+        item.run = RunTrackers(options, item.label, clip, item.peer_repeats, say);
+        item.marker_value_mean = MarkerValueMean(clip);
+        item.truth = std::move(clip.truth);
+      } catch (...) {
+        item.failure = std::current_exception();
+      }
+    }
+  };
+  {
+    std::vector<std::thread> workers;
+    const int extra = std::min<int>(options.jobs, static_cast<int>(items.size())) - 1;
+    for (int w = 0; w < extra; ++w) workers.emplace_back(work);
+    work();
+    for (std::thread& w : workers) w.join();
+  }
+  for (const Item& item : items) {
+    if (item.failure) std::rethrow_exception(item.failure);
+  }
 
+  // Pooled evaluation: every scenario's rows with frames and ids moved apart.
+  std::vector<GroundTruthRow> pooled_truth;
+  std::vector<std::vector<std::vector<TrajectoryRow>>> pooled_rows;  // [tracker][repeat]
+  std::vector<TrackerResult> pooled;
+  for (std::size_t s = 0; s < scenario_count; ++s) {
+    ScenarioRun& run = items[s].run;
+    report.scenarios.push_back(items[s].label);
     const int frame_offset = static_cast<int>(s) * kPooledFrameStride;
     const int id_offset = static_cast<int>(s) * kPooledIdStride;
-    for (GroundTruthRow row : clip.truth) {
+    for (GroundTruthRow row : items[s].truth) {
       row.frame += frame_offset;
       row.id += id_offset;
       pooled_truth.push_back(row);
@@ -582,22 +687,12 @@ ComparisonReport RunComparison(const ComparisonOptions& options, const ProgressS
     report.results.push_back(std::move(p));
   }
 
-  if (options.brightness_study) {
-    for (double gain : options.brightness_gains) {
-      synth::SceneOptions scene =
-          synth::PresetOptions(options.brightness_preset, options.brightness_frames, options.seed);
-      scene.gain = gain;
-      scene.gain_end.reset();
-      const std::string label = "gain " + Fixed(gain, 2);
-      say(options.brightness_preset + " " + label + ": rendering " +
-          std::to_string(options.brightness_frames) + " frames");
-      const Clip clip = RenderClip(scene, options.through_h264);
-      BrightnessPoint point;
-      point.gain = gain;
-      point.marker_value_mean = MarkerValueMean(clip);
-      point.trackers = RunTrackers(options, label, clip, say).results;
-      report.brightness.push_back(std::move(point));
-    }
+  for (std::size_t k = scenario_count; k < items.size(); ++k) {
+    BrightnessPoint point;
+    point.gain = items[k].scene.gain;
+    point.marker_value_mean = items[k].marker_value_mean;
+    point.trackers = std::move(items[k].run.results);
+    report.brightness.push_back(std::move(point));
   }
   report.elapsed_s = SecondsSince(start);
   return report;
@@ -664,7 +759,9 @@ std::string FormatComparisonMarkdown(const ComparisonReport& report,
       << "; every tracker starts from the frame-0 ground truth (OTB one-pass). "
       << (repeated.empty() ? std::string("Every tracker runs once")
                            : repeated + " (output varies from run to run) run " +
-                                 std::to_string(o.peer_repeats) + " times, the other peers once")
+                                 std::to_string(o.peer_repeats) + " times per scenario and " +
+                                 std::to_string(o.brightness_peer_repeats) +
+                                 " time(s) per gain, the other peers once")
       << ", our engine " << o.engine_repeats
       << " time(s); a cell shows the mean and, when runs differ, (min–max). "
          "fps = frames / tracking CPU time of the one thread (all markers of the clip; "
@@ -742,6 +839,11 @@ std::string ComparisonToJson(const ComparisonReport& report) {
   out << "{\n\"machine\": " << JsonString(report.machine)
       << ",\n\"elapsed_s\": " << JsonNumber(report.elapsed_s) << ",\n\"frames\": " << o.frames
       << ",\n\"seed\": " << o.seed << ",\n\"through_h264\": " << (o.through_h264 ? "true" : "false")
+      << ",\n\"repeated_peers\": [";
+  for (std::size_t i = 0; i < o.repeated_peers.size(); ++i) {
+    out << (i ? ", " : "") << JsonString(ToString(o.repeated_peers[i]));
+  }
+  out << "],\n\"brightness_peer_repeats\": " << o.brightness_peer_repeats
       << ",\n\"peer_repeats\": " << o.peer_repeats << ",\n\"engine_repeats\": " << o.engine_repeats
       << ",\n\"results\": [";
   for (std::size_t i = 0; i < report.results.size(); ++i) {
@@ -802,7 +904,7 @@ std::vector<std::string> WriteComparisonOutputs(const ComparisonReport& report,
         p.x.push_back(point.marker_value_mean);
         p.y.push_back(point.trackers[t].precision_at_2px().mean);
         e.x.push_back(point.marker_value_mean);
-        e.y.push_back(point.trackers[t].median_error_px().mean);
+        e.y.push_back(std::min(point.trackers[t].median_error_px().mean, kErrorPlotCapPx));
       }
       precision.push_back(std::move(p));
       error_px.push_back(std::move(e));
@@ -811,8 +913,9 @@ std::vector<std::string> WriteComparisonOutputs(const ComparisonReport& report,
               DrawLinePlot("Precision@2px vs marker brightness", "mean marker V (0..255)",
                            "precision@2px", precision, size));
     write_png("brightness_error.png",
-              DrawLinePlot("Median centre error vs marker brightness", "mean marker V (0..255)",
-                           "median centre error (px)", error_px, size));
+              DrawLinePlot("Median centre error vs marker brightness (capped at " +
+                               Fixed(kErrorPlotCapPx, 0) + " px)",
+                           "mean marker V (0..255)", "median centre error (px)", error_px, size));
   }
   return written;
 }

@@ -17,6 +17,7 @@ namespace sphere {
 namespace {
 
 constexpr int kFrames = 30;
+constexpr int kBrightnessFrames = 12;  // the brightness study only needs to run, not to score
 constexpr int kPeerRepeats = 2;
 constexpr std::uint64_t kSeed = 2019;
 constexpr int kAthleteMarkers = 6;
@@ -32,7 +33,7 @@ ComparisonOptions TinyOptions() {
   o.peers = {PeerKind::kKcf, PeerKind::kMosse};
   o.peer_repeats = kPeerRepeats;
   o.brightness_gains = {0.4, 1.0};
-  o.brightness_frames = kFrames;
+  o.brightness_frames = kBrightnessFrames;
   return o;
 }
 

@@ -44,16 +44,26 @@ struct ComparisonOptions {
   std::vector<PeerKind> peers = AllPeerKinds();  // OpenCV trackers to run, each at most once
   bool hough_baseline = true;                    // run the per-frame Hough baseline
   int engine_repeats = 1;                        // runs of our engine per clip, 1..20
-  int peer_repeats = 3;  // runs of each repeated OpenCV tracker per clip, 1..20
-  // OpenCV trackers whose output varies from run to run on the same clip (KCF, opencv_contrib
-  // #3893); they run peer_repeats times, the others once (their runs were found identical).
-  std::vector<PeerKind> repeated_peers{PeerKind::kKcf};
+  int peer_repeats = 3;  // runs of each repeated OpenCV tracker per scenario, 1..20
+  // OpenCV trackers whose output varies from run to run on the same clip: KCF (opencv_contrib
+  // #3893), and Boosting and MIL, which sample with cv::theRNG(). They run peer_repeats times,
+  // the others once (their repeated runs were found identical). Before each run of a peer,
+  // cv::theRNG() is seeded from the repeat index, so a whole run is reproducible while the
+  // repeats still show the trackers' spread.
+  std::vector<PeerKind> repeated_peers{PeerKind::kKcf, PeerKind::kBoosting, PeerKind::kMil};
 
   bool brightness_study = true;
   std::string brightness_preset = "athlete";  // preset whose gain is swept
   // Global gains (SceneOptions::gain, 0.05..4, clipping above 255), each applied to a whole clip.
   std::vector<double> brightness_gains{0.15, 0.25, 0.4, 0.6, 0.8, 1.0, 1.3, 1.7, 2.0, 2.3};
-  int brightness_frames = 240;  // frames per gain, 2..100000
+  int brightness_frames = 60;  // frames per gain, 2..100000
+  // Runs of each repeated OpenCV tracker per gain, 1..20: neighbouring gains already show
+  // their spread, and the sweep has ten clips.
+  int brightness_peer_repeats = 1;
+
+  // Worker threads, 1..16: clips (scenarios, gains) run concurrently, each tracker run stays on
+  // one thread and is timed in that thread's CPU time, so figures do not depend on it.
+  int jobs = 1;
 
   int plot_width_px = 640;   // px, 240..4000, size of every PNG
   int plot_height_px = 448;  // px, 180..4000
