@@ -2,9 +2,11 @@
 // for r <= 20 px; full-frame 848x480 <= 5 ms.
 #include <benchmark/benchmark.h>
 
+#include <cstdlib>
 #include <vector>
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "../detector_test_scenes.hpp"
 #include "sphere/marker_detector.hpp"
@@ -40,6 +42,9 @@ void BM_RoiDetectAndRefine(benchmark::State& state) {
     benchmark::DoNotOptimize(out.data());
   }
   state.counters["found"] = static_cast<double>(out.size());
+  state.counters["score"] = out.empty() ? 0.0 : out[0].score;
+  state.counters["edge_support"] = out.empty() ? 0.0 : out[0].edge_support;
+  state.counters["colour"] = out.empty() ? 0.0 : out[0].colour_score;
   state.counters["budget_ms"] = 0.15;
 }
 BENCHMARK(BM_RoiDetectAndRefine)
@@ -57,6 +62,10 @@ void BM_FullFrame848x480(benchmark::State& state) {
   const cv::Mat frame = Scene(848, 480, circles);
   sphere::MarkerDetector::Options options;
   options.max_candidates = 10;
+  options.source = static_cast<sphere::DetectorSource>(state.range(0));
+  if (std::getenv("ALT")) options.hough.method = sphere::HoughMethod::kGradientAlt;
+  if (std::getenv("DS")) options.full_frame_downscale = std::atoi(std::getenv("DS"));
+  if (std::getenv("DP")) options.hough.dp = std::atof(std::getenv("DP"));
   sphere::MarkerDetector detector(options);
   std::vector<sphere::CircleCandidate> out;
   out.reserve(64);
@@ -67,9 +76,26 @@ void BM_FullFrame848x480(benchmark::State& state) {
   state.counters["found"] = static_cast<double>(out.size());
   state.counters["budget_ms"] = 5.0;
 }
-BENCHMARK(BM_FullFrame848x480)
+BENCHMARK(BM_FullFrame848x480)->Arg(0)->Arg(1)->Arg(2)
     ->Unit(benchmark::kMillisecond)
     ->Repetitions(5)
     ->ReportAggregatesOnly(true);
 
+}  // namespace
+
+namespace {
+void BM_RefineOnly(benchmark::State& state) {
+  const double r = static_cast<double>(state.range(0));
+  const sphere::Circle truth{60.3, 60.6, r};
+  const cv::Mat frame = Scene(120, 120, {truth});
+  cv::Mat gray;
+  cv::cvtColor(frame, gray, cv::COLOR_BGR2GRAY);
+  sphere::CircleRefiner refiner{sphere::CircleRefiner::Options{}};
+  sphere::RefinedCircle out;
+  const sphere::Circle seed{truth.cx + 0.8, truth.cy - 0.6, r * 1.03};
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(refiner.Refine(gray, seed, &out));
+  }
+}
+BENCHMARK(BM_RefineOnly)->Arg(6)->Arg(20)->Arg(45)->Unit(benchmark::kMicrosecond);
 }  // namespace
