@@ -6,8 +6,9 @@ tests/benchmarks/CMakeLists.txt) runs with JSON output. A benchmark's budget is 
 name starts with "budget_" (budget_ms, budget_s, budget_ms_per_frame ... as printed by the
 binaries, from ../shared/docs/design.md). The median is the "median" aggregate when the binary
 repeats (Repetitions or --repetitions), else the single run. A verdict is given when the budget's
-unit is the benchmark's time unit; it judges CPU time, because the machine is shared and wall
-time charges a benchmark for other processes' load (both are shown).
+unit is a time unit; it judges CPU time, because the machine is shared and wall time charges a
+benchmark for other processes' load (both are shown), except for multi-threaded benchmarks
+(UseRealTime), which are judged on wall time.
 
 usage: benchmark_table.py BUILD_DIR SOURCE_DIR OUT.md OUT.json [--repetitions N] [--min-time S]
 """
@@ -37,16 +38,25 @@ def budget_of(entry):
     return None, None
 
 
+def basis(entry):
+    # Multi-threaded benchmarks measure wall time (UseRealTime adds "/real_time" to the name);
+    # the others are judged on CPU time, because the machine is shared.
+    return "real_time" if "/real_time" in entry.get("name", "") else "cpu_time"
+
+
 def verdict(entry, budget_key, budget):
     if budget_key is None:
         return "no budget printed"
     unit = entry.get("time_unit", "ns")
-    # budget_ms, budget_ms_per_frame, budget_s: the first word after budget_ is the unit.
-    budget_unit = budget_key[len("budget_"):].split("_")[0]
-    if budget_unit not in UNIT_SECONDS:
+    # budget_ms, budget_ms_per_frame, budget_frame_ns, budget_s: the unit is one of the words.
+    words = [w for w in budget_key[len("budget_"):].split("_") if w in UNIT_SECONDS]
+    if not words:
         return "unit not comparable"
-    budget_in_unit = budget * UNIT_SECONDS[budget_unit] / UNIT_SECONDS[unit]
-    return "within" if entry["cpu_time"] <= budget_in_unit else "OVER"
+    budget_in_unit = budget * UNIT_SECONDS[words[0]] / UNIT_SECONDS[unit]
+    measured = entry[basis(entry)]
+    ratio = measured / budget_in_unit if budget_in_unit > 0 else float("inf")
+    return ("within" if measured <= budget_in_unit else "OVER") + " (%.2fx budget, %s)" % (
+        ratio, "wall" if basis(entry) == "real_time" else "CPU")
 
 
 def run_binary(path, repetitions, min_time):

@@ -37,10 +37,12 @@ struct ComparisonOptions {
   // only.
   std::vector<std::string> presets{"athlete",    "approach",    "occlusion", "fast",
                                    "brightness", "distractors", "exits",     "lowlight"};
-  int frames = 480;           // frames per scenario, 2..100000 (480 = 2 s at 240 fps)
-  std::uint64_t seed = 2019;  // renderer seed, any value
-  bool through_h264 = true;   // false: trackers see the lossless rendering
-  bool engine = true;         // run our engine
+  // Frames per scenario, 2..100000. 120 (0.5 s at 240 fps) keeps the whole suite within 15
+  // minutes on 2 cores: OpenCV's MIL and CSRT track at 5-10 frames/s with 6 markers.
+  int frames = 120;
+  std::uint64_t seed = 2019;                     // renderer seed, any value
+  bool through_h264 = true;                      // false: trackers see the lossless rendering
+  bool engine = true;                            // run our engine
   std::vector<PeerKind> peers = AllPeerKinds();  // OpenCV trackers to run, each at most once
   bool hough_baseline = true;                    // run the per-frame Hough baseline
   int engine_repeats = 1;                        // runs of our engine per clip, 1..20
