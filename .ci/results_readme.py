@@ -71,7 +71,18 @@ def main():
     runs = []
     for path in run_files:
         with open(path) as f:
-            runs.append(json.load(f))
+            run = json.load(f)
+        # The history keeps the figures only (curves and per-marker details stay in
+        # results.json), so that three runs stay small in the repository.
+        compact = False
+        for r in run["results"] + [t for p in run["brightness"] for t in p["trackers"]]:
+            if "runs" in r:
+                del r["runs"]
+                compact = True
+        if compact:
+            with open(path, "w") as f:
+                json.dump(run, f, indent=0)
+        runs.append(run)
     cpu = lscpu()
     scenarios = scenarios_of(report)
     pooled = results_of(report, "pooled")

@@ -43,6 +43,10 @@ int main(int argc, char** argv) {
   app.add_option("--peers", peer_names, "OpenCV trackers (default: all six)")->delimiter(',');
   app.add_option("--repeats", options.peer_repeats, "runs of each OpenCV tracker per clip")
       ->capture_default_str();
+  std::vector<std::string> brightness_peer_names;
+  app.add_option("--brightness-peers", brightness_peer_names,
+                 "OpenCV trackers of the brightness study (default: all but mil)")
+      ->delimiter(',');
   std::vector<std::string> repeated_names;
   app.add_option("--repeat-peers", repeated_names,
                  "OpenCV trackers run --repeats times (default: kcf; 'all' or 'none')")
@@ -81,6 +85,18 @@ int main(int argc, char** argv) {
         return kExitBadInput;
       }
       options.peers.push_back(*kind);
+    }
+  }
+  if (app.count("--brightness-peers") > 0) {
+    options.brightness_peers.clear();
+    for (const std::string& name : brightness_peer_names) {
+      if (name == "none") continue;
+      const std::optional<sphere::PeerKind> kind = sphere::PeerKindFromString(name);
+      if (!kind) {
+        std::cerr << "sphere_bench: unknown peer \"" << name << "\" in --brightness-peers\n";
+        return kExitBadInput;
+      }
+      options.brightness_peers.push_back(*kind);
     }
   }
   if (app.count("--repeat-peers") > 0) {

@@ -268,7 +268,8 @@ struct ScenarioRun {
 };
 
 ScenarioRun RunTrackers(const ComparisonOptions& options, const std::string& scenario,
-                        const Clip& clip, int peer_repeats, const ProgressSink& progress) {
+                        const Clip& clip, const std::vector<PeerKind>& peers, int peer_repeats,
+                        const ProgressSink& progress) {
   ScenarioRun run;
   auto add = [&](const std::string& name, int repeats,
                  const std::function<TimedRows(int repeat)>& once) {
@@ -296,7 +297,7 @@ ScenarioRun RunTrackers(const ComparisonOptions& options, const std::string& sce
   if (options.engine) {
     add(kEngineName, options.engine_repeats, [&](int) { return RunEngine(clip); });
   }
-  for (PeerKind kind : options.peers) {
+  for (PeerKind kind : peers) {
     const bool repeated =
         std::count(options.repeated_peers.begin(), options.repeated_peers.end(), kind) > 0;
     add(PeerName(kind), repeated ? peer_repeats : 1, [&](int repeat) {
@@ -453,6 +454,12 @@ void ComparisonOptions::Validate() const {
            "\" twice; each peer may appear once.");
     }
   }
+  for (PeerKind kind : brightness_peers) {
+    if (std::count(brightness_peers.begin(), brightness_peers.end(), kind) > 1) {
+      fail(std::string("ComparisonOptions::brightness_peers lists \"") + ToString(kind) +
+           "\" twice; each peer may appear once.");
+    }
+  }
   if (engine_repeats < 1 || engine_repeats > 20) {
     fail("ComparisonOptions::engine_repeats is " + std::to_string(engine_repeats) +
          "; it must be in 1..20.");
@@ -578,6 +585,7 @@ ComparisonReport RunComparison(const ComparisonOptions& options, const ProgressS
     std::string label;
     synth::SceneOptions scene;
     std::size_t frames = 0;
+    std::vector<PeerKind> peers;
     int peer_repeats = 1;
     ScenarioRun run;
     std::vector<GroundTruthRow> truth;
@@ -590,6 +598,7 @@ ComparisonReport RunComparison(const ComparisonOptions& options, const ProgressS
     item.label = preset;
     item.scene = synth::PresetOptions(preset, options.frames, options.seed);
     item.frames = static_cast<std::size_t>(options.frames);
+    item.peers = options.peers;
     item.peer_repeats = options.peer_repeats;
     items.push_back(std::move(item));
   }
@@ -604,6 +613,7 @@ ComparisonReport RunComparison(const ComparisonOptions& options, const ProgressS
       item.label = "gain " + Fixed(gain, 2);
       item.scene = std::move(scene);
       item.frames = static_cast<std::size_t>(options.brightness_frames);
+      item.peers = options.brightness_peers;
       item.peer_repeats = options.brightness_peer_repeats;
       items.push_back(std::move(item));
     }
@@ -616,7 +626,7 @@ ComparisonReport RunComparison(const ComparisonOptions& options, const ProgressS
         say(item.label + ": rendering " + std::to_string(item.frames) + " frames" +
             (options.through_h264 ? " through H.264" : ""));
         Clip clip = RenderClip(item.scene, options.through_h264);
-        item.run = RunTrackers(options, item.label, clip, item.peer_repeats, say);
+        item.run = RunTrackers(options, item.label, clip, item.peers, item.peer_repeats, say);
         item.marker_value_mean = MarkerValueMean(clip);
         item.truth = std::move(clip.truth);
       } catch (...) {
@@ -806,7 +816,10 @@ std::string FormatComparisonMarkdown(const ComparisonReport& report,
         << " frames per gain)\n\n"
         << "The clip rendered with a global gain (clipping at 255). V = mean HSV value of the "
            "marker pixels on frame 0 (0..255, the thesis's axis). Each cell: precision@2px / "
-           "median centre error in px.\n\n";
+           "median centre error in px. Each OpenCV tracker runs "
+        << o.brightness_peer_repeats
+        << " time(s) per gain; MIL is not in the sweep by default (5 frames/s with 6 markers, "
+           "and it loses the markers at every brightness).\n\n";
     out << "| gain | marker V |";
     for (const TrackerResult& r : report.brightness.front().trackers)
       out << " " << r.tracker << " |";

@@ -31,6 +31,7 @@ ComparisonOptions TinyOptions() {
   o.frames = kFrames;
   o.seed = kSeed;
   o.peers = {PeerKind::kKcf, PeerKind::kMosse};
+  o.brightness_peers = o.peers;
   o.peer_repeats = kPeerRepeats;
   o.brightness_gains = {0.4, 1.0};
   o.brightness_frames = kBrightnessFrames;

@@ -47,18 +47,22 @@ struct ComparisonOptions {
   bool hough_baseline = true;                    // run the per-frame Hough baseline
   int engine_repeats = 1;                        // runs of our engine per clip, 1..20
   int peer_repeats = 3;  // runs of each repeated OpenCV tracker per scenario, 1..20
-  // OpenCV trackers whose output varies from run to run on the same clip: KCF (opencv_contrib
-  // #3893), and Boosting and MIL, which sample with cv::theRNG(). They run peer_repeats times,
-  // the others once (their repeated runs were found identical). Before each run of a peer,
-  // cv::theRNG() is seeded from the repeat index, so a whole run is reproducible while the
-  // repeats still show the trackers' spread.
-  std::vector<PeerKind> repeated_peers{PeerKind::kKcf, PeerKind::kBoosting, PeerKind::kMil};
+  // OpenCV trackers run peer_repeats times. KCF's output varies from run to run on the same
+  // clip (opencv_contrib #3893) and is repeated by default. Boosting and MIL sample with
+  // cv::theRNG(), which is seeded before every run (seed + repeat index), so they are
+  // reproducible and run once unless listed here; CSRT, MedianFlow and MOSSE are deterministic.
+  std::vector<PeerKind> repeated_peers{PeerKind::kKcf};
 
   bool brightness_study = true;
   std::string brightness_preset = "athlete";  // preset whose gain is swept
   // Global gains (SceneOptions::gain, 0.05..4, clipping above 255), each applied to a whole clip.
   std::vector<double> brightness_gains{0.15, 0.25, 0.4, 0.6, 0.8, 1.0, 1.3, 1.7, 2.0, 2.3};
-  int brightness_frames = 60;  // frames per gain, 2..100000
+  int brightness_frames = 48;  // frames per gain, 2..100000 (0.2 s at 240 fps)
+  // OpenCV trackers of the brightness study, each at most once. MIL is left out by default: at
+  // 5 frames/s with 6 markers it would be half of the suite's time, and it loses the markers
+  // at every brightness (precision@2px ~0.1 in every scenario).
+  std::vector<PeerKind> brightness_peers{PeerKind::kKcf, PeerKind::kCsrt, PeerKind::kMedianFlow,
+                                         PeerKind::kBoosting, PeerKind::kMosse};
   // Runs of each repeated OpenCV tracker per gain, 1..20: neighbouring gains already show
   // their spread, and the sweep has ten clips.
   int brightness_peer_repeats = 1;
