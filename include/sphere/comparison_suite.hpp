@@ -37,9 +37,10 @@ struct ComparisonOptions {
   // only.
   std::vector<std::string> presets{"athlete",    "approach",    "occlusion", "fast",
                                    "brightness", "distractors", "exits",     "lowlight"};
-  // Frames per scenario, 2..100000. 120 (0.5 s at 240 fps) keeps the whole suite within 15
-  // minutes on 2 cores: OpenCV's MIL and CSRT track at 5-10 frames/s with 6 markers.
-  int frames = 120;
+  // Frames per scenario, 2..100000. 60 (0.25 s at 240 fps, 360 scored marker-frames on the
+  // 6-marker presets) keeps the whole suite within 15 minutes on 2 shared cores: OpenCV's MIL
+  // and CSRT track at 5-10 frames/s with 6 markers. Use 480 for a 2 s clip on a free machine.
+  int frames = 60;
   std::uint64_t seed = 2019;                     // renderer seed, any value
   bool through_h264 = true;                      // false: trackers see the lossless rendering
   bool engine = true;                            // run our engine
@@ -57,7 +58,7 @@ struct ComparisonOptions {
   std::string brightness_preset = "athlete";  // preset whose gain is swept
   // Global gains (SceneOptions::gain, 0.05..4, clipping above 255), each applied to a whole clip.
   std::vector<double> brightness_gains{0.15, 0.25, 0.4, 0.6, 0.8, 1.0, 1.3, 1.7, 2.0, 2.3};
-  int brightness_frames = 48;  // frames per gain, 2..100000 (0.2 s at 240 fps)
+  int brightness_frames = 24;  // frames per gain, 2..100000 (0.1 s at 240 fps, 144 marker-frames)
   // OpenCV trackers of the brightness study, each at most once. MIL is left out by default: at
   // 5 frames/s with 6 markers it would be half of the suite's time, and it loses the markers
   // at every brightness (precision@2px ~0.1 in every scenario).
