@@ -116,6 +116,9 @@ gtest_discover_tests(streaming_tracker_test TEST_PREFIX "streaming_tracker/"
 
 # calibration
 
+# comparison suite (sphere_bench)
+sphere_add_test(comparison_suite SOURCES comparison_suite_test.cpp LIBS sphere_benchmarking)
+
 # apps end to end
 # tracker_app: bad inputs, interruption and library equivalence through the real sphere_tracker
 if(TARGET sphere_tracker)
