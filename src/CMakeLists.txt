@@ -70,6 +70,16 @@ install(TARGETS sphere_evaluation EXPORT SphereTrackerTargets
 # ---------------------------------------------------------------------------
 # sphere_calib: offline calibration with Ceres. Never linked by sphere_core.
 # ---------------------------------------------------------------------------
+if(SPHERE_BUILD_CALIBRATION)
+  add_library(sphere_calib STATIC
+    hsv_signature_fit.cpp hough_parameter_search.cpp kalman_noise_fit.cpp calibration.cpp)
+  add_library(SphereTracker::calib ALIAS sphere_calib)
+  sphere_target_defaults(sphere_calib)
+  target_link_libraries(sphere_calib PUBLIC sphere_core Ceres::ceres)
+  set_target_properties(sphere_calib PROPERTIES EXPORT_NAME calib)
+  install(TARGETS sphere_calib EXPORT SphereTrackerTargets
+          ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+endif()
 
 # ---------------------------------------------------------------------------
 # sphere_tools: the work of the command-line tools, as functions tests can call.
