@@ -18,6 +18,10 @@ sphere_add_app(sphere_eval SOURCES sphere_eval.cpp LIBS sphere_evaluation)
 install(TARGETS sphere_eval RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # sphere_calibrate: learn a config from annotated frames
+if(SPHERE_BUILD_CALIBRATION)
+  sphere_add_app(sphere_calibrate SOURCES sphere_calibrate.cpp LIBS sphere_calib)
+  install(TARGETS sphere_calibrate RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endif()
 
 # sphere_bench: the comparison suite
 

@@ -180,6 +180,9 @@ void HoughParameterSearchOptions::Validate() const {
     throw std::invalid_argument(Describe(kOwner, "initial_log_step", initial_log_step, "> 0"));
   if (!(min_log_step > 0))
     throw std::invalid_argument(Describe(kOwner, "min_log_step", min_log_step, "> 0"));
+  if (max_search_frames < 1 || max_search_frames > 10000)
+    throw std::invalid_argument(
+        Describe(kOwner, "max_search_frames", max_search_frames, "in 1..10000"));
   if (max_ceres_iterations < 1 || max_ceres_iterations > 1000)
     throw std::invalid_argument(
         Describe(kOwner, "max_ceres_iterations", max_ceres_iterations, "in 1..1000"));
@@ -238,8 +241,20 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
   }
 
   HoughParameterSearchResult result;
-  Evaluator evaluate{frames, circles, options.error};
-  result.before = evaluate(start);
+  Evaluator evaluate_all{frames, circles, options.error};
+  result.before = evaluate_all(start);
+  // The search proper runs on an evenly spread subset of the frames (each evaluation is a
+  // full-frame detector pass per frame); the last steps and the result use every frame.
+  std::vector<cv::Mat> search_frames;
+  std::vector<std::vector<Circle>> search_circles;
+  const std::size_t n_search =
+      std::min(frames.size(), static_cast<std::size_t>(options.max_search_frames));
+  for (std::size_t k = 0; k < n_search; ++k) {
+    const std::size_t i = (2 * k + 1) * frames.size() / (2 * n_search);
+    search_frames.push_back(frames[i]);
+    search_circles.push_back(circles[i]);
+  }
+  Evaluator evaluate{search_frames, search_circles, options.error};
 
   // Radius windows from the labels.
   MarkerDetector::Options best = start;
@@ -280,17 +295,17 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
     }
   }
 
-  // Continuous Hough thresholds: compass search in log space (the error is piecewise constant).
-  if (best.source != DetectorSource::kHsv && options.max_pattern_iterations > 0) {
-    struct Knob {
-      double* (*field)(MarkerDetector::Options*);
-      double min, max;
-    };
-    std::vector<Knob> knobs{
-        {[](MarkerDetector::Options* o) { return &o->hough.canny_threshold; }, 5.0, 400.0},
-        {[](MarkerDetector::Options* o) { return &o->hough.min_dist_px; }, 1.0, 200.0},
-        {[](MarkerDetector::Options* o) { return &o->hough.blur_sigma_px; }, 0.3, 5.0},
-    };
+  // Continuous thresholds: compass search in log space (the error is piecewise constant).
+  struct Knob {
+    double* (*field)(MarkerDetector::Options*);
+    double min, max;
+  };
+  std::vector<Knob> knobs;
+  if (best.source != DetectorSource::kHsv) {
+    knobs.push_back(
+        {[](MarkerDetector::Options* o) { return &o->hough.canny_threshold; }, 5.0, 400.0});
+    knobs.push_back({[](MarkerDetector::Options* o) { return &o->hough.min_dist_px; }, 1.0, 200.0});
+    knobs.push_back({[](MarkerDetector::Options* o) { return &o->hough.blur_sigma_px; }, 0.3, 5.0});
     if (best.hough.method == HoughMethod::kGradient) {
       knobs.push_back(
           {[](MarkerDetector::Options* o) { return &o->hough.accumulator_threshold; }, 3.0, 200.0});
@@ -298,6 +313,11 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
       knobs.push_back(
           {[](MarkerDetector::Options* o) { return &o->hough.alt_perfectness; }, 0.2, 1.0});
     }
+  }
+  if (best.source != DetectorSource::kHough) {
+    knobs.push_back({[](MarkerDetector::Options* o) { return &o->hsv.min_fill_ratio; }, 0.1, 0.95});
+  }
+  if (!knobs.empty() && options.max_pattern_iterations > 0) {
     double step = options.initial_log_step;
     for (int it = 0; it < options.max_pattern_iterations && step >= options.min_log_step; ++it) {
       ++result.pattern_iterations;
@@ -388,17 +408,13 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
       MarkerDetector::Options trial = best;
       if (use_colour) trial.colour_weight = std::exp(params[0]);
       trial.min_score = params[1];
-      const double e = evaluate(trial).error;
-      if (e <= best_error) {
-        best_error = e;
-        best = trial;
-      }
+      if (evaluate_all(trial).error <= evaluate_all(best).error) best = trial;
     }
   }
 
   result.options = best;
-  result.after = evaluate(best);
-  result.evaluations = evaluate.evaluations;
+  result.after = evaluate_all(best);
+  result.evaluations = evaluate.evaluations + evaluate_all.evaluations;
   return result;
 }
 

@@ -80,6 +80,10 @@ sphere_add_test(streaming_tracker_long SOURCES streaming_tracker_long_test.cpp L
 sphere_add_test(video_source SOURCES video_source_test.cpp LIBS sphere_core)
 
 # calibration
+if(SPHERE_BUILD_CALIBRATION)
+  sphere_add_test(calibration SOURCES calibration_test.cpp
+                  LIBS sphere_calib sphere_synthetic sphere_evaluation LABELS "unit;regression")
+endif()
 
 # apps end to end
 

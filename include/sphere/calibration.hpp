@@ -64,9 +64,11 @@ struct CalibrationOptions {
   std::uint64_t seed = 1;  // drives the fit/check split and the pixel sampling
   bool fit_signature = true;
   bool fit_detection = true;
-  bool fit_noise = true;       // needs a FrameSource
-  int max_noise_frames = 960;  // frames tracked for the noise fit after the first label, >= 10
-  double max_gap_s = 0.05;     // s, > 0: a marker unmeasured longer than this ends its track
+  bool fit_noise = true;  // needs a FrameSource
+  // Frames tracked for the noise fit after the first label, >= 10: 2 s at 240 fps holds thousands
+  // of innovations for four parameters; more frames add time, not information.
+  int max_noise_frames = 480;
+  double max_gap_s = 0.05;  // s, > 0: a marker unmeasured longer than this ends its track
   HsvSignatureFitOptions signature;
   HoughParameterSearchOptions detection;
   KalmanNoiseFitOptions noise;  // start_filter is taken from the starting Engine::Options

@@ -60,13 +60,14 @@ DetectionScore ScoreDetection(const MarkerDetector::Options& options,
 
 struct HoughParameterSearchOptions {
   DetectionErrorOptions error;
-  bool enumerate_discrete = true;   // false: keep source, method, dp and downscale as given
-  int max_pattern_iterations = 12;  // 0..100, polls of the pattern search
-  double initial_log_step = 0.4;    // > 0, first step in ln(parameter)
-  double min_log_step = 0.05;       // > 0, the search stops below this step
-  bool fit_score_weights = true;    // Ceres fit of colour_weight and min_score
-  int max_ceres_iterations = 50;    // 1..1000
-  double radius_margin = 0.35;      // 0..2, radius windows = [rmin (1 - m), rmax (1 + m)]
+  bool enumerate_discrete = true;  // false: keep source, method, dp and downscale as given
+  int max_search_frames = 8;       // 1..10000, frames the enumeration and pattern search use
+  int max_pattern_iterations = 8;  // 0..100, polls of the pattern search
+  double initial_log_step = 0.4;   // > 0, first step in ln(parameter)
+  double min_log_step = 0.05;      // > 0, the search stops below this step
+  bool fit_score_weights = true;   // Ceres fit of colour_weight and min_score
+  int max_ceres_iterations = 50;   // 1..1000
+  double radius_margin = 0.35;     // 0..2, radius windows = [rmin (1 - m), rmax (1 + m)]
   void Validate() const;
 };
 

@@ -23,3 +23,7 @@ sphere_add_benchmark(engine_bench SOURCES engine_bench.cpp LIBS sphere_core sphe
 # queue and streaming
 
 # calibration
+if(SPHERE_BUILD_CALIBRATION)
+  sphere_add_benchmark(calibration_bench SOURCES calibration_bench.cpp
+                       LIBS sphere_calib sphere_synthetic)
+endif()

@@ -1,0 +1,403 @@
+// Calibration tests (issue 8): held-out improvement on scenes whose look differs from the
+// defaults, Kalman noise recovery, end to end, bad input.
+#include "sphere/calibration.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include <gtest/gtest.h>
+#include <Eigen/Cholesky>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "sphere/engine_config.hpp"
+#include "sphere/metrics.hpp"
+#include "sphere/synthetic_scene.hpp"
+#include "sphere/trajectory_io.hpp"
+
+namespace sphere {
+namespace {
+
+// Issue 8 "Done when".
+constexpr double kMinCalibratedRecall = 0.98;    // check-set detection recall after calibration
+constexpr double kMaxNoiseRelativeError = 0.20;  // Kalman noise recovered within 20 %
+
+// Short clips: labelled frames are spread over the clip so fit and check frames differ in pose.
+constexpr int kClipFrames = 240;
+constexpr int kLabelledFrames = 12;
+
+synth::SceneOptions LookScene(const std::string& look, std::uint64_t seed) {
+  if (look == "lowlight") return synth::PresetOptions("lowlight", kClipFrames, seed);
+  synth::SceneOptions o = synth::PresetOptions("athlete", kClipFrames, seed);
+  if (look == "overexposed") {
+    o.gain = 2.0;
+  } else if (look == "coloured") {
+    for (synth::MarkerSpec& m : o.markers) m.albedo_bgr = cv::Vec3d(0.08, 0.35, 0.85);  // orange
+  } else if (look == "background") {
+    o.clutter.base_bgr = cv::Vec3d(0.55, 0.58, 0.50);  // light gray-green wall
+    o.clutter.texture_amplitude = 0.12;
+  }
+  return o;
+}
+
+std::vector<LabelledFrame> RenderLabelled(const synth::SceneRenderer& renderer, int count) {
+  std::vector<LabelledFrame> labelled;
+  const int step = renderer.FrameCount() / count;
+  for (int k = 0; k < count; ++k) {
+    LabelledFrame f;
+    f.frame_index = k * step + step / 2;
+    f.time_s = renderer.FrameTime(static_cast<int>(f.frame_index));
+    std::vector<GroundTruthRow> truth;
+    renderer.Render(static_cast<int>(f.frame_index), &f.image, &truth);
+    for (const GroundTruthRow& row : truth) {
+      if (row.visible >= 0.5) f.markers.push_back(row);
+    }
+    labelled.push_back(std::move(f));
+  }
+  return labelled;
+}
+
+class HeldOutImprovementTest : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(HeldOutImprovementTest, CalibratedConfigBeatsDefaultsOnCheckFrames) {
+  synth::SceneRenderer renderer(LookScene(GetParam(), 5));
+  const std::vector<LabelledFrame> labelled = RenderLabelled(renderer, kLabelledFrames);
+  CalibrationOptions options;
+  options.fit_noise = false;
+  const std::clock_t cpu0 = std::clock();
+  const CalibrationResult result = Calibrate(Engine::Options{}, labelled, {}, options);
+  const double cpu_s = static_cast<double>(std::clock() - cpu0) / CLOCKS_PER_SEC;
+  const CalibrationSummary& s = result.summary;
+  std::printf("[%s] cpu %.1f s\n%s", GetParam().c_str(), cpu_s, s.BriefReport().c_str());
+  std::fflush(stdout);
+  for (const DiscreteChoice& c : s.detection.choices) std::printf("  %s\n", c.ToString().c_str());
+  EXPECT_LT(s.check_after.error, s.check_before.error);
+  EXPECT_GE(s.check_after.recall, kMinCalibratedRecall);
+  EXPECT_GE(s.check_after.recall, s.check_before.recall);
+}
+
+INSTANTIATE_TEST_SUITE_P(Looks, HeldOutImprovementTest,
+                         ::testing::Values("lowlight", "overexposed", "coloured", "background"));
+
+// --- Kalman noise --------------------------------------------------------------------------
+
+// Simulates the filter's own model exactly: white acceleration integrated over each frame
+// (x_{k+1} = F x_k + w, w ~ N(0, Q(dt))), measured with known white noise.
+std::vector<MeasuredTrack> SimulateTracks(const KalmanFilter::Options& truth, double sigma_pos_px,
+                                          double sigma_r_px, int tracks, int steps, double dt_s,
+                                          std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> unit(0.0, 1.0);
+  const KalmanFilter filter(truth);
+  const KalmanFilter::Transition f = KalmanFilter::TransitionFor(dt_s);
+  const KalmanFilter::Covariance q = filter.ProcessNoiseFor(dt_s);
+  const Eigen::LLT<KalmanFilter::Covariance> llt(q);
+  const KalmanFilter::Covariance l = llt.matrixL();
+  std::vector<MeasuredTrack> out;
+  for (int t = 0; t < tracks; ++t) {
+    KalmanFilter::State x;
+    x << 400.0, 240.0, 300.0 * unit(rng), 300.0 * unit(rng), 15.0, 0.0;
+    MeasuredTrack track;
+    for (int k = 0; k < steps; ++k) {
+      if (k > 0) {
+        KalmanFilter::State w;
+        for (int i = 0; i < 6; ++i) w[i] = unit(rng);
+        x = f * x + l * w;
+      }
+      track.times_s.push_back(k * dt_s);
+      track.circles.push_back(Circle{x[0] + sigma_pos_px * unit(rng),
+                                     x[1] + sigma_pos_px * unit(rng),
+                                     x[4] + sigma_r_px * unit(rng)});
+    }
+    out.push_back(std::move(track));
+  }
+  return out;
+}
+
+TEST(KalmanNoiseFitTest, RecoversSimulatedNoiseWithin20Percent) {
+  KalmanFilter::Options truth;
+  truth.position_accel_psd = 4.0e6;  // px^2/s^3, the engine's default regime
+  truth.radius_accel_psd = 1.0e5;
+  constexpr double kTrueSigmaPosPx = 0.3, kTrueSigmaRPx = 0.2;
+  const std::vector<MeasuredTrack> tracks =
+      SimulateTracks(truth, kTrueSigmaPosPx, kTrueSigmaRPx, 8, 500, 1.0 / 240.0, 7);
+  KalmanNoiseFitOptions options;
+  // Start far from the truth (factors 4-10) so the test says something about convergence.
+  options.start_filter.position_accel_psd = 4.0e5;
+  options.start_filter.radius_accel_psd = 1.0e6;
+  options.start_position_sigma_px = 1.2;
+  options.start_radius_sigma_px = 0.05;
+  const KalmanNoiseFit fit = FitKalmanNoise(tracks, options);
+  std::printf("q_pos %.4g q_r %.4g sigma_pos %.4g sigma_r %.4g, NLL %.4f -> %.4f, %d iterations\n",
+              fit.position_accel_psd, fit.radius_accel_psd, fit.position_sigma_px,
+              fit.radius_sigma_px, fit.initial_nll, fit.final_nll, fit.iterations);
+  auto rel = [](double a, double b) { return std::abs(a - b) / b; };
+  EXPECT_LT(rel(fit.position_accel_psd, truth.position_accel_psd), kMaxNoiseRelativeError);
+  EXPECT_LT(rel(fit.radius_accel_psd, truth.radius_accel_psd), kMaxNoiseRelativeError);
+  EXPECT_LT(rel(fit.position_sigma_px, kTrueSigmaPosPx), kMaxNoiseRelativeError);
+  EXPECT_LT(rel(fit.radius_sigma_px, kTrueSigmaRPx), kMaxNoiseRelativeError);
+  EXPECT_LT(fit.final_nll, fit.initial_nll);
+}
+
+TEST(KalmanNoiseFitTest, TooFewInnovationsIsAnErrorSayingHowMany) {
+  const std::vector<MeasuredTrack> tracks =
+      SimulateTracks(KalmanFilter::Options{}, 0.3, 0.2, 1, 6, 1.0 / 240.0, 3);
+  try {
+    FitKalmanNoise(tracks);
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("at least 10"), std::string::npos) << e.what();
+  }
+}
+
+// --- Discrete parameters and the split ------------------------------------------------------
+
+TEST(HoughParameterSearchTest, DiscreteParametersAreEnumeratedAndTheWorkingSourceChosen) {
+  synth::SceneOptions o;
+  o.frame_size = {320, 240};
+  o.frame_count = 8;
+  o.seed = 3;
+  synth::DisableEffects(&o);
+  o.camera.noise = true;
+  o.markers.push_back(synth::MarkerSpec::Linear(0, {90.3, 120.6, 14.0}, {240.0, 0.0}));
+  o.markers.push_back(synth::MarkerSpec::Linear(1, {220.4, 100.2, 16.0}, {-200.0, 24.0}));
+  const synth::SceneRenderer renderer(o);
+  std::vector<cv::Mat> frames;
+  std::vector<std::vector<Circle>> circles;
+  for (int i = 0; i < 4; ++i) {
+    cv::Mat bgr;
+    std::vector<GroundTruthRow> truth;
+    renderer.Render(i * 2, &bgr, &truth);
+    frames.push_back(bgr);
+    circles.push_back({truth[0].circle, truth[1].circle});
+  }
+  MarkerDetector::Options start;
+  start.source = DetectorSource::kHsv;
+  // A signature that matches nothing here: only an edge-based source can find the markers, so
+  // the enumeration must leave kHsv.
+  start.hsv.signature.val_min = 250;
+  HoughParameterSearchOptions options;
+  options.fit_score_weights = false;
+  const HoughParameterSearchResult result = SearchHoughParameters(start, frames, circles, options);
+  // kHsv once + (kBoth, kHough) x 2 methods x 2 dp x downscales {1, 2} (r >= 8 px after margin).
+  constexpr std::size_t kExpectedCombinations = 1 + 2 * 2 * 2 * 2;
+  EXPECT_EQ(result.choices.size(), kExpectedCombinations);
+  EXPECT_NE(result.options.source, DetectorSource::kHsv);
+  EXPECT_LT(result.after.error, result.before.error);
+  EXPECT_EQ(result.after.recall, 1.0);
+}
+
+TEST(CalibrationSplitTest, DeterministicBySeedAndNeitherSetEmpty) {
+  std::vector<int> fit_a, check_a, fit_b, check_b, fit_c, check_c;
+  SplitFitCheck(30, 0.7, 5, &fit_a, &check_a);
+  SplitFitCheck(30, 0.7, 5, &fit_b, &check_b);
+  SplitFitCheck(30, 0.7, 6, &fit_c, &check_c);
+  EXPECT_EQ(fit_a, fit_b);
+  EXPECT_EQ(check_a, check_b);
+  EXPECT_NE(fit_a, fit_c);
+  EXPECT_EQ(fit_a.size(), 21u);
+  EXPECT_EQ(check_a.size(), 9u);
+  SplitFitCheck(3, 0.99, 1, &fit_a, &check_a);
+  EXPECT_EQ(fit_a.size(), 2u);
+  EXPECT_EQ(check_a.size(), 1u);
+}
+
+// --- End to end -----------------------------------------------------------------------------
+
+std::vector<TrajectoryRow> RowsOf(const FrameResult& r) {
+  std::vector<TrajectoryRow> rows;
+  for (const MarkerState& m : r.markers) {
+    TrajectoryRow row;
+    row.frame = r.frame_index;
+    row.time_s = r.time_s;
+    row.id = m.id;
+    row.circle = m.circle;
+    row.status = m.status;
+    row.quality = m.quality;
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+// The engine over the frames that were not labelled, started from the truth of the first frame.
+SequenceMetrics RunEngine(const Engine::Options& options, const std::vector<cv::Mat>& frames,
+                          const std::vector<double>& times_s,
+                          const std::vector<std::vector<GroundTruthRow>>& truth,
+                          const std::vector<bool>& labelled) {
+  auto engine = Engine::Create(options);
+  std::vector<Circle> circles;
+  std::vector<int> ids;
+  for (const GroundTruthRow& row : truth[0]) {
+    circles.push_back(row.circle);
+    ids.push_back(row.id);
+  }
+  engine->Init(frames[0], times_s[0], circles, ids, 0);
+  std::vector<TrajectoryRow> output;
+  std::vector<GroundTruthRow> scored_truth;
+  for (std::size_t i = 1; i < frames.size(); ++i) {
+    const FrameResult& r = engine->Process(frames[i], times_s[i], static_cast<std::int64_t>(i));
+    if (labelled[i]) continue;
+    const auto rows = RowsOf(r);
+    output.insert(output.end(), rows.begin(), rows.end());
+    scored_truth.insert(scored_truth.end(), truth[i].begin(), truth[i].end());
+  }
+  return Evaluate(scored_truth, output);
+}
+
+TEST(CalibrationEndToEndTest, CalibratedConfigImprovesEnginePrecisionOnTheRestOfTheClip) {
+  constexpr int kFrames = 120;
+  constexpr int kLabels = 8;
+  synth::SceneOptions scene = LookScene("coloured", 9);
+  scene.frame_count = kFrames;
+  const synth::SceneRenderer renderer(scene);
+  std::vector<cv::Mat> frames(kFrames);
+  std::vector<double> times_s(kFrames);
+  std::vector<std::vector<GroundTruthRow>> truth(kFrames);
+  for (int i = 0; i < kFrames; ++i) {
+    renderer.Render(i, &frames[static_cast<std::size_t>(i)], &truth[static_cast<std::size_t>(i)]);
+    times_s[static_cast<std::size_t>(i)] = renderer.FrameTime(i);
+  }
+  std::vector<LabelledFrame> labelled;
+  std::vector<bool> is_labelled(kFrames, false);
+  for (int k = 0; k < kLabels; ++k) {
+    const int i = k * (kFrames / kLabels);
+    is_labelled[static_cast<std::size_t>(i)] = true;
+    LabelledFrame f;
+    f.frame_index = i;
+    f.time_s = times_s[static_cast<std::size_t>(i)];
+    f.image = frames[static_cast<std::size_t>(i)];
+    for (const GroundTruthRow& row : truth[static_cast<std::size_t>(i)])
+      if (row.visible >= 0.5) f.markers.push_back(row);
+    labelled.push_back(std::move(f));
+  }
+  std::size_t next = 0;
+  const FrameSource clip = [&](cv::Mat* frame, std::int64_t* index, double* time_s) {
+    if (next >= frames.size()) return false;
+    *frame = frames[next];
+    *index = static_cast<std::int64_t>(next);
+    *time_s = times_s[next];
+    ++next;
+    return true;
+  };
+  const CalibrationResult result = Calibrate(Engine::Options{}, labelled, clip, {});
+  std::printf("%s", result.summary.BriefReport().c_str());
+
+  // The written config is what sphere_tracker --config reads.
+  const std::string path =
+      (std::filesystem::temp_directory_path() / "calibration_test_config.yaml").string();
+  SaveEngineConfig(path, result.options);
+  const Engine::Options loaded = LoadEngineConfig(path);
+  std::filesystem::remove(path);
+  EXPECT_EQ(loaded.detection.hsv.signature.hue_min, result.options.detection.hsv.signature.hue_min);
+
+  const SequenceMetrics before = RunEngine(Engine::Options{}, frames, times_s, truth, is_labelled);
+  const SequenceMetrics after = RunEngine(loaded, frames, times_s, truth, is_labelled);
+  std::printf("precision@1px %.3f -> %.3f, lost %.3f -> %.3f\n", before.precision_at_1px,
+              after.precision_at_1px, before.lost_share, after.lost_share);
+  EXPECT_GT(after.precision_at_1px, before.precision_at_1px);
+}
+
+// --- Bad input ------------------------------------------------------------------------------
+
+class CalibrationBadInputTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = std::filesystem::temp_directory_path() /
+           ("calibration_bad_input_" +
+            std::to_string(::testing::UnitTest::GetInstance()->random_seed()) + "_" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    std::filesystem::create_directories(dir_);
+    for (int i = 0; i < kVideoFrames; ++i) {
+      char name[32];
+      std::snprintf(name, sizeof(name), "%06d.png", i);
+      cv::Mat frame(48, 64, CV_8UC3, cv::Scalar::all(40));
+      cv::circle(frame, {32, 24}, 8, cv::Scalar::all(200), -1);
+      ASSERT_TRUE(cv::imwrite((dir_ / name).string(), frame));
+    }
+    video_ = (dir_ / "%06d.png").string();
+  }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
+
+  std::string WriteCsv(const std::string& text) {
+    const std::string path = (dir_ / "labels.csv").string();
+    std::ofstream(path) << text;
+    return path;
+  }
+  static constexpr int kVideoFrames = 5;
+  std::filesystem::path dir_;
+  std::string video_;
+};
+
+TEST_F(CalibrationBadInputTest, MalformedRowReportsItsLine) {
+  const std::string csv = WriteCsv("frame,id,cx,cy,r\n0,0,32,24,8\n1,0,abc,24,8\n2,0,32,24,8\n");
+  try {
+    LoadLabelledFrames(video_, csv);
+    FAIL() << "expected CsvError";
+  } catch (const CsvError& e) {
+    EXPECT_EQ(e.line(), 3);
+    EXPECT_NE(std::string(e.what()).find(":3:"), std::string::npos) << e.what();
+  }
+}
+
+TEST_F(CalibrationBadInputTest, LabelOutsideTheFrameIsNamed) {
+  const std::string csv = WriteCsv("frame,id,cx,cy,r\n0,0,32,24,8\n1,0,200,24,8\n2,0,32,24,8\n");
+  try {
+    LoadLabelledFrames(video_, csv);
+    FAIL() << "expected CalibrationInputError";
+  } catch (const CalibrationInputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("outside"), std::string::npos) << what;
+    EXPECT_NE(what.find("frame 1"), std::string::npos) << what;
+    EXPECT_NE(what.find("64x48"), std::string::npos) << what;
+  }
+}
+
+TEST_F(CalibrationBadInputTest, LabelPastTheEndOfTheVideoIsNamed) {
+  const std::string csv = WriteCsv("frame,id,cx,cy,r\n0,0,32,24,8\n1,0,32,24,8\n9,0,32,24,8\n");
+  try {
+    LoadLabelledFrames(video_, csv);
+    FAIL() << "expected CalibrationInputError";
+  } catch (const CalibrationInputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("frame 9"), std::string::npos) << what;
+    EXPECT_NE(what.find("ends after 5 frames"), std::string::npos) << what;
+  }
+}
+
+TEST_F(CalibrationBadInputTest, FewerThanThreeLabelledFramesSaysHowManyAreNeeded) {
+  const std::string csv = WriteCsv("frame,id,cx,cy,r\n0,0,32,24,8\n1,0,32,24,8\n");
+  try {
+    LoadLabelledFrames(video_, csv);
+    FAIL() << "expected CalibrationInputError";
+  } catch (const CalibrationInputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("at least 3 annotated frames"), std::string::npos) << what;
+    EXPECT_NE(what.find("labels 2"), std::string::npos) << what;
+  }
+  std::vector<LabelledFrame> two(2);
+  EXPECT_THROW(Calibrate(Engine::Options{}, two, {}, {}), CalibrationInputError);
+}
+
+TEST_F(CalibrationBadInputTest, VideoThatCannotBeOpenedSaysSo) {
+  const std::string csv = WriteCsv("frame,id,cx,cy,r\n0,0,32,24,8\n1,0,32,24,8\n2,0,32,24,8\n");
+  try {
+    LoadLabelledFrames((dir_ / "missing.mp4").string(), csv);
+    FAIL() << "expected CalibrationInputError";
+  } catch (const CalibrationInputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("cannot open the video"), std::string::npos) << what;
+    EXPECT_NE(what.find("missing.mp4"), std::string::npos) << what;
+  }
+  // And a good input loads every labelled frame.
+  const std::vector<LabelledFrame> labelled = LoadLabelledFrames(video_, csv);
+  ASSERT_EQ(labelled.size(), 3u);
+  EXPECT_EQ(labelled[2].frame_index, 2);
+  EXPECT_EQ(labelled[2].image.cols, 64);
+}
+
+}  // namespace
+}  // namespace sphere
