@@ -265,12 +265,12 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
   best.hough.min_dist_px = std::max(1.0, std::min(best.hough.min_dist_px, lo));
   double best_error = evaluate(best).error;
 
-  // Discrete parameters by enumeration. Downscaling only pays when the smallest marker stays
-  // above the detectors' few-pixel floor once shrunk.
+  // Discrete parameters by enumeration. Downscaling is tried only when the smallest marker keeps
+  // a radius of at least 2 px once shrunk.
   if (options.enumerate_discrete) {
     const MarkerDetector::Options base = best;
     std::vector<int> downscales{1};
-    if (lo >= 8.0) downscales.push_back(2);
+    if (lo >= 4.0) downscales.push_back(2);
     for (DetectorSource source :
          {DetectorSource::kBoth, DetectorSource::kHsv, DetectorSource::kHough}) {
       for (HoughMethod method : {HoughMethod::kGradient, HoughMethod::kGradientAlt}) {

@@ -75,6 +75,31 @@ TEST_P(HeldOutImprovementTest, CalibratedConfigBeatsDefaultsOnCheckFrames) {
   std::printf("[%s] cpu %.1f s\n%s", GetParam().c_str(), cpu_s, s.BriefReport().c_str());
   std::fflush(stdout);
   for (const DiscreteChoice& c : s.detection.choices) std::printf("  %s\n", c.ToString().c_str());
+  // Which held-out markers the calibrated detector misses, to tell a hard case (a marker half
+  // behind another) from a bad calibration.
+  MarkerDetector::Options full = result.options.detection;
+  full.max_candidates = 32;
+  full.max_refined = 32;
+  full.full_frame_min_pixels = 1;
+  MarkerDetector detector(full);
+  std::vector<CircleCandidate> found;
+  for (std::int64_t index : s.check_frames) {
+    for (const LabelledFrame& f : labelled) {
+      if (f.frame_index != index) continue;
+      detector.Detect(f.image, cv::Rect(0, 0, f.image.cols, f.image.rows), std::nullopt, 0, &found);
+      if (found.size() > f.markers.size()) found.resize(f.markers.size());
+      for (const GroundTruthRow& row : f.markers) {
+        bool hit = false;
+        for (const CircleCandidate& c : found)
+          hit = hit || std::hypot(c.circle.cx - row.circle.cx, c.circle.cy - row.circle.cy) <=
+                           row.circle.r;
+        if (!hit)
+          std::printf("  missed frame %lld id %d (%.1f, %.1f, r %.1f) visible %.2f\n",
+                      static_cast<long long>(index), row.id, row.circle.cx, row.circle.cy,
+                      row.circle.r, row.visible);
+      }
+    }
+  }
   EXPECT_LT(s.check_after.error, s.check_before.error);
   EXPECT_GE(s.check_after.recall, kMinCalibratedRecall);
   EXPECT_GE(s.check_after.recall, s.check_before.recall);
@@ -183,8 +208,8 @@ TEST(HoughParameterSearchTest, DiscreteParametersAreEnumeratedAndTheWorkingSourc
   HoughParameterSearchOptions options;
   options.fit_score_weights = false;
   const HoughParameterSearchResult result = SearchHoughParameters(start, frames, circles, options);
-  // kHsv once + (kBoth, kHough) x 2 methods x 2 dp x downscales {1, 2} (r >= 8 px after margin).
-  constexpr std::size_t kExpectedCombinations = 1 + 2 * 2 * 2 * 2;
+  // kHsv x downscales {1, 2} + (kBoth, kHough) x 2 methods x 2 dp x downscales {1, 2}.
+  constexpr std::size_t kExpectedCombinations = 2 + 2 * 2 * 2 * 2;
   EXPECT_EQ(result.choices.size(), kExpectedCombinations);
   EXPECT_NE(result.options.source, DetectorSource::kHsv);
   EXPECT_LT(result.after.error, result.before.error);

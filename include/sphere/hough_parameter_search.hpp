@@ -61,8 +61,8 @@ DetectionScore ScoreDetection(const MarkerDetector::Options& options,
 struct HoughParameterSearchOptions {
   DetectionErrorOptions error;
   bool enumerate_discrete = true;  // false: keep source, method, dp and downscale as given
-  int max_search_frames = 8;       // 1..10000, frames the enumeration and pattern search use
-  int max_pattern_iterations = 8;  // 0..100, polls of the pattern search
+  int max_search_frames = 6;       // 1..10000, frames the enumeration and pattern search use
+  int max_pattern_iterations = 6;  // 0..100, polls of the pattern search
   double initial_log_step = 0.4;   // > 0, first step in ln(parameter)
   double min_log_step = 0.05;      // > 0, the search stops below this step
   bool fit_score_weights = true;   // Ceres fit of colour_weight and min_score
