@@ -36,7 +36,7 @@ namespace sphere {
 
 struct DetectionErrorOptions {
   double max_error_radii = 1.0;          // > 0: match gate and cap of |detected - true| / r
-  double miss_penalty = 1.0;             // >= 0, cost of a labelled marker without a detection
+  double miss_penalty = 2.0;             // >= 0, cost of a labelled marker without a detection
   double false_detection_penalty = 0.5;  // >= 0, cost of a detection matching no marker
   void Validate() const;
 };
@@ -61,7 +61,7 @@ DetectionScore ScoreDetection(const MarkerDetector::Options& options,
 struct HoughParameterSearchOptions {
   DetectionErrorOptions error;
   bool enumerate_discrete = true;  // false: keep source, method, dp and downscale as given
-  int max_search_frames = 6;       // 1..10000, frames the enumeration and pattern search use
+  int max_search_frames = 12;      // 1..10000, frames the enumeration and pattern search use
   int max_pattern_iterations = 6;  // 0..100, polls of the pattern search
   double initial_log_step = 0.4;   // > 0, first step in ln(parameter)
   double min_log_step = 0.05;      // > 0, the search stops below this step
