@@ -83,6 +83,8 @@ sphere_add_test(video_source SOURCES video_source_test.cpp LIBS sphere_core)
 if(SPHERE_BUILD_CALIBRATION)
   sphere_add_test(calibration SOURCES calibration_test.cpp
                   LIBS sphere_calib sphere_synthetic sphere_evaluation LABELS "unit;regression")
+  sphere_add_test(calibration_held_out SOURCES calibration_held_out_test.cpp
+                  LIBS sphere_calib sphere_synthetic LABELS "regression;long" TIMEOUT 1200)
 endif()
 
 # apps end to end
