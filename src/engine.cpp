@@ -58,6 +58,13 @@ void Engine::Options::Validate() const {
     throw std::invalid_argument(Describe("max_coast_s", max_coast_s, ">= 0 s"));
   if (!(min_detection_score >= 0 && min_detection_score <= 1))
     throw std::invalid_argument(Describe("min_detection_score", min_detection_score, "in 0..1"));
+  if (!(appearance_tolerance >= 0))
+    throw std::invalid_argument(Describe("appearance_tolerance", appearance_tolerance, ">= 0"));
+  if (!(min_appearance_tolerance >= 0))
+    throw std::invalid_argument(
+        Describe("min_appearance_tolerance", min_appearance_tolerance, ">= 0 gray levels"));
+  if (!(coast_drift_px_s > 0))
+    throw std::invalid_argument(Describe("coast_drift_px_s", coast_drift_px_s, "> 0 px/s"));
   if (!(max_radius_change > 0))
     throw std::invalid_argument(Describe("max_radius_change", max_radius_change, "> 0"));
   if (!(min_position_sigma_px > 0))
@@ -69,6 +76,9 @@ void Engine::Options::Validate() const {
     throw std::invalid_argument(Describe("min_inside_fraction", min_inside_fraction, "in 0..1"));
   if (!(reacquire_speed_px_s > 0))
     throw std::invalid_argument(Describe("reacquire_speed_px_s", reacquire_speed_px_s, "> 0 px/s"));
+  if (!(max_reacquire_distance_px > 0))
+    throw std::invalid_argument(
+        Describe("max_reacquire_distance_px", max_reacquire_distance_px, "> 0 px"));
   if (!(min_reacquire_score >= 0 && min_reacquire_score <= 1))
     throw std::invalid_argument(Describe("min_reacquire_score", min_reacquire_score, "in 0..1"));
   if (!(max_reacquire_radius_log_ratio > 0))
@@ -87,8 +97,9 @@ struct Engine::Impl {
     double quality = 0.0;
     double last_measured_time_s = 0.0;
     Circle last_measured;
-    Circle estimate;     // centre of this frame's search (tracker or prediction)
-    Circle lost_anchor;  // where a lost marker is searched for
+    Circle estimate;           // centre of this frame's search (tracker or prediction)
+    Circle lost_anchor;        // where a lost marker is searched for
+    double appearance = -1.0;  // running mean gray of the inner disc; -1 = unknown
     double lost_since_s = 0.0;
     cv::Rect search;       // this frame's ROI
     RtsSmoother smoother;  // with record_for_smoothing
@@ -130,7 +141,7 @@ struct Engine::Impl {
   FrameResult initial_result;
 
   // Per-frame scratch, kept so steady state does not allocate.
-  cv::Mat gray;
+  cv::Mat gray, prev_gray;  // this frame's and the previous frame's gray image
   std::vector<CircleCandidate> roi_candidates;
   std::vector<Candidate> candidates;
   std::vector<double> cost;
@@ -139,30 +150,63 @@ struct Engine::Impl {
   std::vector<char> taken;  // candidates assigned to a followed marker this frame
   AssignmentSolver solver;
 
-  CircleMeasurement MeasurementOf(const CircleCandidate& c) const {
+  // `expected_r` is the marker's filtered radius. A detection much smaller or larger is most
+  // likely a partly hidden or merged disc whose centre is biased, so it is trusted less
+  // rather than allowed to bend the velocity.
+  CircleMeasurement MeasurementOf(const CircleCandidate& c, double expected_r) const {
     CircleMeasurement m;
     m.circle = c.circle;
     // A refined fit's residual says how well the edge agrees with a circle; unrefined
     // candidates are trusted less.
-    const double residual = c.refined ? c.fit_residual_px : 0.1 * c.circle.r + 1.0;
-    m.position_sigma_px = std::max(options.min_position_sigma_px, residual);
-    m.radius_sigma_px = std::max(options.min_position_sigma_px, residual);
+    double sigma = c.refined ? c.fit_residual_px : 0.1 * c.circle.r + 1.0;
+    const double relative_radius_change =
+        std::abs(c.circle.r - expected_r) / std::max(expected_r, 1.0);
+    sigma *= 1.0 + 10.0 * std::max(0.0, relative_radius_change - 0.08);
+    m.position_sigma_px = std::max(options.min_position_sigma_px, sigma);
+    m.radius_sigma_px = m.position_sigma_px;
     return m;
   }
 
-  void StartTrack(Track* track, const cv::Mat& frame, const Circle& circle, double time_s,
-                  double quality) {
+  // Mean gray level over the inner disc (the marker's look, robust to its edge and shadow).
+  static double DiscMean(const cv::Mat& image, const Circle& c) {
+    constexpr int kGrid = 5;
+    double sum = 0.0;
+    int n = 0;
+    for (int i = 0; i < kGrid; ++i) {
+      for (int j = 0; j < kGrid; ++j) {
+        const double u = (i / (kGrid - 1.0)) * 2.0 - 1.0, v = (j / (kGrid - 1.0)) * 2.0 - 1.0;
+        if (u * u + v * v > 1.0) continue;
+        const int x = static_cast<int>(std::lround(c.cx + 0.6 * c.r * u));
+        const int y = static_cast<int>(std::lround(c.cy + 0.6 * c.r * v));
+        if (x < 0 || y < 0 || x >= image.cols || y >= image.rows) continue;
+        sum += image.at<unsigned char>(y, x);
+        ++n;
+      }
+    }
+    return n > 0 ? sum / n : -1.0;
+  }
+
+  // After a gap, a candidate must also look like the marker did: other balls and bolts of
+  // the same size differ in brightness.
+  bool LooksLike(const Track& t, const CircleCandidate& c) const {
+    if (t.appearance < 0) return true;
+    const double mean = DiscMean(gray, c.circle);
+    return std::abs(mean - t.appearance) <=
+           std::max(options.min_appearance_tolerance, options.appearance_tolerance * t.appearance);
+  }
+
+  void StartTrack(Track* track, const Circle& circle, double time_s, double quality) {
     CircleMeasurement first;
     first.circle = circle;
     first.position_sigma_px = std::max(options.min_position_sigma_px, 0.5);
     first.radius_sigma_px = first.position_sigma_px;
     if (options.record_for_smoothing) track->filter.set_recorder(&track->smoother);
     track->filter.Init(first, time_s);
-    if (options.use_tracker) track->tracker.Init(frame, circle);
     track->status = MarkerStatus::kMeasured;
     track->quality = quality;
     track->last_measured = circle;
     track->last_measured_time_s = time_s;
+    track->appearance = DiscMean(gray, circle);
   }
 
   void FillResult(FrameResult* out, double time_s) const {
@@ -182,6 +226,8 @@ struct Engine::Impl {
         s.vx_px_s = s.vy_px_s = 0.0;
       } else {
         s.circle = t.filter.circle();
+        // The radius velocity is not extrapolated through a gap: a marker keeps its size.
+        if (t.status == MarkerStatus::kPredicted) s.circle.r = t.last_measured.r;
         const Eigen::Vector2d v = t.filter.velocity_px_s();
         s.vx_px_s = v.x();
         s.vy_px_s = v.y();
@@ -211,6 +257,8 @@ struct Engine::Impl {
     frame_size = frame.size();
     frame_type = frame.type();
     frame_index = first_frame_index;
+    ToGray8(frame, &gray);
+    prev_gray.release();
     last_time_s = time_s;
     tracks.clear();
     tracks.reserve(static_cast<std::size_t>(options.max_markers));
@@ -277,7 +325,9 @@ struct Engine::Impl {
 
   // How far a lost marker may be from where it was lost: it grows with the time since.
   double ReachPx(const Track& t, double time_s) const {
-    return 2.0 * t.last_measured.r + options.reacquire_speed_px_s * (time_s - t.lost_since_s);
+    return std::min(
+        options.max_reacquire_distance_px,
+        2.0 * t.last_measured.r + options.reacquire_speed_px_s * (time_s - t.lost_since_s));
   }
 
   void MarkLost(Track* t, double time_s) {
@@ -290,40 +340,94 @@ struct Engine::Impl {
                             std::clamp(p.cy, 0.0, frame_size.height - 1.0), t->last_measured.r};
   }
 
+  // Cost of explaining candidate `d` as a measurement of followed marker `t`, or
+  // kForbiddenCost when it cannot be one.
+  double MeasurementCost(const Track& t, const CircleCandidate& d, double time_s) const {
+    // A coasting marker is about to be measured again after a gap: only a candidate of its
+    // own size and look, near where it can have drifted to, may take it (distractors wait
+    // nearby).
+    const bool coasting = t.status == MarkerStatus::kPredicted;
+    const Circle predicted = t.filter.circle();
+    const double reference_r = coasting ? t.last_measured.r : predicted.r;
+    const double min_score = coasting ? options.min_reacquire_score : options.min_detection_score;
+    if (d.score < min_score) return kForbiddenCost;
+    if (std::abs(d.circle.r - reference_r) > options.max_radius_change * reference_r + 0.75)
+      return kForbiddenCost;
+    if (coasting) {
+      const double coast_s = time_s - t.last_measured_time_s;
+      const double max_drift_px = reference_r + options.coast_drift_px_s * coast_s;
+      if (Distance(d.circle, predicted) > max_drift_px || !LooksLike(t, d)) return kForbiddenCost;
+    }
+    const CircleMeasurement m = MeasurementOf(d, predicted.r);
+    if (!t.filter.Gate(m)) return kForbiddenCost;
+    return t.filter.MahalanobisSquared(m) - 2.0 * std::log(std::max(d.score, 1e-3));
+  }
+
+  // The thesis's tracker gives the estimated ROI when the filter's window held no acceptable
+  // candidate: KCF + LK are seeded on last frame's detected circle and follow the marker into
+  // this frame, and the detector searches again around their estimate. Returns the index of
+  // the accepted candidate, or -1.
+  //
+  // The tracker runs only then, not on every frame: on the synthetic presets the filter's
+  // window already holds the marker on almost every frame, and the tracker costs about as
+  // much as the whole per-marker budget (see the engine notes in the README).
+  int TrackAndDetectAgain(const cv::Mat& frame, int index, double time_s) {
+    Track& t = tracks[index];
+    if (t.status != MarkerStatus::kMeasured || prev_gray.empty()) return -1;
+    t.tracker.Init(prev_gray, t.last_measured);
+    const Circle predicted = t.filter.circle();
+    const TrackResult tr = t.tracker.Update(gray, cv::Point2d(predicted.cx, predicted.cy));
+    if (tr.status != TrackStatus::kTracking) return -1;
+    t.estimate = tr.estimate;
+    if (!(t.estimate.r > 0)) t.estimate.r = predicted.r;
+    const double half = options.search_radius_scale * t.estimate.r;
+    t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
+    if (t.search.area() == 0) return -1;
+    roi_candidates.clear();
+    detector.Detect(frame, t.search, t.estimate, std::max(0.5, 0.25 * t.estimate.r),
+                    &roi_candidates);
+    int best = -1;
+    double best_cost = kForbiddenCost;
+    for (std::size_t c = 0; c < roi_candidates.size(); ++c) {
+      const CircleCandidate& d = roi_candidates[c];
+      if (InsideFraction(d.circle) < options.min_inside_fraction) continue;
+      if (NearOtherTrack(index, d.circle)) continue;
+      const double cost_c = MeasurementCost(t, d, time_s);
+      if (cost_c < best_cost) {
+        best_cost = cost_c;
+        best = static_cast<int>(c);
+      }
+    }
+    if (best < 0) return -1;
+    candidates.push_back({roi_candidates[best], index});
+    return static_cast<int>(candidates.size()) - 1;
+  }
+
+  bool NearOtherTrack(int index, const Circle& c) const {
+    for (std::size_t j = 0; j < tracks.size(); ++j) {
+      if (static_cast<int>(j) == index || tracks[j].status == MarkerStatus::kLost) continue;
+      const Circle tc = tracks[j].filter.circle();
+      if (Distance(tc, c) < options.min_separation_radii * std::max(tc.r, c.r)) return true;
+    }
+    return false;
+  }
+
   void Step(const cv::Mat& frame, double time_s) {
+    std::swap(gray, prev_gray);
     ToGray8(frame, &gray);
     candidates.clear();
     bool any_lost = false;
 
-    // 1-3: predict, track, detect in each marker's window.
+    // 1-3: predict, then detect in each marker's window.
     for (std::size_t i = 0; i < tracks.size(); ++i) {
       Track& t = tracks[i];
       t.filter.Predict(time_s);
       if (t.status == MarkerStatus::kLost) {
-        // Widening search around where the marker was lost.
         any_lost = true;
-        const double reach = ReachPx(t, time_s);
-        t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy,
-                                std::min(options.max_search_half_px, reach), frame_size);
-        DetectIn(&detector, frame, t.search, t.last_measured, std::max(reach, 1.0),
-                 static_cast<int>(i));
         continue;
       }
-      const Circle predicted = t.filter.circle();
       const double sigma_px = t.filter.PositionSigmaPx();
-      t.estimate = predicted;
-      // The tracker follows what it learned last frame; after a frame without a measurement it
-      // may be locked on an occluder, so a coasting marker is searched around its prediction.
-      if (options.use_tracker && t.status == MarkerStatus::kMeasured) {
-        const TrackResult tr = t.tracker.Update(gray, cv::Point2d(predicted.cx, predicted.cy));
-        if (tr.status == TrackStatus::kTracking &&
-            std::hypot(tr.estimate.cx - predicted.cx, tr.estimate.cy - predicted.cy) <=
-                options.search_sigmas * sigma_px + 0.5 * predicted.r) {
-          t.estimate.cx = tr.estimate.cx;
-          t.estimate.cy = tr.estimate.cy;
-          if (tr.estimate.r > 0) t.estimate.r = tr.estimate.r;
-        }
-      }
+      t.estimate = t.filter.circle();
       const double half = std::min(options.max_search_half_px,
                                    std::max(options.search_radius_scale * t.estimate.r,
                                             t.estimate.r + options.search_sigmas * sigma_px));
@@ -331,9 +435,25 @@ struct Engine::Impl {
       DetectIn(&detector, frame, t.search, t.estimate, std::max(sigma_px, 0.5),
                static_cast<int>(i));
     }
+    // Lost markers are searched for every few frames (a search costs milliseconds): in a
+    // window widening around where each was lost, or in the whole frame once a window would
+    // be that large.
     if (any_lost && ++frames_since_full_search >= options.full_frame_search_interval) {
       frames_since_full_search = 0;
-      FullFrameCandidates(frame);
+      bool whole_frame = false;
+      for (std::size_t i = 0; i < tracks.size() && !whole_frame; ++i) {
+        Track& t = tracks[i];
+        if (t.status != MarkerStatus::kLost) continue;
+        const double reach = ReachPx(t, time_s);
+        if (reach >= options.max_search_half_px) {
+          whole_frame = true;
+          break;
+        }
+        t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy, reach, frame_size);
+        DetectIn(&full_frame_detector, frame, t.search, t.last_measured, std::max(reach, 1.0),
+                 static_cast<int>(i));
+      }
+      if (whole_frame) FullFrameCandidates(frame);
     }
 
     // 4: assign candidates to the followed markers on the Mahalanobis cost.
@@ -343,20 +463,19 @@ struct Engine::Impl {
     for (int r = 0; r < rows; ++r) {
       const Track& t = tracks[r];
       if (t.status == MarkerStatus::kLost) continue;
-      const double predicted_r = t.filter.circle().r;
       for (int c = 0; c < cols; ++c) {
-        const CircleCandidate& d = candidates[c].detection;
-        if (d.score < options.min_detection_score) continue;
-        if (std::abs(d.circle.r - predicted_r) > options.max_radius_change * predicted_r + 1.0)
-          continue;
-        const CircleMeasurement m = MeasurementOf(d);
-        if (!t.filter.Gate(m)) continue;
-        cost[r * cols + c] =
-            t.filter.MahalanobisSquared(m) - 2.0 * std::log(std::max(d.score, 1e-3));
+        cost[r * cols + c] = MeasurementCost(t, candidates[c].detection, time_s);
       }
     }
     solver.Solve(cost, rows, cols, &assignment);
-    taken.assign(cols, 0);
+    if (options.use_tracker) {
+      for (int r = 0; r < rows; ++r) {
+        if (tracks[r].status != MarkerStatus::kLost && assignment[r] < 0) {
+          assignment[r] = TrackAndDetectAgain(frame, r, time_s);
+        }
+      }
+    }
+    taken.assign(candidates.size(), 0);
     for (int r = 0; r < rows; ++r) {
       if (assignment[r] >= 0) taken[assignment[r]] = 1;
     }
@@ -367,12 +486,13 @@ struct Engine::Impl {
       if (t.status == MarkerStatus::kLost) continue;
       if (assignment[r] >= 0) {
         const CircleCandidate& d = candidates[assignment[r]].detection;
-        t.filter.Update(MeasurementOf(d));
+        t.filter.Update(MeasurementOf(d, t.filter.circle().r));
+        const double mean = DiscMean(gray, d.circle);
+        if (mean >= 0) t.appearance = t.appearance < 0 ? mean : 0.9 * t.appearance + 0.1 * mean;
         t.status = MarkerStatus::kMeasured;
         t.quality = d.score;
         t.last_measured = d.circle;
         t.last_measured_time_s = time_s;
-        if (options.use_tracker) t.tracker.Reseed(gray, d.circle);
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
                  InsideFraction(t.filter.circle()) > 0.0) {
         t.status = MarkerStatus::kPredicted;
@@ -403,6 +523,7 @@ struct Engine::Impl {
         const Track& t = tracks[lost_tracks[r]];
         const double radius_ratio = d.circle.r / std::max(0.5, t.last_measured.r);
         if (std::abs(std::log(radius_ratio)) > options.max_reacquire_radius_log_ratio) continue;
+        if (!LooksLike(t, d)) continue;
         const double reach = ReachPx(t, time_s);
         const double distance = Distance(d.circle, t.lost_anchor);
         if (distance > reach) continue;
@@ -413,7 +534,7 @@ struct Engine::Impl {
     for (int r = 0; r < rows; ++r) {
       if (assignment[r] < 0) continue;
       const CircleCandidate& d = candidates[assignment[r]].detection;
-      StartTrack(&tracks[lost_tracks[r]], gray, d.circle, time_s, d.score);
+      StartTrack(&tracks[lost_tracks[r]], d.circle, time_s, d.score);
     }
   }
 };
@@ -468,7 +589,7 @@ void Engine::Init(const cv::Mat& frame, double time_s, const std::vector<Circle>
   }
   for (std::size_t i = 0; i < circles.size(); ++i) {
     m.tracks.emplace_back(ids.empty() ? static_cast<int>(i) : ids[i], m.options);
-    m.StartTrack(&m.tracks.back(), frame, circles[i], time_s, 1.0);
+    m.StartTrack(&m.tracks.back(), circles[i], time_s, 1.0);
     m.Record(&m.tracks.back());
   }
   m.FillResult(&m.initial_result, time_s);
@@ -497,7 +618,7 @@ int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
     if (c.detection.score < m.options.min_reacquire_score) break;
     if (m.NearActiveTrack(c.detection.circle)) continue;
     m.tracks.emplace_back(found, m.options);
-    m.StartTrack(&m.tracks.back(), frame, c.detection.circle, time_s, c.detection.score);
+    m.StartTrack(&m.tracks.back(), c.detection.circle, time_s, c.detection.score);
     m.Record(&m.tracks.back());
     ++found;
   }

@@ -40,17 +40,32 @@ sphere_add_test(trajectory_io SOURCES trajectory_io_test.cpp LIBS sphere_core)
 
 # synthetic renderer
 sphere_add_test(synthetic SOURCES synthetic_scene_test.cpp LIBS sphere_synthetic)
+if(TARGET sphere_synth)
+  add_test(NAME synthetic/sphere_synth_writes_clip_and_truth
+    COMMAND sphere_synth --preset exits --frames 8 --png-frame 3 --format mkv
+            -o ${CMAKE_CURRENT_BINARY_DIR}/synth_out)
+  add_test(NAME synthetic/sphere_synth_rejects_unknown_preset
+    COMMAND sphere_synth --preset no_such_preset --frames 2 -o ${CMAKE_CURRENT_BINARY_DIR}/synth_out)
+  set_tests_properties(synthetic/sphere_synth_rejects_unknown_preset PROPERTIES WILL_FAIL TRUE)
+  set_tests_properties(synthetic/sphere_synth_writes_clip_and_truth
+    synthetic/sphere_synth_rejects_unknown_preset PROPERTIES LABELS unit TIMEOUT 120)
+endif()
 
 # metrics and scorer
 sphere_add_test(metrics SOURCES metrics_test.cpp LIBS sphere_evaluation)
 sphere_add_test(peer_trackers SOURCES peer_trackers_test.cpp LIBS sphere_evaluation)
 sphere_add_test(tracking_plots SOURCES tracking_plots_test.cpp LIBS sphere_evaluation)
+if(TARGET sphere_eval)
+  sphere_add_test(sphere_eval SOURCES sphere_eval_test.cpp LIBS sphere_core)
+  target_compile_definitions(sphere_eval_test PRIVATE SPHERE_EVAL_APP="$<TARGET_FILE:sphere_eval>")
+  add_dependencies(sphere_eval_test sphere_eval)
+endif()
 
 # detectors
 sphere_add_test(hsv_detector SOURCES hsv_detector_test.cpp LIBS sphere_core)
 sphere_add_test(hough_detector SOURCES hough_detector_test.cpp LIBS sphere_core)
 sphere_add_test(circle_refinement SOURCES circle_refinement_test.cpp LIBS sphere_synthetic)
-sphere_add_test(marker_detector SOURCES marker_detector_test.cpp LIBS sphere_core
+sphere_add_test(marker_detector SOURCES marker_detector_test.cpp LIBS sphere_synthetic
   LABELS "unit;regression;real")
 
 # trackers and filter
@@ -63,9 +78,12 @@ sphere_add_test(kalman SOURCES kalman_filter_test.cpp ../src/kalman_filter.cpp
 target_compile_definitions(kalman_test PRIVATE EIGEN_RUNTIME_NO_MALLOC)
 target_compile_options(kalman_test PRIVATE -UNDEBUG)
 sphere_add_test(kcf_tracker SOURCES kcf_tracker_test.cpp LIBS sphere_core)
+sphere_add_test(point_tracker SOURCES point_tracker_test.cpp LIBS sphere_core)
+sphere_add_test(marker_tracker SOURCES marker_tracker_test.cpp
+  LIBS sphere_core sphere_synthetic opencv_tracking LABELS unit regression)
 
 # engine
-sphere_add_test(engine SOURCES engine_test.cpp LIBS sphere_core sphere_synthetic sphere_evaluation)
+sphere_add_test(engine SOURCES engine_test.cpp support/allocation_counter.cpp LIBS sphere_core sphere_synthetic sphere_evaluation)
 sphere_add_test(engine_presets SOURCES engine_presets_test.cpp
                 LIBS sphere_core sphere_synthetic sphere_evaluation LABELS regression TIMEOUT 900)
 sphere_add_test(engine_vs_peers SOURCES engine_vs_peers_test.cpp
@@ -73,11 +91,26 @@ sphere_add_test(engine_vs_peers SOURCES engine_vs_peers_test.cpp
 
 # streaming: queue, pool, streaming tracker
 sphere_add_test(frame_queue SOURCES frame_queue_test.cpp LIBS sphere_core)
-sphere_add_test(frame_pool SOURCES frame_pool_test.cpp LIBS sphere_core)
-sphere_add_test(streaming_tracker SOURCES streaming_tracker_test.cpp LIBS sphere_core)
-sphere_add_test(streaming_tracker_long SOURCES streaming_tracker_long_test.cpp LIBS sphere_core
-                LABELS long TIMEOUT 600)
+sphere_add_test(frame_pool SOURCES frame_pool_test.cpp support/allocation_counter.cpp LIBS sphere_core)
 sphere_add_test(video_source SOURCES video_source_test.cpp LIBS sphere_core)
+# streaming_tracker is registered by hand, in three parts, because its realtime runs measure
+# latency: they get RUN_SERIAL so that no other test shares the 2 cores meanwhile, and the 60 s
+# run and the million-frame soak get LABELS long. One binary, so that building streaming_tracker_test builds them all.
+add_executable(streaming_tracker_test streaming_tracker_test.cpp)
+sphere_target_defaults(streaming_tracker_test)
+target_link_libraries(streaming_tracker_test PRIVATE sphere_core GTest::gtest GTest::gtest_main)
+target_compile_definitions(streaming_tracker_test PRIVATE
+  SPHERE_REAL_DATA_DIR="${SPHERE_REAL_DATA_DIR}" SPHERE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+gtest_discover_tests(streaming_tracker_test TEST_PREFIX "streaming_tracker/"
+  TEST_FILTER "-StreamingTrackerRealtime*:StreamingTrackerSoakLongTest.*" DISCOVERY_MODE PRE_TEST
+  PROPERTIES LABELS unit TIMEOUT 300)
+gtest_discover_tests(streaming_tracker_test TEST_PREFIX "streaming_tracker/"
+  TEST_FILTER "StreamingTrackerRealtimeTest.*" DISCOVERY_MODE PRE_TEST
+  PROPERTIES LABELS unit RUN_SERIAL TRUE TIMEOUT 300)
+gtest_discover_tests(streaming_tracker_test TEST_PREFIX "streaming_tracker/"
+  TEST_FILTER "StreamingTrackerRealtimeLongTest.*:StreamingTrackerSoakLongTest.*"
+  DISCOVERY_MODE PRE_TEST
+  PROPERTIES LABELS long RUN_SERIAL TRUE TIMEOUT 600)
 
 # calibration
 if(SPHERE_BUILD_CALIBRATION)

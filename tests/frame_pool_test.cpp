@@ -1,13 +1,10 @@
 // Frame pool tests, and the proof that the capture -> tracking pipeline allocates nothing in
-// steady state: this binary replaces the global operator new/delete with counting versions and
-// installs a counting cv::MatAllocator (OpenCV allocates pixel buffers through it, not through
-// operator new), then counts both around a steady stream of Push/process/result cycles.
+// steady state (support/allocation_counter counts heap and cv::Mat allocations around a steady
+// stream of Push/process/result cycles).
 #include "sphere/frame_pool.hpp"
 
 #include <atomic>
 #include <cstdint>
-#include <cstdlib>
-#include <new>
 #include <set>
 #include <stdexcept>
 #include <string>
@@ -19,108 +16,12 @@
 
 #include "sphere/frame_queue.hpp"
 #include "sphere/streaming_tracker.hpp"
-
-namespace {
-
-std::atomic<bool> g_counting{false};
-std::atomic<std::int64_t> g_heap_allocations{0};
-
-void* CountedAlloc(std::size_t size) {
-  if (g_counting.load(std::memory_order_relaxed)) {
-    g_heap_allocations.fetch_add(1, std::memory_order_relaxed);
-  }
-  return std::malloc(size == 0 ? 1 : size);
-}
-
-void* CountedAlignedAlloc(std::size_t size, std::align_val_t alignment) {
-  if (g_counting.load(std::memory_order_relaxed)) {
-    g_heap_allocations.fetch_add(1, std::memory_order_relaxed);
-  }
-  const auto align = static_cast<std::size_t>(alignment);
-  // aligned_alloc wants a size that is a multiple of the alignment.
-  const std::size_t rounded = ((size == 0 ? 1 : size) + align - 1) / align * align;
-  return std::aligned_alloc(align, rounded);
-}
-
-}  // namespace
-
-void* operator new(std::size_t size) {
-  void* p = CountedAlloc(size);
-  if (p == nullptr) throw std::bad_alloc();
-  return p;
-}
-void* operator new[](std::size_t size) { return operator new(size); }
-void* operator new(std::size_t size, const std::nothrow_t&) noexcept { return CountedAlloc(size); }
-void* operator new[](std::size_t size, const std::nothrow_t&) noexcept {
-  return CountedAlloc(size);
-}
-void* operator new(std::size_t size, std::align_val_t alignment) {
-  void* p = CountedAlignedAlloc(size, alignment);
-  if (p == nullptr) throw std::bad_alloc();
-  return p;
-}
-void* operator new[](std::size_t size, std::align_val_t alignment) {
-  return operator new(size, alignment);
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
+#include "support/allocation_counter.hpp"
 
 namespace sphere {
 namespace {
 
-// Counts pixel-buffer allocations made through cv::Mat's default allocator and forwards them to
-// OpenCV's standard allocator (which then also frees them).
-class CountingMatAllocator : public cv::MatAllocator {
- public:
-  cv::UMatData* allocate(int dims, const int* sizes, int type, void* data, size_t* step,
-                         cv::AccessFlag flags, cv::UMatUsageFlags usage) const override {
-    if (g_counting.load(std::memory_order_relaxed)) {
-      mat_allocations_.fetch_add(1, std::memory_order_relaxed);
-    }
-    return cv::Mat::getStdAllocator()->allocate(dims, sizes, type, data, step, flags, usage);
-  }
-  bool allocate(cv::UMatData* data, cv::AccessFlag flags, cv::UMatUsageFlags usage) const override {
-    return cv::Mat::getStdAllocator()->allocate(data, flags, usage);
-  }
-  void deallocate(cv::UMatData* data) const override {
-    cv::Mat::getStdAllocator()->deallocate(data);
-  }
-  std::int64_t Count() const { return mat_allocations_.load(); }
-
- private:
-  mutable std::atomic<std::int64_t> mat_allocations_{0};
-};
-
-// Counts heap and cv::Mat allocations, on every thread, for its lifetime.
-class CountingScope {
- public:
-  CountingScope() : previous_(cv::Mat::getDefaultAllocator()) {
-    cv::Mat::setDefaultAllocator(&mat_allocator_);
-    g_heap_allocations = 0;
-    g_counting = true;
-  }
-  ~CountingScope() { Finish(); }
-  void Finish() {
-    if (finished_) return;
-    g_counting = false;
-    // OpenCV takes nullptr literally, so the previous allocator is put back explicitly.
-    cv::Mat::setDefaultAllocator(previous_);
-    finished_ = true;
-  }
-  std::int64_t HeapAllocations() const { return g_heap_allocations.load(); }
-  std::int64_t MatAllocations() const { return mat_allocator_.Count(); }
-
- private:
-  cv::MatAllocator* previous_;
-  CountingMatAllocator mat_allocator_;
-  bool finished_ = false;
-};
+using CountingScope = testing::AllocationCountingScope;
 
 TEST(FramePoolOptionsTest, ValidateNamesTheField) {
   FramePool::Options options;
@@ -268,7 +169,9 @@ constexpr std::int64_t kMaxSteadyStateAllocations = 0;
 
 SteadyStateCounts RunSteadyState(bool poll_mode) {
   std::vector<cv::Mat> frames;
-  for (int i = 0; i < 4; ++i) frames.emplace_back(480, 848, CV_8UC3, cv::Scalar::all(40 * i));
+  // Small frames keep the hand-written mean cheap under ThreadSanitizer; the buffers' size does
+  // not change what allocates.
+  for (int i = 0; i < 4; ++i) frames.emplace_back(120, 212, CV_8UC3, cv::Scalar::all(40 * i));
   std::atomic<std::int64_t> callback_results{0};
   StreamingTracker::Options options;
   options.overflow = OverflowPolicy::kBlock;
@@ -320,6 +223,21 @@ TEST(FramePoolSteadyStateTest, StreamingPollModeAllocatesNothing) {
   EXPECT_EQ(counts.heap, kMaxSteadyStateAllocations) << "operator new calls";
   EXPECT_EQ(counts.mat, kMaxSteadyStateAllocations) << "cv::Mat buffer allocations";
   EXPECT_EQ(counts.results, kWarmupFrames + kMeasuredFrames);
+}
+
+TEST(FramePoolSteadyStateTest, ExpectedFrameSizeAllocatesThePoolUpFront) {
+  StreamingTracker::Options options;
+  options.overflow = OverflowPolicy::kBlock;
+  options.expected_frame_size = cv::Size(848, 480);
+  options.expected_frame_type = CV_8UC3;
+  StreamingTracker tracker(options, MeanProcessor, [](const FrameResult&) {});
+  const cv::Mat frame(480, 848, CV_8UC3, cv::Scalar::all(7));
+  CountingScope counting;
+  EXPECT_EQ(tracker.Push(frame, 0.0), StreamingTracker::PushStatus::kQueued);
+  WaitForProcessed(tracker, 1);
+  counting.Finish();
+  tracker.Stop();
+  EXPECT_EQ(counting.MatAllocations(), 0) << "the first frame must find its buffer ready";
 }
 
 TEST(FramePoolSteadyStateTest, CountingAllocatorSeesAllocations) {

@@ -10,16 +10,16 @@
 //   Processor and ResultCallback run on the tracking thread.
 #pragma once
 
-#include <array>
 #include <atomic>
 #include <chrono>
-#include <condition_variable>
 #include <cstddef>
 #include <cstdint>
 #include <deque>
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <optional>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -28,61 +28,10 @@
 #include "sphere/frame_pool.hpp"
 #include "sphere/frame_queue.hpp"
 #include "sphere/frame_result.hpp"
+#include "sphere/internal/latency_histogram.hpp"
+#include "sphere/internal/wakeup.hpp"
 
 namespace sphere {
-
-namespace internal {
-
-// Lets one thread sleep until a condition that another thread makes true, without the other
-// thread taking a lock unless someone sleeps (an "eventcount"). The waiter announces itself,
-// then re-checks; the notifier makes the condition true, then looks for a waiter. A seq_cst
-// fence on each side guarantees that at least one of them sees the other, so no wake-up is lost.
-class Wakeup {
- public:
-  // The waiting thread (one at a time). Returns once ready() is true.
-  template <typename Ready>
-  void Wait(Ready ready) {
-    if (ready()) return;
-    std::unique_lock<std::mutex> lock(mutex_);
-    waiting_.store(true, std::memory_order_relaxed);
-    std::atomic_thread_fence(std::memory_order_seq_cst);
-    while (!ready()) condition_.wait(lock);
-    waiting_.store(false, std::memory_order_relaxed);
-  }
-
-  // Any thread, after making the condition true. Cheap when nobody waits.
-  void Notify() {
-    std::atomic_thread_fence(std::memory_order_seq_cst);
-    if (!waiting_.load(std::memory_order_relaxed)) return;
-    std::lock_guard<std::mutex> lock(mutex_);
-    condition_.notify_one();
-  }
-
- private:
-  std::mutex mutex_;
-  std::condition_variable condition_;
-  std::atomic<bool> waiting_{false};
-};
-
-// Push-to-result latencies in fixed 10 us bins up to 100 ms (the last bin takes the rest), so
-// recording never allocates. One writer (the tracking thread), readers anywhere.
-class LatencyHistogram {
- public:
-  static constexpr double kBinMs = 0.01;
-  static constexpr std::size_t kBinCount = 10000;
-
-  void Record(double latency_ms);
-  // ms, the bin centre under which `fraction` (0..1) of the samples lie; 0 with no samples.
-  double Quantile(double fraction) const;
-  double MaxMs() const { return max_ms_.load(std::memory_order_relaxed); }
-
- private:
-  std::array<std::atomic<std::uint32_t>, kBinCount> bins_{};
-  std::atomic<std::uint64_t> count_{0};
-  std::atomic<double> max_ms_{0.0};
-};
-
-}  // namespace internal
 
 class StreamingTracker {
  public:
@@ -96,6 +45,13 @@ class StreamingTracker {
     // queue_capacity + 2 .. 65536. At least queue_capacity + 2 so that a capture thread that
     // polls until empty after each Push can never block itself under kBlock.
     std::size_t result_queue_capacity = 64;
+    // px, size of the frames to come, when known: the frame pool is then allocated (and its
+    // pages touched) at construction rather than by the first Push, which would otherwise take
+    // tens of ms at 848x480. Empty (0x0): from the first frame. Both > 0 or both 0.
+    cv::Size expected_frame_size;
+    // OpenCV type of the frames to come (with expected_frame_size): CV_8U or CV_16U, 1, 3 or 4
+    // channels.
+    int expected_frame_type = CV_8UC3;
 
     // Throws std::invalid_argument naming the field, its value and the rule.
     void Validate() const;
@@ -127,10 +83,11 @@ class StreamingTracker {
   };
 
   // Capture thread only. Copies the frame (gray/BGR/BGRA, 8 or 16 bit) into a pooled buffer and
-  // queues it with its timestamp (s). Never blocks under kDropAndCount; under kBlock it waits
-  // for room. The frame index is the number of earlier Push calls, whatever they returned, so
-  // dropped frames show as gaps. The pool is sized from the first frame; a later size change
-  // reallocates each buffer once as it comes round.
+  // queues it with its timestamp (s). Never blocks under kDropAndCount: it never waits for the
+  // tracking thread's work (to wake an idle tracking thread it takes, for a few instructions,
+  // the lock that thread sleeps on). Under kBlock it waits for room. The frame index is the number
+  // of earlier Push calls, whatever they returned, so dropped frames show as gaps. The pool is
+  // sized from the first frame; a later size change reallocates each buffer once as it comes round.
   PushStatus Push(const cv::Mat& frame, double timestamp_s);
   // As above with the caller's frame index (e.g. VideoSource's, which has gaps of its own).
   PushStatus Push(const cv::Mat& frame, double timestamp_s, std::int64_t frame_index);
@@ -168,9 +125,10 @@ class StreamingTracker {
     std::chrono::steady_clock::time_point pushed_at;
   };
 
-  void Run();                        // the tracking thread's body
-  FrameResult* AcquireResultSlot();  // tracking thread
-  bool HasRoomForFrame() const;      // capture thread
+  void Run();                                // the tracking thread's body
+  FrameResult* AcquireResultSlot();          // tracking thread
+  bool HasRoomForFrame() const;              // capture thread
+  void CreatePool(cv::Size size, int type);  // construction or the first Push
 
   const Options options_;
   const Processor processor_;
@@ -213,5 +171,7 @@ class StreamingTracker {
 
 // "queued", "dropped", "stopped", "bad_frame".
 const char* ToString(StreamingTracker::PushStatus status);
+// Inverse of ToString; std::nullopt for any other spelling.
+std::optional<StreamingTracker::PushStatus> PushStatusFromString(std::string_view text);
 
 }  // namespace sphere

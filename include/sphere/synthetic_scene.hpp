@@ -19,7 +19,11 @@
 // For an idealised frame (flat disc, no noise, no blur, no clutter...), call
 // DisableEffects(&options) and switch single effects back on, e.g.
 // `options.camera.noise = true;`. A marker approaching the camera:
-// `MarkerSpec::Approach(0, {424, 240, 6}, 45.0, 4.0)` (radius 6 -> 45 px in 4 s).
+// `MarkerSpec::Approach(0, {424, 240, 6}, 45.0, 4.0)` (radius 6 -> 45 px in 4 s). Any path:
+// `MarkerSpec::FromKeyframes(0, {{0.0, {100, 200, 10}}, {0.5, {300, 150, 14}}, {1.0, {500, 250,
+// 10}}})`. Effects: options.lighting.{shading, specular, contact_shadow, direction},
+// options.camera.{noise, motion_blur, exposure_s, optical_blur_sigma_px}, options.flicker.enabled,
+// options.gain / gain_end, options.clutter.enabled, options.occluders.
 #pragma once
 
 #include <cstdint>
@@ -45,7 +49,7 @@ std::optional<MotionKind> MotionKindFromString(std::string_view text);
 // How kKeyframes motion is interpolated.
 enum class Interpolation {
   kLinear,  // piecewise linear (velocity jumps at keyframes)
-  kSmooth,  // centripetal-free uniform Catmull-Rom: continuous velocity, passes through keys
+  kSmooth,  // Catmull-Rom (Hermite, time-scaled tangents): passes through keys, smooth velocity
 };
 const char* ToString(Interpolation interpolation);
 std::optional<Interpolation> InterpolationFromString(std::string_view text);
@@ -68,6 +72,7 @@ struct MarkerSpec {
   cv::Vec3d albedo_bgr{0.60, 0.59, 0.57};                // reflectance per channel, 0..1
   double specular = 0.35;                                // specular highlight strength, 0..2
   double shininess = 25.0;                               // Phong exponent, 1..500
+  double surface_texture = 0.06;  // relative albedo variation (scuffs, seams, print), 0..0.5
 
   // The true circle at time t_s (s).
   Circle At(double t_s) const;
@@ -141,7 +146,7 @@ struct ClutterOptions {
   double texture_amplitude = 0.05;       // +- reflectance of multi-scale texture, 0..0.5
   int line_count = 8;                    // straight lines (floor joints, cables, edges), 0..200
   int rectangle_count = 6;               // posters, boxes, equipment, 0..200
-  int bolt_count = 10;                   // small bright shaded discs r 2..5 px, 0..500
+  int bolt_count = 10;                   // small bright shaded discs r 1.5..5 px, 0..500
   int ball_count = 3;                    // other balls, r 4..35 px, gray or coloured, 0..200
   int ring_count = 1;                    // wheel-rim-like rings with spokes, 0..20
   int near_marker_distractors = 0;       // extra bolts/balls/rings next to marker paths, 0..500
@@ -168,8 +173,8 @@ struct SceneOptions {
   void Validate() const;
 };
 
-// Switches every effect off: flat unshaded discs, no shadow, blur, noise, flicker, clutter
-// (background base_bgr), gain 1. Markers, occluders and distractors are kept.
+// Switches every effect off: flat unshaded untextured discs, no shadow, blur, noise, flicker,
+// clutter (background base_bgr), gain 1. Markers, occluders and distractors are kept.
 void DisableEffects(SceneOptions* options);
 
 // Named presets: "athlete", "approach", "occlusion", "fast", "brightness", "distractors",

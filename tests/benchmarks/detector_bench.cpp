@@ -5,6 +5,7 @@
 #include <vector>
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "../detector_test_scenes.hpp"
 #include "sphere/marker_detector.hpp"
@@ -40,6 +41,9 @@ void BM_RoiDetectAndRefine(benchmark::State& state) {
     benchmark::DoNotOptimize(out.data());
   }
   state.counters["found"] = static_cast<double>(out.size());
+  state.counters["score"] = out.empty() ? 0.0 : out[0].score;
+  state.counters["edge_support"] = out.empty() ? 0.0 : out[0].edge_support;
+  state.counters["colour"] = out.empty() ? 0.0 : out[0].colour_score;
   state.counters["budget_ms"] = 0.15;
 }
 BENCHMARK(BM_RoiDetectAndRefine)
@@ -57,6 +61,9 @@ void BM_FullFrame848x480(benchmark::State& state) {
   const cv::Mat frame = Scene(848, 480, circles);
   sphere::MarkerDetector::Options options;
   options.max_candidates = 10;
+  options.source = static_cast<sphere::DetectorSource>(state.range(0));
+  // Arg 2 (kBoth) also runs Hough, which full_frame_hough = false skips in full frame.
+  options.full_frame_hough = state.range(1) != 0;
   sphere::MarkerDetector detector(options);
   std::vector<sphere::CircleCandidate> out;
   out.reserve(64);
@@ -68,8 +75,28 @@ void BM_FullFrame848x480(benchmark::State& state) {
   state.counters["budget_ms"] = 5.0;
 }
 BENCHMARK(BM_FullFrame848x480)
+    ->Args({0, 0})
+    ->Args({2, 0})
+    ->Args({2, 1})
     ->Unit(benchmark::kMillisecond)
     ->Repetitions(5)
     ->ReportAggregatesOnly(true);
 
+}  // namespace
+
+namespace {
+void BM_RefineOnly(benchmark::State& state) {
+  const double r = static_cast<double>(state.range(0));
+  const sphere::Circle truth{60.3, 60.6, r};
+  const cv::Mat frame = Scene(120, 120, {truth});
+  cv::Mat gray;
+  cv::cvtColor(frame, gray, cv::COLOR_BGR2GRAY);
+  sphere::CircleRefiner refiner{sphere::CircleRefiner::Options{}};
+  sphere::RefinedCircle out;
+  const sphere::Circle seed{truth.cx + 0.8, truth.cy - 0.6, r * 1.03};
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(refiner.Refine(gray, seed, &out));
+  }
+}
+BENCHMARK(BM_RefineOnly)->Arg(6)->Arg(20)->Arg(45)->Unit(benchmark::kMicrosecond);
 }  // namespace
