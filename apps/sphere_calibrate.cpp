@@ -1,6 +1,6 @@
 // sphere_calibrate: learns a tracker config from a few annotated frames of a lab's own footage.
 //   sphere_calibrate VIDEO ANNOTATIONS.csv -o config.yaml [--fit-share 0.7] [--seed N]
-//                    [--report report.json] [--start start.yaml]
+//                    [--report report.json] [--start start.yaml] [--apply-noise]
 // Learns the HSV signature, the Hough and detection parameters and the Kalman noise
 // (calibration.hpp), prints a brief report (check-set figures) and writes a config that
 // `sphere_tracker --config` reads. Exit status: 0 on success, 2 on bad input (arguments,
@@ -83,6 +83,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--seed", options.seed, "seed of the fit/check split and the pixel sampling")
       ->capture_default_str();
+  app.add_flag("--apply-noise", options.apply_noise,
+               "write the fitted Kalman noise into the config (default: report it only)");
   app.add_option("--report", report_path, "write the calibration summary as JSON to this file");
   app.add_option("--start", start_path, "config to start from (default: built-in defaults)");
   try {

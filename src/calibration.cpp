@@ -282,9 +282,13 @@ CalibrationResult Calibrate(const Engine::Options& start,
       summary.noise = FitKalmanNoise(tracks, no);
       summary.noise_fitted = true;
       summary.iterations += summary.noise.iterations;
-      result.options.filter.position_accel_psd = summary.noise.position_accel_psd;
-      result.options.filter.radius_accel_psd = summary.noise.radius_accel_psd;
-      result.options.min_position_sigma_px = summary.noise.position_sigma_px;
+      if (options.apply_noise) {
+        result.options.filter.position_accel_psd = summary.noise.position_accel_psd;
+        result.options.filter.radius_accel_psd = summary.noise.radius_accel_psd;
+        result.options.min_position_sigma_px = summary.noise.position_sigma_px;
+      } else {
+        summary.message = "Kalman noise fitted and reported, not applied (apply_noise is off).";
+      }
     } catch (const std::invalid_argument& e) {
       summary.message = std::string("Kalman noise kept: ") + e.what();
     }

@@ -243,6 +243,7 @@ TEST(CalibrationEndToEndTest, CalibratedConfigImprovesEnginePrecisionOnTheRestOf
     return true;
   };
   const CalibrationResult result = Calibrate(Engine::Options{}, labelled, clip, {});
+  EXPECT_TRUE(result.summary.noise_fitted) << result.summary.message;
   std::printf("%s", result.summary.BriefReport().c_str());
 
   // The written config is what sphere_tracker --config reads.

@@ -65,6 +65,11 @@ struct CalibrationOptions {
   bool fit_signature = true;
   bool fit_detection = true;
   bool fit_noise = true;  // needs a FrameSource
+  // Write the fitted noise into the config. Off by default: on the synthetic athlete motion
+  // (not white acceleration) the maximum-likelihood noise is ~30x below the default position
+  // noise and lowered the engine's precision@1px (0.982 -> 0.978 in calibration_test); the fit
+  // is reported in the summary either way.
+  bool apply_noise = false;
   // Frames tracked for the noise fit after the first label, >= 10: 2 s at 240 fps holds thousands
   // of innovations for four parameters; more frames add time, not information.
   int max_noise_frames = 480;
