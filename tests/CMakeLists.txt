@@ -115,6 +115,12 @@ gtest_discover_tests(streaming_tracker_test TEST_PREFIX "streaming_tracker/"
   PROPERTIES LABELS long RUN_SERIAL TRUE TIMEOUT 600)
 
 # calibration
+if(SPHERE_BUILD_CALIBRATION)
+  sphere_add_test(calibration SOURCES calibration_test.cpp
+                  LIBS sphere_calib sphere_synthetic sphere_evaluation LABELS "unit;regression")
+  sphere_add_test(calibration_held_out SOURCES calibration_held_out_test.cpp
+                  LIBS sphere_calib sphere_synthetic LABELS "regression;long" TIMEOUT 1200)
+endif()
 
 # comparison suite (sphere_bench)
 sphere_add_test(comparison_suite SOURCES comparison_suite_test.cpp LIBS sphere_benchmarking)

@@ -30,3 +30,7 @@ target_compile_definitions(tracker_app_bench PRIVATE SPHERE_SOURCE_DIR="${PROJEC
 sphere_add_benchmark(queue_bench SOURCES queue_bench.cpp LIBS sphere_core)
 
 # calibration
+if(SPHERE_BUILD_CALIBRATION)
+  sphere_add_benchmark(calibration_bench SOURCES calibration_bench.cpp
+                       LIBS sphere_calib sphere_synthetic)
+endif()
