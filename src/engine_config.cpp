@@ -1,5 +1,6 @@
 #include "sphere/engine_config.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <map>
@@ -290,6 +291,19 @@ std::string DescribeParseError(const cv::Exception& e) {
 }  // namespace
 
 Engine::Options ParseEngineConfig(const std::string& text, const std::string& source_name) {
+  // Found by config_fuzzer: OpenCV 4.6's YAML parser loops forever on a second %YAML directive
+  // followed by a "---" (e.g. "%YAML:1.0\n---%YAML:1.0\n\nen---\neng"). A config is one
+  // document, so a directive anywhere but at the start is refused before the parser sees it.
+  const std::size_t first_directive = text.find("%YAML");
+  const std::size_t second_directive = first_directive == std::string::npos
+                                           ? first_directive
+                                           : text.find("%YAML", first_directive + 1);
+  if (second_directive != std::string::npos) {
+    const auto line = 1 + std::count(text.begin(), text.begin() + second_directive, '\n');
+    throw ConfigError(source_name + ": line " + std::to_string(line) +
+                      ": a second %YAML directive; a config holds one document, with %YAML:1.0 "
+                      "on its first line only");
+  }
   cv::FileStorage fs;
   try {
     if (!fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY)) {

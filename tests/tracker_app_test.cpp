@@ -21,6 +21,7 @@
 #include <iostream>
 #include <map>
 #include <random>
+#include <set>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -150,7 +151,12 @@ class Inputs {
     static Inputs inputs;
     return inputs;
   }
-  std::string Path(const std::string& name) const { return (dir_ / name).string(); }
+  // The path of `name` in the folder, made first if it is one of the lazily made inputs.
+  std::string Path(const std::string& name) const {
+    const auto maker = makers_.find(name.substr(0, name.find('/')));
+    if (maker != makers_.end() && made_.insert(maker->first).second) maker->second();
+    return Raw(name);
+  }
   const fs::path& Dir() const { return dir_; }
   ~Inputs() { fs::remove_all(dir_); }
 
@@ -161,39 +167,59 @@ class Inputs {
     fs::create_directories(dir_);
     fs::permissions(dir_, fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec |
                               fs::perms::others_all);
-    WriteVideo(Path("clip.avi"), kClipFrames);
-    WriteVideo(Path("blank.avi"), 5, "MJPG", 0);
-    WriteVideo(Path("zero.avi"), 0);
-    WriteVideo(Path("locked.avi"), 5);
-    ::chmod(Path("locked.avi").c_str(), 0);
-    WriteVideo(Path("truncated.avi"), 60);
-    fs::resize_file(Path("truncated.avi"), fs::file_size(Path("truncated.avi")) * 6 / 10);
-    WriteVideo(Path("cut_off.mp4"), 30, "mp4v");
-    fs::resize_file(Path("cut_off.mp4"), fs::file_size(Path("cut_off.mp4")) / 2);
-    WriteVideo(Path("corrupt.mkv"), 60, "FFV1");
-    {
-      const auto size = fs::file_size(Path("corrupt.mkv"));
-      std::fstream file(Path("corrupt.mkv"), std::ios::in | std::ios::out | std::ios::binary);
+    // Videos and sequences are made when a test first asks for them: ctest runs every test in
+    // a process of its own, which should not pay for all of them.
+    makers_["clip.avi"] = [this] { WriteVideo(Raw("clip.avi"), kClipFrames); };
+    makers_["blank.avi"] = [this] { WriteVideo(Raw("blank.avi"), 5, "MJPG", 0); };
+    makers_["zero.avi"] = [this] { WriteVideo(Raw("zero.avi"), 0); };
+    makers_["locked.avi"] = [this] {
+      WriteVideo(Raw("locked.avi"), 5);
+      ::chmod(Raw("locked.avi").c_str(), 0);
+    };
+    makers_["truncated.avi"] = [this] {
+      WriteVideo(Raw("truncated.avi"), 60);
+      fs::resize_file(Raw("truncated.avi"), fs::file_size(Raw("truncated.avi")) * 6 / 10);
+    };
+    makers_["cut_off.mp4"] = [this] {
+      WriteVideo(Raw("cut_off.mp4"), 30, "mp4v");
+      fs::resize_file(Raw("cut_off.mp4"), fs::file_size(Raw("cut_off.mp4")) / 2);
+    };
+    makers_["corrupt.mkv"] = [this] {
+      WriteVideo(Raw("corrupt.mkv"), 60, "FFV1");
+      const auto size = fs::file_size(Raw("corrupt.mkv"));
+      std::fstream file(Raw("corrupt.mkv"), std::ios::in | std::ios::out | std::ios::binary);
       file.seekp(static_cast<std::streamoff>(size * 45 / 100));
       std::mt19937 rng(7);  // fixed seed
       for (std::uintmax_t i = 0; i < size / 10; ++i) file.put(static_cast<char>(rng() & 0xff));
-    }
+    };
+    makers_["gap"] = [this] {
+      MakeSequence("gap", [](int t, cv::Mat* f) { *f = t == 4 ? cv::Mat() : ClipFrame(t); });
+    };
+    makers_["resize"] = [this] {
+      MakeSequence("resize", [](int t, cv::Mat* f) {
+        *f = ClipFrame(t);
+        if (t >= 5) cv::resize(*f, *f, cv::Size(160, 120), 0, 0, cv::INTER_AREA);
+      });
+    };
+    makers_["gray"] = [this] {
+      MakeSequence("gray",
+                   [](int t, cv::Mat* f) { cv::cvtColor(ClipFrame(t), *f, cv::COLOR_BGR2GRAY); });
+    };
+    makers_["deep"] = [this] {
+      MakeSequence("deep", [](int t, cv::Mat* f) { ClipFrame(t).convertTo(*f, CV_16UC3, 257.0); });
+    };
+    makers_["bgra"] = [this] {
+      MakeSequence("bgra",
+                   [](int t, cv::Mat* f) { cv::cvtColor(ClipFrame(t), *f, cv::COLOR_BGR2BGRA); });
+    };
+    makers_["badfirst"] = [this] {
+      fs::create_directories(dir_ / "badfirst");
+      WriteText(Raw("badfirst/000000.png"), "not a png");
+      cv::imwrite(Raw("badfirst/000001.png"), ClipFrame(1));
+    };
+    fs::create_directories(dir_ / "nothing");
     WriteText(Path("notes.mp4"), "hello, this is a text file and not a video\n");
     WriteText(Path("empty.mp4"), "");
-    MakeSequence("gap", [](int t, cv::Mat* f) { *f = t == 4 ? cv::Mat() : ClipFrame(t); });
-    MakeSequence("resize", [](int t, cv::Mat* f) {
-      *f = ClipFrame(t);
-      if (t >= 5) cv::resize(*f, *f, cv::Size(160, 120), 0, 0, cv::INTER_AREA);
-    });
-    MakeSequence("gray",
-                 [](int t, cv::Mat* f) { cv::cvtColor(ClipFrame(t), *f, cv::COLOR_BGR2GRAY); });
-    MakeSequence("deep", [](int t, cv::Mat* f) { ClipFrame(t).convertTo(*f, CV_16UC3, 257.0); });
-    MakeSequence("bgra",
-                 [](int t, cv::Mat* f) { cv::cvtColor(ClipFrame(t), *f, cv::COLOR_BGR2BGRA); });
-    fs::create_directories(dir_ / "badfirst");
-    WriteText(Path("badfirst/000000.png"), "not a png");
-    cv::imwrite(Path("badfirst/000001.png"), ClipFrame(1));
-    fs::create_directories(dir_ / "nothing");
 
     WriteText(Path("unknown_key.yaml"), "%YAML:1.0\n---\nengine:\n  max_markerz: 4\n");
     WriteText(Path("wrong_type.yaml"), "%YAML:1.0\n---\nengine:\n  max_markers: \"many\"\n");
@@ -221,11 +247,15 @@ class Inputs {
       if (frame.empty()) continue;
       char file[32];
       std::snprintf(file, sizeof(file), "/%06d.png", t);
-      cv::imwrite(Path(name + file), frame);
+      cv::imwrite(Raw(name + file), frame);
     }
   }
 
+  std::string Raw(const std::string& name) const { return (dir_ / name).string(); }
+
   fs::path dir_;
+  std::map<std::string, std::function<void()>> makers_;
+  mutable std::set<std::string> made_;
 };
 
 // ---- The table of bad inputs. ----
