@@ -291,17 +291,17 @@ std::string DescribeParseError(const cv::Exception& e) {
 }  // namespace
 
 Engine::Options ParseEngineConfig(const std::string& text, const std::string& source_name) {
-  // Found by config_fuzzer: OpenCV 4.6's YAML parser loops forever on a second %YAML directive
-  // followed by a "---" (e.g. "%YAML:1.0\n---%YAML:1.0\n\nen---\neng"). A config is one
-  // document, so a directive anywhere but at the start is refused before the parser sees it.
-  const std::size_t first_directive = text.find("%YAML");
-  const std::size_t second_directive = first_directive == std::string::npos
-                                           ? first_directive
-                                           : text.find("%YAML", first_directive + 1);
+  // Found by config_fuzzer: OpenCV 4.6's YAML parser loops forever when a "---" is followed on
+  // its line by one character and "YAML:" (e.g. "%YAML:1.0\n---%YAML:1.0\n\nen---\neng", or
+  // with \x7f for the %). A config is one document with one directive, so "YAML:" anywhere but
+  // in the first %YAML:1.0 is refused before the parser sees it.
+  const std::size_t first_directive = text.find("%YAML:");
+  const std::size_t second_directive =
+      text.find("YAML:", first_directive == std::string::npos ? 0 : first_directive + 6);
   if (second_directive != std::string::npos) {
     const auto line = 1 + std::count(text.begin(), text.begin() + second_directive, '\n');
     throw ConfigError(source_name + ": line " + std::to_string(line) +
-                      ": a second %YAML directive; a config holds one document, with %YAML:1.0 "
+                      ": a second YAML directive; a config holds one document, with %YAML:1.0 "
                       "on its first line only");
   }
   cv::FileStorage fs;

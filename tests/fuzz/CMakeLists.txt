@@ -40,7 +40,7 @@ file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/corpus/config ${CMAKE_CURRENT_BI
 # Short runs, bounded in time so CI's fuzz stage stays under 2 minutes with the CSV one;
 # tests/fuzz/README.md gives the longer runs.
 add_test(NAME fuzz/config_smoke
-  COMMAND config_fuzzer -max_total_time=30 -max_len=4096 -dict=${CMAKE_CURRENT_SOURCE_DIR}/config.dict
+  COMMAND config_fuzzer -max_total_time=30 -timeout=10 -max_len=4096 -dict=${CMAKE_CURRENT_SOURCE_DIR}/config.dict
           ${CMAKE_CURRENT_BINARY_DIR}/corpus/config ${CMAKE_CURRENT_SOURCE_DIR}/corpus/config)
 add_test(NAME fuzz/detector_smoke
   COMMAND detector_fuzzer -max_total_time=40 -max_len=24576 -timeout=10
