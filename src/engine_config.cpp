@@ -304,6 +304,18 @@ Engine::Options ParseEngineConfig(const std::string& text, const std::string& so
                       ": a second YAML directive; a config holds one document, with %YAML:1.0 "
                       "on its first line only");
   }
+  // Found by config_fuzzer too: the same loop with "---\x7fY:AML:1.0". What the three hangs
+  // share is a document marker "---" with something glued to it; a config's "---" ends its line.
+  for (std::size_t at = text.find("---"); at != std::string::npos; at = text.find("---", at + 3)) {
+    const bool line_start = at == 0 || text[at - 1] == '\n';
+    const char after = at + 3 < text.size() ? text[at + 3] : '\n';
+    if (line_start && after != '\n' && after != '\r' && after != ' ' && after != '\t' &&
+        after != '-') {
+      const auto line = 1 + std::count(text.begin(), text.begin() + at, '\n');
+      throw ConfigError(source_name + ": line " + std::to_string(line) +
+                        ": the document marker '---' must be alone on its line");
+    }
+  }
   cv::FileStorage fs;
   try {
     if (!fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY)) {
