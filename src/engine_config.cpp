@@ -1,5 +1,6 @@
 #include "sphere/engine_config.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <map>
@@ -292,6 +293,31 @@ std::string DescribeParseError(const cv::Exception& e) {
 }  // namespace
 
 Engine::Options ParseEngineConfig(const std::string& text, const std::string& source_name) {
+  // Found by config_fuzzer: OpenCV 4.6's YAML parser loops forever when a "---" is followed on
+  // its line by one character and "YAML:" (e.g. "%YAML:1.0\n---%YAML:1.0\n\nen---\neng", or
+  // with \x7f for the %). A config is one document with one directive, so "YAML:" anywhere but
+  // in the first %YAML:1.0 is refused before the parser sees it.
+  const std::size_t first_directive = text.find("%YAML:");
+  const std::size_t second_directive =
+      text.find("YAML:", first_directive == std::string::npos ? 0 : first_directive + 6);
+  if (second_directive != std::string::npos) {
+    const auto line = 1 + std::count(text.begin(), text.begin() + second_directive, '\n');
+    throw ConfigError(source_name + ": line " + std::to_string(line) +
+                      ": a second YAML directive; a config holds one document, with %YAML:1.0 "
+                      "on its first line only");
+  }
+  // Found by config_fuzzer too: the same loop with "---\x7fY:AML:1.0". What the three hangs
+  // share is a document marker "---" with something glued to it; a config's "---" ends its line.
+  for (std::size_t at = text.find("---"); at != std::string::npos; at = text.find("---", at + 3)) {
+    const bool line_start = at == 0 || text[at - 1] == '\n';
+    const char after = at + 3 < text.size() ? text[at + 3] : '\n';
+    if (line_start && after != '\n' && after != '\r' && after != ' ' && after != '\t' &&
+        after != '-') {
+      const auto line = 1 + std::count(text.begin(), text.begin() + at, '\n');
+      throw ConfigError(source_name + ": line " + std::to_string(line) +
+                        ": the document marker '---' must be alone on its line");
+    }
+  }
   cv::FileStorage fs;
   try {
     if (!fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY)) {
