@@ -23,6 +23,9 @@ std::string Describe(const char* field, T value, const char* rule) {
   return s.str();
 }
 
+// A filtered radius is never reported below this (a circle has a positive radius).
+constexpr double kMinOutputRadiusPx = 0.5;
+
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
 bool CircleInside(const Circle& c, const cv::Size& size) {
@@ -235,6 +238,7 @@ struct Engine::Impl {
         s.circle = t.filter.circle();
         // The radius velocity is not extrapolated through a gap: a marker keeps its size.
         if (t.status == MarkerStatus::kPredicted) s.circle.r = t.last_measured.r;
+        s.circle.r = std::max(s.circle.r, kMinOutputRadiusPx);
         const Eigen::Vector2d v = t.filter.velocity_px_s();
         s.vx_px_s = v.x();
         s.vy_px_s = v.y();
@@ -403,8 +407,11 @@ struct Engine::Impl {
     // Where to look for it again: the last prediction, pulled back into the frame (a marker
     // that left comes back near where it went out).
     const Circle p = t->filter.circle();
-    t->lost_anchor = Circle{std::clamp(p.cx, 0.0, frame_size.width - 1.0),
-                            std::clamp(p.cy, 0.0, frame_size.height - 1.0), t->last_measured.r};
+    // Its size is the filtered one: the last raw detections of a marker leaving the frame or
+    // going behind something are partial discs, too small.
+    t->lost_anchor =
+        Circle{std::clamp(p.cx, 0.0, frame_size.width - 1.0),
+               std::clamp(p.cy, 0.0, frame_size.height - 1.0), std::max(p.r, t->last_measured.r)};
   }
 
   // Cost of explaining candidate `d` as a measurement of followed marker `t`, or
@@ -417,7 +424,7 @@ struct Engine::Impl {
     const Circle predicted = t.filter.circle();
     const double reference_r = coasting ? t.last_measured.r : predicted.r;
     const double min_score = coasting ? options.min_reacquire_score : options.min_detection_score;
-    if (d.score < min_score) return kForbiddenCost;
+    if (d.score < min_score || !(d.circle.r > kMinOutputRadiusPx)) return kForbiddenCost;
     if (std::abs(d.circle.r - reference_r) > options.max_radius_change * reference_r + 0.75)
       return kForbiddenCost;
     if (coasting) {
@@ -593,7 +600,7 @@ struct Engine::Impl {
       if (taken[c] || d.score < options.min_reacquire_score || NearActiveTrack(d.circle)) continue;
       for (int r = 0; r < rows; ++r) {
         const Track& t = tracks[lost_tracks[r]];
-        const double radius_ratio = d.circle.r / std::max(0.5, t.last_measured.r);
+        const double radius_ratio = d.circle.r / std::max(0.5, t.lost_anchor.r);
         if (std::abs(std::log(radius_ratio)) > options.max_reacquire_radius_log_ratio) continue;
         if (!LooksLike(t, d)) continue;
         const double reach = ReachPx(t, time_s);
