@@ -309,8 +309,7 @@ Engine::Options ParseEngineConfig(const std::string& text, const std::string& so
   for (std::size_t at = text.find("---"); at != std::string::npos; at = text.find("---", at + 3)) {
     const bool line_start = at == 0 || text[at - 1] == '\n';
     const char after = at + 3 < text.size() ? text[at + 3] : '\n';
-    if (line_start && after != '\n' && after != '\r' && after != ' ' && after != '\t' &&
-        after != '-') {
+    if (line_start && after != '\n' && after != '\r' && after != ' ' && after != '\t') {
       const auto line = 1 + std::count(text.begin(), text.begin() + at, '\n');
       throw ConfigError(source_name + ": line " + std::to_string(line) +
                         ": the document marker '---' must be alone on its line");
