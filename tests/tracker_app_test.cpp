@@ -587,13 +587,15 @@ const std::vector<BadInput>& BadInputs() {
        },
        2,
        {"--markers", "six"}},
-      {"--out in a folder that does not exist",
+      // Missing output folders are created; one that cannot be (a file stands in its place)
+      // is a clear error.
+      {"--out in a folder that cannot be created",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"), "--init", InitText(), "--out",
-                                         in.Path("no/such/dir/t.csv")};
+                                         in.Path("notes.mp4/t.csv")};
        },
        2,
-       {"no/such/dir/t.csv"}},
+       {"notes.mp4/t.csv"}},
       {"--summary in a folder that does not exist (found before tracking)",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"),
@@ -610,7 +612,7 @@ const std::vector<BadInput>& BadInputs() {
        [](const Inputs& in, const RunResult&) {
          EXPECT_FALSE(fs::exists(in.Path("out_summary.csv"))) << "nothing tracked before the error";
        }},
-      {"--overlay in a folder that does not exist",
+      {"--overlay in a folder that cannot be created",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"),
                                          "--init",
@@ -618,10 +620,10 @@ const std::vector<BadInput>& BadInputs() {
                                          "--out",
                                          in.Path("out_ov.csv"),
                                          "--overlay",
-                                         in.Path("no/such/dir/o.mp4")};
+                                         in.Path("notes.mp4/o.mp4")};
        },
        2,
-       {"no/such/dir/o.mp4", "overlay"}},
+       {"notes.mp4/o.mp4", "overlay"}},
       {"--init with --init-file (conflict)",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"), "--init", InitText(), "--init-file",

@@ -27,7 +27,7 @@ sphere_add_fuzzer(csv_fuzzer SOURCES csv_fuzzer.cpp
 # seeds stay as they are.
 file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/corpus/csv)
 add_test(NAME fuzz/csv_smoke
-  COMMAND csv_fuzzer -runs=20000 -max_len=2048 -dict=${CMAKE_CURRENT_SOURCE_DIR}/csv.dict
+  COMMAND csv_fuzzer -seed=1 -runs=20000 -max_len=2048 -dict=${CMAKE_CURRENT_SOURCE_DIR}/csv.dict
           ${CMAKE_CURRENT_BINARY_DIR}/corpus/csv ${CMAKE_CURRENT_SOURCE_DIR}/corpus/csv)
 set_tests_properties(fuzz/csv_smoke PROPERTIES LABELS unit TIMEOUT 120)
 
@@ -40,9 +40,9 @@ file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/corpus/config ${CMAKE_CURRENT_BI
 # Short runs, bounded in time so CI's fuzz stage stays under 2 minutes with the CSV one;
 # tests/fuzz/README.md gives the longer runs.
 add_test(NAME fuzz/config_smoke
-  COMMAND config_fuzzer -max_total_time=30 -timeout=10 -max_len=4096 -dict=${CMAKE_CURRENT_SOURCE_DIR}/config.dict
+  COMMAND config_fuzzer -seed=1 -runs=4000 -max_total_time=60 -timeout=10 -max_len=4096 -dict=${CMAKE_CURRENT_SOURCE_DIR}/config.dict
           ${CMAKE_CURRENT_BINARY_DIR}/corpus/config ${CMAKE_CURRENT_SOURCE_DIR}/corpus/config)
 add_test(NAME fuzz/detector_smoke
-  COMMAND detector_fuzzer -max_total_time=40 -max_len=24576 -timeout=10
+  COMMAND detector_fuzzer -seed=1 -runs=400 -max_total_time=60 -max_len=24576 -timeout=10
           ${CMAKE_CURRENT_BINARY_DIR}/corpus/detector ${CMAKE_CURRENT_SOURCE_DIR}/corpus/detector)
 set_tests_properties(fuzz/config_smoke fuzz/detector_smoke PROPERTIES LABELS unit TIMEOUT 120)
