@@ -10,6 +10,7 @@ include(GoogleTest)
 set(SPHERE_REAL_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data/real" CACHE PATH
     "Real footage for optional checks; tests skip when it is absent")
 
+# One label per test binary: CMake 3.25's PRE_TEST discovery does not keep a list of labels.
 function(sphere_add_test component)
   cmake_parse_arguments(T "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
   if(NOT T_LABELS)
@@ -66,7 +67,7 @@ sphere_add_test(hsv_detector SOURCES hsv_detector_test.cpp LIBS sphere_core)
 sphere_add_test(hough_detector SOURCES hough_detector_test.cpp LIBS sphere_core)
 sphere_add_test(circle_refinement SOURCES circle_refinement_test.cpp LIBS sphere_synthetic)
 sphere_add_test(marker_detector SOURCES marker_detector_test.cpp LIBS sphere_synthetic
-  LABELS "unit;regression;real")
+  LABELS unit)
 
 # trackers and filter
 # The filter's sources are compiled into the test itself as well, with EIGEN_RUNTIME_NO_MALLOC,
@@ -80,7 +81,7 @@ target_compile_options(kalman_test PRIVATE -UNDEBUG)
 sphere_add_test(kcf_tracker SOURCES kcf_tracker_test.cpp LIBS sphere_core)
 sphere_add_test(point_tracker SOURCES point_tracker_test.cpp LIBS sphere_core)
 sphere_add_test(marker_tracker SOURCES marker_tracker_test.cpp
-  LIBS sphere_core sphere_synthetic opencv_tracking LABELS unit regression)
+  LIBS sphere_core sphere_synthetic opencv_tracking LABELS unit)
 # Own binary: it replaces the global operator new to count allocations.
 sphere_add_test(tracker_alloc SOURCES tracker_alloc_test.cpp LIBS sphere_core)
 
@@ -117,9 +118,9 @@ gtest_discover_tests(streaming_tracker_test TEST_PREFIX "streaming_tracker/"
 # calibration
 if(SPHERE_BUILD_CALIBRATION)
   sphere_add_test(calibration SOURCES calibration_test.cpp
-                  LIBS sphere_calib sphere_synthetic sphere_evaluation LABELS "unit;regression")
+                  LIBS sphere_calib sphere_synthetic sphere_evaluation LABELS unit)
   sphere_add_test(calibration_held_out SOURCES calibration_held_out_test.cpp
-                  LIBS sphere_calib sphere_synthetic LABELS "regression;long" TIMEOUT 1200)
+                  LIBS sphere_calib sphere_synthetic LABELS long TIMEOUT 1200)
 endif()
 
 # comparison suite (sphere_bench)
