@@ -83,7 +83,8 @@ sphere_add_test(point_tracker SOURCES point_tracker_test.cpp LIBS sphere_core)
 sphere_add_test(marker_tracker SOURCES marker_tracker_test.cpp
   LIBS sphere_core sphere_synthetic opencv_tracking LABELS unit)
 # Own binary: it replaces the global operator new to count allocations.
-sphere_add_test(tracker_alloc SOURCES tracker_alloc_test.cpp LIBS sphere_core)
+sphere_add_test(tracker_alloc SOURCES tracker_alloc_test.cpp support/allocation_counter.cpp
+                LIBS sphere_core)
 
 # engine
 sphere_add_test(engine SOURCES engine_test.cpp support/allocation_counter.cpp LIBS sphere_core sphere_synthetic sphere_evaluation)

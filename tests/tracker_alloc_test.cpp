@@ -1,75 +1,18 @@
 // Proof that a steady-state tracking step allocates nothing: this binary replaces the global
 // operator new/delete with counting versions and installs a counting cv::MatAllocator (OpenCV
-// allocates pixel buffers through it, not through operator new), as frame_pool_test.cpp does,
-// then counts both around the engine's per-marker pattern MarkerTracker::Update + Reseed.
+// allocates pixel buffers through it, not through operator new) -- support/allocation_counter --
+// and counts both around the engine's per-marker pattern MarkerTracker::Update + Reseed.
 #include "sphere/marker_tracker.hpp"
 
-// GCC pairs the replaced operator new with std::free in the replaced operator delete and, where
-// it inlines both, warns of a mismatch that is not one: this file's new and delete are the
-// malloc/free pair.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-#endif
-
-#include <atomic>
 #include <cstdint>
-#include <cstdlib>
-#include <new>
+#include <cstdio>
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "support/allocation_counter.hpp"
 #include "tracking_test_scene.hpp"
-
-namespace {
-
-std::atomic<bool> g_counting{false};
-std::atomic<std::int64_t> g_heap_allocations{0};
-
-void* CountedAlloc(std::size_t size) {
-  if (g_counting.load(std::memory_order_relaxed)) {
-    g_heap_allocations.fetch_add(1, std::memory_order_relaxed);
-  }
-  return std::malloc(size == 0 ? 1 : size);
-}
-
-void* CountedAlignedAlloc(std::size_t size, std::align_val_t alignment) {
-  if (g_counting.load(std::memory_order_relaxed)) {
-    g_heap_allocations.fetch_add(1, std::memory_order_relaxed);
-  }
-  const std::size_t a = static_cast<std::size_t>(alignment);
-  return std::aligned_alloc(a, (size + a - 1) / a * a);
-}
-
-}  // namespace
-
-void* operator new(std::size_t size) {
-  void* p = CountedAlloc(size);
-  if (p == nullptr) throw std::bad_alloc();
-  return p;
-}
-void* operator new[](std::size_t size) { return operator new(size); }
-void* operator new(std::size_t size, const std::nothrow_t&) noexcept { return CountedAlloc(size); }
-void* operator new[](std::size_t size, const std::nothrow_t&) noexcept {
-  return CountedAlloc(size);
-}
-void* operator new(std::size_t size, std::align_val_t alignment) {
-  void* p = CountedAlignedAlloc(size, alignment);
-  if (p == nullptr) throw std::bad_alloc();
-  return p;
-}
-void* operator new[](std::size_t size, std::align_val_t alignment) {
-  return operator new(size, alignment);
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
 
 namespace sphere {
 namespace {
@@ -77,27 +20,6 @@ namespace {
 constexpr std::int64_t kMaxSteadyStateAllocations = 0;
 constexpr int kWarmUpSteps = 8;
 constexpr int kCountedSteps = 60;
-
-class CountingMatAllocator : public cv::MatAllocator {
- public:
-  cv::UMatData* allocate(int dims, const int* sizes, int type, void* data, size_t* step,
-                         cv::AccessFlag flags, cv::UMatUsageFlags usage) const override {
-    if (g_counting.load(std::memory_order_relaxed)) {
-      count_.fetch_add(1, std::memory_order_relaxed);
-    }
-    return cv::Mat::getStdAllocator()->allocate(dims, sizes, type, data, step, flags, usage);
-  }
-  bool allocate(cv::UMatData* data, cv::AccessFlag flags, cv::UMatUsageFlags usage) const override {
-    return cv::Mat::getStdAllocator()->allocate(data, flags, usage);
-  }
-  void deallocate(cv::UMatData* data) const override {
-    cv::Mat::getStdAllocator()->deallocate(data);
-  }
-  std::int64_t Count() const { return count_.load(); }
-
- private:
-  mutable std::atomic<std::int64_t> count_{0};
-};
 
 struct Counts {
   std::int64_t heap = 0, mat = 0;
@@ -127,18 +49,13 @@ Counts CountStepAllocations(bool colour, bool reseed) {
   };
   for (int i = 1; i <= kWarmUpSteps; ++i) step(i);
 
-  CountingMatAllocator mat_allocator;
-  cv::MatAllocator* previous = cv::Mat::getDefaultAllocator();
-  cv::Mat::setDefaultAllocator(&mat_allocator);
-  g_heap_allocations = 0;
-  g_counting = true;
+  testing::AllocationCountingScope counting;
   int tracked = 0;
   for (int i = 0; i < kCountedSteps; ++i)
     tracked += step(kWarmUpSteps + 1 + i) == TrackStatus::kTracking;
-  g_counting = false;
-  cv::Mat::setDefaultAllocator(previous);
+  counting.Finish();
   EXPECT_EQ(tracked, kCountedSteps) << "the counted steps must be tracking steps";
-  return {g_heap_allocations.load(), mat_allocator.Count()};
+  return {counting.HeapAllocations(), counting.MatAllocations()};
 }
 
 TEST(TrackerAllocations, UpdateAndReseedAllocateNothingInSteadyState) {
