@@ -249,6 +249,13 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
         }
       }
     }
+    // Output folders are created as needed (`--out out/run1.csv` in a fresh checkout); one that
+    // cannot be made shows up as the open errors below.
+    for (const std::string& path : {options.out_csv, options.summary_json, options.overlay_video}) {
+      const std::filesystem::path parent = std::filesystem::path(path).parent_path();
+      std::error_code ignored;
+      if (!path.empty() && !parent.empty()) std::filesystem::create_directories(parent, ignored);
+    }
     // An unwritable summary would otherwise only show after the whole run.
     if (!options.summary_json.empty()) {
       const std::string probe = options.summary_json + ".tmp";

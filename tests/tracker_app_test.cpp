@@ -596,7 +596,7 @@ const std::vector<BadInput>& BadInputs() {
        },
        2,
        {"notes.mp4/t.csv"}},
-      {"--summary in a folder that does not exist (found before tracking)",
+      {"--summary in a folder that cannot be created (found before tracking)",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"),
                                          "--init",
@@ -604,10 +604,10 @@ const std::vector<BadInput>& BadInputs() {
                                          "--out",
                                          in.Path("out_summary.csv"),
                                          "--summary",
-                                         in.Path("no/such/dir/s.json")};
+                                         in.Path("notes.mp4/s.json")};
        },
        2,
-       {"no/such/dir/s.json"},
+       {"notes.mp4/s.json"},
        false,
        [](const Inputs& in, const RunResult&) {
          EXPECT_FALSE(fs::exists(in.Path("out_summary.csv"))) << "nothing tracked before the error";
