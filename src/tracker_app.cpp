@@ -327,12 +327,6 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
   }
 
   try {
-    // Output folders are created as needed (`--out out/run1.csv` in a fresh checkout).
-    for (const std::string& path : {csv_path, options.summary_json, options.overlay_video}) {
-      const std::filesystem::path parent = std::filesystem::path(path).parent_path();
-      std::error_code ignored;  // a folder that cannot be made shows up as the open error below
-      if (!path.empty() && !parent.empty()) std::filesystem::create_directories(parent, ignored);
-    }
     csv = std::make_unique<TrajectoryCsvWriter>(csv_path);
     if (!options.overlay_video.empty()) {
       overlay = std::make_unique<OverlayWriter>(options.overlay_video, source->Fps(), frame.size());
