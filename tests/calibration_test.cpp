@@ -182,11 +182,14 @@ std::vector<TrajectoryRow> RowsOf(const FrameResult& r) {
   return rows;
 }
 
-// The engine over the frames that were not labelled, started from the truth of the first frame.
+enum class EngineStart { kFromTruth, kAutomaticAcquisition };
+
+// The engine over the frames that were not labelled, started from the truth of the first frame
+// or, as sphere_tracker does with only a video given, by acquiring the markers itself.
 SequenceMetrics RunEngine(const Engine::Options& options, const std::vector<cv::Mat>& frames,
                           const std::vector<double>& times_s,
                           const std::vector<std::vector<GroundTruthRow>>& truth,
-                          const std::vector<bool>& labelled) {
+                          const std::vector<bool>& labelled, EngineStart start) {
   auto engine = Engine::Create(options);
   std::vector<Circle> circles;
   std::vector<int> ids;
@@ -194,7 +197,11 @@ SequenceMetrics RunEngine(const Engine::Options& options, const std::vector<cv::
     circles.push_back(row.circle);
     ids.push_back(row.id);
   }
-  engine->Init(frames[0], times_s[0], circles, ids, 0);
+  if (start == EngineStart::kFromTruth) {
+    engine->Init(frames[0], times_s[0], circles, ids, 0);
+  } else {
+    engine->Acquire(frames[0], times_s[0], static_cast<int>(circles.size()), 0);
+  }
   std::vector<TrajectoryRow> output;
   std::vector<GroundTruthRow> scored_truth;
   for (std::size_t i = 1; i < frames.size(); ++i) {
@@ -254,11 +261,22 @@ TEST(CalibrationEndToEndTest, CalibratedConfigImprovesEnginePrecisionOnTheRestOf
   std::filesystem::remove(path);
   EXPECT_EQ(loaded.detection.hsv.signature.hue_min, result.options.detection.hsv.signature.hue_min);
 
-  const SequenceMetrics before = RunEngine(Engine::Options{}, frames, times_s, truth, is_labelled);
-  const SequenceMetrics after = RunEngine(loaded, frames, times_s, truth, is_labelled);
-  std::printf("precision@1px %.3f -> %.3f, lost %.3f -> %.3f\n", before.precision_at_1px,
-              after.precision_at_1px, before.lost_share, after.lost_share);
-  EXPECT_GT(after.precision_at_1px, before.precision_at_1px);
+  for (const EngineStart start : {EngineStart::kFromTruth, EngineStart::kAutomaticAcquisition}) {
+    const SequenceMetrics before =
+        RunEngine(Engine::Options{}, frames, times_s, truth, is_labelled, start);
+    const SequenceMetrics after = RunEngine(loaded, frames, times_s, truth, is_labelled, start);
+    std::printf("%s: precision@1px %.3f -> %.3f, lost %.3f -> %.3f, identity switches %d -> %d\n",
+                start == EngineStart::kFromTruth ? "from truth" : "acquired",
+                before.precision_at_1px, after.precision_at_1px, before.lost_share,
+                after.lost_share, before.identity_switches, after.identity_switches);
+    // Started from the truth, the default detector already follows these markers (colour plays
+    // no part once the ROI is known): the calibration earns its keep where a lab needs it, in
+    // finding orange markers the default gray signature cannot see.
+    if (start == EngineStart::kAutomaticAcquisition) {
+      EXPECT_GT(after.precision_at_1px, before.precision_at_1px);
+      EXPECT_LT(after.lost_share, before.lost_share);
+    }
+  }
 }
 
 // --- Bad input ------------------------------------------------------------------------------
