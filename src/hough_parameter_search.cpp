@@ -414,6 +414,14 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
 
   result.options = best;
   result.after = evaluate_all(best);
+  // The search starts from radius windows drawn from the labels and works on a subset of the
+  // frames, so it can end worse on all of them than where it began (real footage labelled with
+  // a nominal radius, as av1 is): the start is kept then, and a calibration never makes the
+  // detector worse on the frames it was fitted to.
+  if (result.before.error < result.after.error) {
+    result.options = start;
+    result.after = result.before;
+  }
   result.evaluations = evaluate.evaluations + evaluate_all.evaluations;
   return result;
 }

@@ -150,6 +150,38 @@ TEST(HoughParameterSearchTest, DiscreteParametersAreEnumeratedAndTheWorkingSourc
   EXPECT_EQ(result.after.recall, 1.0);
 }
 
+// Labels with a nominal radius (real footage marked with clicks, av1's r = 12 for every ball):
+// radius windows drawn from them exclude the markers, and the search must not hand back a
+// detector worse than the one it started from.
+TEST(HoughParameterSearchTest, NeverEndsWorseThanItsStartOnTheFittedFrames) {
+  synth::SceneOptions o;
+  o.frame_size = {320, 240};
+  o.frame_count = 8;
+  o.seed = 4;
+  synth::DisableEffects(&o);
+  o.camera.noise = true;
+  o.markers.push_back(synth::MarkerSpec::Linear(0, {90.3, 120.6, 24.0}, {240.0, 0.0}));
+  o.markers.push_back(synth::MarkerSpec::Linear(1, {220.4, 100.2, 26.0}, {-200.0, 24.0}));
+  const synth::SceneRenderer renderer(o);
+  std::vector<cv::Mat> frames;
+  std::vector<std::vector<Circle>> nominal;
+  constexpr double kNominalRadiusPx = 8.0;  // a third of the true radii
+  for (int i = 0; i < 4; ++i) {
+    cv::Mat bgr;
+    std::vector<GroundTruthRow> truth;
+    renderer.Render(i * 2, &bgr, &truth);
+    frames.push_back(bgr);
+    nominal.push_back({});
+    for (const GroundTruthRow& row : truth)
+      nominal.back().push_back({row.circle.cx, row.circle.cy, kNominalRadiusPx});
+  }
+  HoughParameterSearchOptions options;
+  options.fit_score_weights = false;
+  const HoughParameterSearchResult result =
+      SearchHoughParameters(MarkerDetector::Options{}, frames, nominal, options);
+  EXPECT_LE(result.after.error, result.before.error);
+}
+
 TEST(CalibrationSplitTest, DeterministicBySeedAndNeitherSetEmpty) {
   std::vector<int> fit_a, check_a, fit_b, check_b, fit_c, check_c;
   SplitFitCheck(30, 0.7, 5, &fit_a, &check_a);
