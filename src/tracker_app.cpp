@@ -315,10 +315,11 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
         std::cerr << "sphere_tracker: asked for " << wanted << " markers, found " << found
                   << " on frame " << frame_index << "; tracking those\n";
       }
-      if (found == 0) {
+      // Markers that come into view later (a clip that starts before the athlete is in
+      // place) are acquired then; a clip where none is ever found is refused at the end.
+      if (found == 0 && !options.quiet) {
         std::cerr << "sphere_tracker: no marker found on the first frame of " << options.input
-                  << "; give --init or --init-file, or a --config with the markers' signature\n";
-        return kExitBadInput;
+                  << "; searching the following frames\n";
       }
     }
   } catch (const std::invalid_argument& e) {
@@ -484,6 +485,12 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
   if (!tracking_error.empty()) {
     std::cerr << "sphere_tracker: internal error: " << tracking_error << "\n";
     return kExitInternalError;
+  }
+  if (engine->MarkerCount() == 0 && !interrupted) {
+    std::cerr << "sphere_tracker: no marker found in any of the " << frames_done << " frames of "
+              << options.input
+              << "; give --init or --init-file, or a --config with the markers' signature\n";
+    return kExitBadInput;
   }
   return kExitOk;
 }
