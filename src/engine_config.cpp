@@ -290,6 +290,59 @@ std::string DescribeParseError(const cv::Exception& e) {
   return e.err;
 }
 
+bool IsKeyChar(char c, bool first) {
+  return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || c == '_' ||
+         (!first && c >= '0' && c <= '9');
+}
+
+// OpenCV 4.6's YAML parser loops for ever on some malformed text (five such inputs were found by
+// config_fuzzer, each a line that is no "key: value"); the loop is inside cv::FileStorage. So a
+// YAML config is first checked against the shape every config has: printable ASCII, and lines
+// that are blank, comments, the %YAML header, a document marker, "key: value" or "- item".
+// Throws ConfigError naming the first line that is not.
+void CheckYamlShape(const std::string& text, const std::string& source_name) {
+  std::size_t line_begin = 0;
+  for (int line = 1; line_begin <= text.size(); ++line) {
+    std::size_t line_end = text.find('\n', line_begin);
+    if (line_end == std::string::npos) line_end = text.size();
+    std::string content = text.substr(line_begin, line_end - line_begin);
+    line_begin = line_end + 1;
+    if (!content.empty() && content.back() == '\r') content.pop_back();
+    const auto fail = [&](const std::string& why) {
+      throw ConfigError(source_name + ": syntax error at line " + std::to_string(line) + ": " +
+                        why +
+                        "; expected YAML (first line %YAML:1.0, then 'key: value' lines) or "
+                        "JSON ({ ... })");
+    };
+    for (const char c : content) {
+      if (c == '\t') fail("a tab character (configs use spaces)");
+      if (c < 0x20 || c > 0x7e) fail("a byte that is not printable ASCII");
+    }
+    // A comment starts at a '#' at the line start or after a space (config values hold none).
+    for (std::size_t hash = content.find('#'); hash != std::string::npos;
+         hash = content.find('#', hash + 1)) {
+      if (hash == 0 || content[hash - 1] == ' ') {
+        content.resize(hash);
+        break;
+      }
+    }
+    const std::size_t first = content.find_first_not_of(' ');
+    if (first == std::string::npos) continue;
+    const std::size_t last = content.find_last_not_of(' ');
+    std::string body = content.substr(first, last - first + 1);
+    if (body == "---" || body == "...") continue;
+    if (body.rfind("%YAML", 0) == 0 && first == 0) continue;
+    while (body.rfind("- ", 0) == 0) body.erase(0, 2);  // sequence items
+    if (body == "-") continue;
+    std::size_t key_end = 0;
+    while (key_end < body.size() && IsKeyChar(body[key_end], key_end == 0)) ++key_end;
+    const bool key_value = key_end > 0 && key_end < body.size() && body[key_end] == ':' &&
+                           (key_end + 1 == body.size() || body[key_end + 1] == ' ');
+    const bool was_item = content.find("- ", first) == first;
+    if (!key_value && !was_item) fail("'" + body + "' is a line without a key");
+  }
+}
+
 }  // namespace
 
 Engine::Options ParseEngineConfig(const std::string& text, const std::string& source_name) {
@@ -306,17 +359,23 @@ Engine::Options ParseEngineConfig(const std::string& text, const std::string& so
                       ": a second YAML directive; a config holds one document, with %YAML:1.0 "
                       "on its first line only");
   }
-  // Found by config_fuzzer too: the same loop with "---\x7fY:AML:1.0". What the three hangs
-  // share is a document marker "---" with something glued to it; a config's "---" ends its line.
+  // Found by config_fuzzer too: the same loop with "---\x7fY:AML:1.0", and another with
+  // "d---\t" in mid-line. What the hangs share is a "---" that is not a document marker alone on
+  // its line; no config value contains one, so outside comments it must stand alone.
   for (std::size_t at = text.find("---"); at != std::string::npos; at = text.find("---", at + 3)) {
-    const bool line_start = at == 0 || text[at - 1] == '\n';
-    const char after = at + 3 < text.size() ? text[at + 3] : '\n';
-    if (line_start && after != '\n' && after != '\r' && after != ' ' && after != '\t') {
+    const std::size_t line_begin = at == 0 ? 0 : text.rfind('\n', at - 1) + 1;
+    const std::size_t line_end = std::min(text.find('\n', at), text.size());
+    if (text.find('#', line_begin) < at) continue;  // in a comment
+    const std::size_t rest = text.find_first_not_of(" \t\r", at + 3);
+    const bool alone = at == line_begin && (rest == std::string::npos || rest >= line_end);
+    if (!alone) {
       const auto line = 1 + std::count(text.begin(), text.begin() + at, '\n');
       throw ConfigError(source_name + ": line " + std::to_string(line) +
-                        ": the document marker '---' must be alone on its line");
+                        ": '---' may only stand alone on its line, as the document marker");
     }
   }
+  const std::size_t first_char = text.find_first_not_of(" \t\r\n");
+  if (first_char == std::string::npos || text[first_char] != '{') CheckYamlShape(text, source_name);
   cv::FileStorage fs;
   try {
     if (!fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY)) {

@@ -232,6 +232,8 @@ class Inputs {
     WriteText(Path("not_config.txt"), "max_markers = 4\n");
     fs::copy_file(SPHERE_SOURCE_DIR "/tests/fuzz/corpus/config/crash_length_error.yaml",
                   Path("parser_gives_up.yaml"));
+    fs::copy_file(SPHERE_SOURCE_DIR "/tests/fuzz/corpus/config/hang_fifth.yaml",
+                  Path("parser_loops.yaml"));
 
     WriteText(Path("malformed_gt.csv"),
               "frame,id,cx,cy,r,visible\n0,0,70,120,10,1\n0,1,16x,120,12,1\n");
@@ -463,6 +465,13 @@ const std::vector<BadInput>& BadInputs() {
        },
        2,
        {"parser_gives_up.yaml", "syntax error", "line without a key"}},
+      {"YAML config on which OpenCV's parser loops for ever (found by config_fuzzer)",
+       [](const Inputs& in) {
+         return std::vector<std::string>{in.Path("clip.avi"), "--config",
+                                         in.Path("parser_loops.yaml")};
+       },
+       2,
+       {"parser_loops.yaml", "line 3", "'---' may only stand alone"}},
       {"YAML config unknown key",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"), "--config",
