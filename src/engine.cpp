@@ -87,6 +87,9 @@ void Engine::Options::Validate() const {
   if (!(max_reacquire_radius_log_ratio > 0))
     throw std::invalid_argument(
         Describe("max_reacquire_radius_log_ratio", max_reacquire_radius_log_ratio, "> 0"));
+  if (!(min_whole_disc_radius_ratio >= 0 && min_whole_disc_radius_ratio <= 1))
+    throw std::invalid_argument(
+        Describe("min_whole_disc_radius_ratio", min_whole_disc_radius_ratio, "in 0..1"));
   if (!(acquisition_interval_s > 0))
     throw std::invalid_argument(
         Describe("acquisition_interval_s", acquisition_interval_s, "> 0 s"));
@@ -115,6 +118,13 @@ struct Engine::Impl {
     std::vector<MarkerStatus> recorded_status;
     std::vector<double> recorded_quality;
     std::vector<std::size_t> recorded_step;  // smoother step holding each recorded frame's state
+
+    // px, the marker's whole-disc radius: learned only from detections of the whole disc, so
+    // the partial discs of a marker going behind something or out of the frame do not shrink
+    // what a coasting or lost marker is searched for.
+    double marker_r = 0.0;
+    bool left_frame = false;       // lost while its prediction was too far out of the frame
+    double lost_speed_px_s = 0.0;  // px/s, its filtered speed when it was lost
 
     Track(int track_id, const Options& o) : id(track_id), filter(o.filter), tracker(o.tracking) {}
   };
@@ -216,6 +226,8 @@ struct Engine::Impl {
     track->quality = quality;
     track->last_measured = circle;
     track->last_measured_time_s = time_s;
+    track->marker_r = circle.r;
+    track->left_frame = false;
     track->appearance = DiscMean(gray, circle);
   }
 
@@ -237,7 +249,7 @@ struct Engine::Impl {
       } else {
         s.circle = t.filter.circle();
         // The radius velocity is not extrapolated through a gap: a marker keeps its size.
-        if (t.status == MarkerStatus::kPredicted) s.circle.r = t.last_measured.r;
+        if (t.status == MarkerStatus::kPredicted) s.circle.r = t.marker_r;
         s.circle.r = std::max(s.circle.r, kMinOutputRadiusPx);
         const Eigen::Vector2d v = t.filter.velocity_px_s();
         s.vx_px_s = v.x();
@@ -394,11 +406,40 @@ struct Engine::Impl {
     return false;
   }
 
+  // Whether a detection of followed marker `t` (before its update) shows the whole disc. A
+  // disc cut by the frame edge does not. Nor does one clearly smaller than the marker whose
+  // centre moved off the prediction towards one side: what remains of a disc partly hidden by
+  // an edge is a smaller circle inside it, near the visible side. A smaller circle where the
+  // marker was predicted is the whole marker, whose size the filter had overestimated.
+  bool IsWholeDisc(const Track& t, const Circle& detected) const {
+    if (InsideFraction(detected) < 1.0) return false;
+    const double shortfall_px = t.marker_r - detected.r;
+    if (shortfall_px <= (1.0 - options.min_whole_disc_radius_ratio) * t.marker_r) return true;
+    return Distance(detected, t.filter.circle()) < 0.5 * shortfall_px;
+  }
+
+  // Distance of a circle's centre to the nearest frame edge.
+  double BorderDistancePx(const Circle& c) const {
+    return std::min(std::min(c.cx, frame_size.width - 1.0 - c.cx),
+                    std::min(c.cy, frame_size.height - 1.0 - c.cy));
+  }
+
+  // How far inside the frame a marker that left it can be when it is seen again. The whole
+  // frame is searched every full_frame_search_interval frames while it is out, and a disc half
+  // inside the frame is already found, so since it came back it has moved inward for at most
+  // that long (two intervals, for one missed detection), at its speed when it left or the
+  // search's speed, whichever is larger. A candidate deeper inside was in view while the
+  // marker was out: another ball, a bolt.
+  double EntryMarginPx(const Track& t, double time_s) const {
+    const double frame_dt_s = std::max(time_s - last_time_s, 0.0);
+    const double speed_px_s = std::max(options.reacquire_speed_px_s, t.lost_speed_px_s);
+    return t.marker_r + speed_px_s * 2.0 * options.full_frame_search_interval * frame_dt_s;
+  }
+
   // How far a lost marker may be from where it was lost: it grows with the time since.
   double ReachPx(const Track& t, double time_s) const {
-    return std::min(
-        options.max_reacquire_distance_px,
-        2.0 * t.last_measured.r + options.reacquire_speed_px_s * (time_s - t.lost_since_s));
+    return std::min(options.max_reacquire_distance_px,
+                    2.0 * t.marker_r + options.reacquire_speed_px_s * (time_s - t.lost_since_s));
   }
 
   void MarkLost(Track* t, double time_s) {
@@ -407,11 +448,14 @@ struct Engine::Impl {
     // Where to look for it again: the last prediction, pulled back into the frame (a marker
     // that left comes back near where it went out).
     const Circle p = t->filter.circle();
-    // Its size is the filtered one: the last raw detections of a marker leaving the frame or
+    // Its size is the whole disc's: the last raw detections of a marker leaving the frame or
     // going behind something are partial discs, too small.
-    t->lost_anchor =
-        Circle{std::clamp(p.cx, 0.0, frame_size.width - 1.0),
-               std::clamp(p.cy, 0.0, frame_size.height - 1.0), std::max(p.r, t->last_measured.r)};
+    t->lost_anchor = Circle{std::clamp(p.cx, 0.0, frame_size.width - 1.0),
+                            std::clamp(p.cy, 0.0, frame_size.height - 1.0), t->marker_r};
+    // A marker that could not be measured because it was leaving the frame can only come back
+    // across the frame's border (Reacquire).
+    t->left_frame = InsideFraction(Circle{p.cx, p.cy, t->marker_r}) < options.min_inside_fraction;
+    t->lost_speed_px_s = t->filter.velocity_px_s().norm();
   }
 
   // Cost of explaining candidate `d` as a measurement of followed marker `t`, or
@@ -422,7 +466,9 @@ struct Engine::Impl {
     // nearby).
     const bool coasting = t.status == MarkerStatus::kPredicted;
     const Circle predicted = t.filter.circle();
-    const double reference_r = coasting ? t.last_measured.r : predicted.r;
+    // The whole disc's size, not the last (possibly partial) detection's: a marker coming out
+    // from behind something is taken back only once most of its disc shows.
+    const double reference_r = coasting ? t.marker_r : predicted.r;
     const double min_score = coasting ? options.min_reacquire_score : options.min_detection_score;
     if (d.score < min_score || !(d.circle.r > kMinOutputRadiusPx)) return kForbiddenCost;
     if (std::abs(d.circle.r - reference_r) > options.max_radius_change * reference_r + 0.75)
@@ -431,6 +477,9 @@ struct Engine::Impl {
       const double coast_s = time_s - t.last_measured_time_s;
       const double max_drift_px = reference_r + options.coast_drift_px_s * coast_s;
       if (Distance(d.circle, predicted) > max_drift_px || !LooksLike(t, d)) return kForbiddenCost;
+      // A hidden marker's prediction may pass over a neighbour: a disc where another marker
+      // is expected is that marker, not the hidden one.
+      if (ExpectedOtherMarker(t, d.circle)) return kForbiddenCost;
     }
     const CircleMeasurement m = MeasurementOf(d, predicted.r);
     if (!t.filter.Gate(m)) return kForbiddenCost;
@@ -465,7 +514,7 @@ struct Engine::Impl {
     for (std::size_t c = 0; c < roi_candidates.size(); ++c) {
       const CircleCandidate& d = roi_candidates[c];
       if (InsideFraction(d.circle) < options.min_inside_fraction) continue;
-      if (NearOtherTrack(index, d.circle)) continue;
+      if (NearOtherTrack(index, d.circle) || TakenByOtherTrack(index, d.circle)) continue;
       const double cost_c = MeasurementCost(t, d, time_s);
       if (cost_c < best_cost) {
         best_cost = cost_c;
@@ -475,6 +524,32 @@ struct Engine::Impl {
     if (best < 0) return -1;
     candidates.push_back({roi_candidates[best], index});
     return static_cast<int>(candidates.size()) - 1;
+  }
+
+  // Whether candidate `c` lies where another followed marker is expected: where one measured
+  // on the last frame is, or where a hidden one nearer than `self` comes out again.
+  bool ExpectedOtherMarker(const Track& self, const Circle& c) const {
+    const double own_distance = Distance(self.filter.circle(), c);
+    for (const Track& other : tracks) {
+      if (&other == &self || other.status == MarkerStatus::kLost) continue;
+      const Circle oc = other.filter.circle();
+      const double distance = Distance(oc, c);
+      if (distance >= options.min_separation_radii * std::max({oc.r, other.marker_r, c.r}))
+        continue;
+      if (other.status == MarkerStatus::kMeasured || distance < own_distance) return true;
+    }
+    return false;
+  }
+
+  // The same disc seen again by the tracker's window may already be another marker's
+  // measurement of this frame (a hidden marker's window over a visible one).
+  bool TakenByOtherTrack(int index, const Circle& c) const {
+    for (std::size_t j = 0; j < assignment.size() && j < tracks.size(); ++j) {
+      if (static_cast<int>(j) == index || assignment[j] < 0) continue;
+      const Circle& taken_c = candidates[assignment[j]].detection.circle;
+      if (Distance(taken_c, c) < 0.5 * std::max(std::max(taken_c.r, c.r), 1.0)) return true;
+    }
+    return false;
   }
 
   bool NearOtherTrack(int index, const Circle& c) const {
@@ -524,7 +599,9 @@ struct Engine::Impl {
         Track& t = tracks[i];
         if (t.status != MarkerStatus::kLost) continue;
         const double reach = ReachPx(t, time_s);
-        if (reach >= options.max_search_half_px) {
+        // A marker out of the frame comes back anywhere along the border: all of it is
+        // searched on every search, which is what bounds EntryMarginPx.
+        if (reach >= options.max_search_half_px || t.left_frame) {
           whole_frame = true;
           break;
         }
@@ -565,7 +642,10 @@ struct Engine::Impl {
       if (t.status == MarkerStatus::kLost) continue;
       if (assignment[r] >= 0) {
         const CircleCandidate& d = candidates[assignment[r]].detection;
+        // A partial disc's radius says how much of the marker shows, not how big it is.
+        const bool whole_disc = IsWholeDisc(t, d.circle);
         t.filter.Update(MeasurementOf(d, t.filter.circle().r));
+        if (whole_disc) t.marker_r = t.filter.circle().r;
         const double mean = DiscMean(gray, d.circle);
         if (mean >= 0) t.appearance = t.appearance < 0 ? mean : 0.9 * t.appearance + 0.1 * mean;
         t.status = MarkerStatus::kMeasured;
@@ -606,6 +686,7 @@ struct Engine::Impl {
         const double reach = ReachPx(t, time_s);
         const double distance = Distance(d.circle, t.lost_anchor);
         if (distance > reach) continue;
+        if (t.left_frame && BorderDistancePx(d.circle) > EntryMarginPx(t, time_s)) continue;
         cost[r * cols + c] = distance / reach + std::abs(std::log(radius_ratio)) + (1.0 - d.score);
       }
     }

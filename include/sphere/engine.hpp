@@ -65,6 +65,11 @@ class Engine {
     double max_reacquire_distance_px = 200;
     double min_reacquire_score = 0.5;             // 0..1, weakest candidate that may (re)acquire
     double max_reacquire_radius_log_ratio = 0.5;  // > 0, |ln(r_new / r_lost)| allowed
+    // 0..1: a detection smaller than this share of the marker's whole-disc radius and off
+    // its prediction, or one cut by the frame edge, is a partial disc (behind something,
+    // leaving the frame): it does not change the whole-disc radius a coasting or lost marker
+    // is searched for.
+    double min_whole_disc_radius_ratio = 0.88;
     bool record_for_smoothing = false;  // keep per-frame filter states for SmoothedTrajectory()
 
     void Validate() const;
