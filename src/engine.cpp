@@ -90,6 +90,9 @@ void Engine::Options::Validate() const {
   if (!(min_whole_disc_radius_ratio >= 0 && min_whole_disc_radius_ratio <= 1))
     throw std::invalid_argument(
         Describe("min_whole_disc_radius_ratio", min_whole_disc_radius_ratio, "in 0..1"));
+  if (!(max_radius_log_rate_per_s > 0))
+    throw std::invalid_argument(
+        Describe("max_radius_log_rate_per_s", max_radius_log_rate_per_s, "> 0 1/s"));
   if (!(acquisition_interval_s > 0))
     throw std::invalid_argument(
         Describe("acquisition_interval_s", acquisition_interval_s, "> 0 s"));
@@ -595,18 +598,21 @@ struct Engine::Impl {
     if (any_lost && ++frames_since_full_search >= options.full_frame_search_interval) {
       frames_since_full_search = 0;
       bool whole_frame = false;
-      for (std::size_t i = 0; i < tracks.size() && !whole_frame; ++i) {
+      for (std::size_t i = 0; i < tracks.size(); ++i) {
         Track& t = tracks[i];
         if (t.status != MarkerStatus::kLost) continue;
         const double reach = ReachPx(t, time_s);
-        // A marker out of the frame comes back anywhere along the border: all of it is
-        // searched on every search, which is what bounds EntryMarginPx.
-        if (reach >= options.max_search_half_px || t.left_frame) {
+        // A marker out of the frame comes back across the border, within the largest reach
+        // of where it went out: that window, clipped to the frame, is a band along the border
+        // small enough for the window detectors (the whole-frame path misses gray markers on
+        // dark ground), and searching all of it every time is what bounds EntryMarginPx.
+        const double half = t.left_frame ? options.max_reacquire_distance_px : reach;
+        if (!t.left_frame && reach >= options.max_search_half_px) {
           whole_frame = true;
-          break;
+          continue;
         }
-        t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy, reach, frame_size);
-        DetectIn(&full_frame_detector, frame, t.search, t.last_measured, std::max(reach, 1.0),
+        t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy, half, frame_size);
+        DetectIn(&full_frame_detector, frame, t.search, t.lost_anchor, std::max(reach, 1.0),
                  static_cast<int>(i));
       }
       if (whole_frame) FullFrameCandidates(frame);
@@ -645,7 +651,16 @@ struct Engine::Impl {
         // A partial disc's radius says how much of the marker shows, not how big it is.
         const bool whole_disc = IsWholeDisc(t, d.circle);
         t.filter.Update(MeasurementOf(d, t.filter.circle().r));
-        if (whole_disc) t.marker_r = t.filter.circle().r;
+        if (whole_disc) {
+          // A ball's image grows or shrinks only as fast as its distance changes
+          // (d ln r / dt = -v_z / Z): a faster change is the detector drifting onto a
+          // highlight or a shading edge, which the filter may follow but the marker's size
+          // must not.
+          const double max_step =
+              options.max_radius_log_rate_per_s * std::max(time_s - t.last_measured_time_s, 0.0);
+          t.marker_r = std::clamp(t.filter.circle().r, t.marker_r * std::exp(-max_step),
+                                  t.marker_r * std::exp(max_step));
+        }
         const double mean = DiscMean(gray, d.circle);
         if (mean >= 0) t.appearance = t.appearance < 0 ? mean : 0.9 * t.appearance + 0.1 * mean;
         t.status = MarkerStatus::kMeasured;

@@ -70,6 +70,9 @@ class Engine {
     // leaving the frame): it does not change the whole-disc radius a coasting or lost marker
     // is searched for.
     double min_whole_disc_radius_ratio = 0.88;
+    // 1/s, > 0: fastest relative change of a marker's whole-disc radius, |d ln r / dt| =
+    // |v_z| / Z (2: a ball coming at 1 m/s from 0.5 m away).
+    double max_radius_log_rate_per_s = 2.0;
     bool record_for_smoothing = false;  // keep per-frame filter states for SmoothedTrajectory()
 
     void Validate() const;
