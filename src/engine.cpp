@@ -439,25 +439,6 @@ struct Engine::Impl {
     return t.marker_r + speed_px_s * 2.0 * options.full_frame_search_interval * frame_dt_s;
   }
 
-  // The part of `window` where a marker that left the frame across one side can be taken
-  // back: within EntryMarginPx of that side (plus a radius, as the detector needs the whole
-  // disc). Left across a corner, the whole window.
-  cv::Rect EntryBand(const Track& t, double time_s, const cv::Rect& window) const {
-    const Circle& a = t.lost_anchor;
-    const bool left = a.cx <= 0.0, right = a.cx >= frame_size.width - 1.0;
-    const bool top = a.cy <= 0.0, bottom = a.cy >= frame_size.height - 1.0;
-    if (left + right + top + bottom != 1) return window;
-    const int depth = static_cast<int>(std::ceil(EntryMarginPx(t, time_s) + t.marker_r)) + 1;
-    cv::Rect band(0, 0, frame_size.width, frame_size.height);
-    if (left) band.width = depth;
-    if (right) band.x = frame_size.width - depth;
-    if (top) band.height = depth;
-    if (bottom) band.y = frame_size.height - depth;
-    if (right) band.width = frame_size.width - band.x;
-    if (bottom) band.height = frame_size.height - band.y;
-    return window & band & cv::Rect(0, 0, frame_size.width, frame_size.height);
-  }
-
   // How far a lost marker may be from where it was lost: it grows with the time since.
   double ReachPx(const Track& t, double time_s) const {
     return std::min(options.max_reacquire_distance_px,
@@ -631,7 +612,6 @@ struct Engine::Impl {
           continue;
         }
         t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy, half, frame_size);
-        if (t.left_frame) t.search = EntryBand(t, time_s, t.search);
         DetectIn(&full_frame_detector, frame, t.search, t.lost_anchor, std::max(reach, 1.0),
                  static_cast<int>(i));
       }
