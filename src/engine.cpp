@@ -107,7 +107,7 @@ struct Engine::Impl {
     Circle last_measured;
     Circle estimate;           // centre of this frame's search (tracker or prediction)
     Circle lost_anchor;        // where a lost marker is searched for
-    double appearance = -1.0;  // running mean gray of the inner disc; -1 = unknown
+    double appearance = -1.0;  // running mean of inner-disc gray / FrameLevel; -1 = unknown
     double lost_since_s = 0.0;
     cv::Rect search;       // this frame's ROI
     RtsSmoother smoother;  // with record_for_smoothing
@@ -151,7 +151,8 @@ struct Engine::Impl {
   FrameResult initial_result;
 
   // Per-frame scratch, kept so steady state does not allocate.
-  cv::Mat gray, prev_gray;  // this frame's and the previous frame's gray image
+  cv::Mat gray, prev_gray;   // this frame's and the previous frame's gray image
+  double frame_level = 1.0;  // gray levels, FrameLevel(gray) of this frame
   std::vector<CircleCandidate> roi_candidates;
   std::vector<Candidate> candidates;
   std::vector<double> cost;
@@ -196,13 +197,40 @@ struct Engine::Impl {
     return n > 0 ? sum / n : -1.0;
   }
 
+  // Mean gray level of the frame, on a sparse grid (a few thousand pixels). Why: a change of
+  // exposure, gain or scene light multiplies every pixel's value by the same factor (also
+  // after a power-law gamma), so a marker's gray level over the frame's level stays put while
+  // the gray level itself changes several-fold (the brightness preset sweeps gain 0.15..2.3;
+  // the marker's disc mean over this level stays within 2.6..2.0, clipping included). The
+  // surround of the marker is no reference: it changes as the marker moves over the body and
+  // the background.
+  static double FrameLevel(const cv::Mat& image) {
+    constexpr int kStride = 6;
+    double sum = 0.0;
+    long n = 0;
+    for (int y = kStride / 2; y < image.rows; y += kStride) {
+      const unsigned char* row = image.ptr<unsigned char>(y);
+      for (int x = kStride / 2; x < image.cols; x += kStride, ++n) sum += row[x];
+    }
+    // A black frame has no level to compare with: 1 gray level keeps the ratios finite.
+    return std::max(1.0, n > 0 ? sum / static_cast<double>(n) : 0.0);
+  }
+
   // After a gap, a candidate must also look like the marker did: other balls and bolts of
-  // the same size differ in brightness.
+  // the same size differ in brightness. The marker's look is kept relative to the frame's
+  // level, so a change of light during the gap does not make the marker a stranger.
   bool LooksLike(const Track& t, const CircleCandidate& c) const {
     if (t.appearance < 0) return true;
     const double mean = DiscMean(gray, c.circle);
-    return std::abs(mean - t.appearance) <=
-           std::max(options.min_appearance_tolerance, options.appearance_tolerance * t.appearance);
+    const double expected = t.appearance * frame_level;
+    return std::abs(mean - expected) <=
+           std::max(options.min_appearance_tolerance, options.appearance_tolerance * expected);
+  }
+
+  // Disc mean of `c` relative to the frame's level, or -1 when it cannot be sampled.
+  double RelativeDiscMean(const Circle& c) const {
+    const double mean = DiscMean(gray, c);
+    return mean >= 0 ? mean / frame_level : -1.0;
   }
 
   void StartTrack(Track* track, const Circle& circle, double time_s, double quality) {
@@ -216,7 +244,7 @@ struct Engine::Impl {
     track->quality = quality;
     track->last_measured = circle;
     track->last_measured_time_s = time_s;
-    track->appearance = DiscMean(gray, circle);
+    track->appearance = RelativeDiscMean(circle);
   }
 
   void FillResult(FrameResult* out, double time_s) const {
@@ -269,6 +297,7 @@ struct Engine::Impl {
     frame_type = frame.type();
     frame_index = first_frame_index;
     ToGray8(frame, &gray);
+    frame_level = FrameLevel(gray);
     prev_gray.release();
     last_time_s = time_s;
     tracks.clear();
@@ -489,6 +518,7 @@ struct Engine::Impl {
   void Step(const cv::Mat& frame, double time_s) {
     std::swap(gray, prev_gray);
     ToGray8(frame, &gray);
+    frame_level = FrameLevel(gray);
     candidates.clear();
     bool any_lost = false;
 
@@ -566,7 +596,7 @@ struct Engine::Impl {
       if (assignment[r] >= 0) {
         const CircleCandidate& d = candidates[assignment[r]].detection;
         t.filter.Update(MeasurementOf(d, t.filter.circle().r));
-        const double mean = DiscMean(gray, d.circle);
+        const double mean = RelativeDiscMean(d.circle);
         if (mean >= 0) t.appearance = t.appearance < 0 ? mean : 0.9 * t.appearance + 0.1 * mean;
         t.status = MarkerStatus::kMeasured;
         t.quality = d.score;
