@@ -7,6 +7,7 @@
 
 #include "sphere/frame_format.hpp"
 #include "sphere/internal/detector_checks.hpp"
+#include "sphere/internal/scratch_mat.hpp"
 
 namespace sphere {
 
@@ -66,15 +67,18 @@ void HoughDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
                            std::vector<CircleCandidate>* out) {
   internal::CheckFrameAndRoi("HoughDetector::Detect", frame, roi);
   const int s = options_.downscale;
+  gray_ = internal::ScratchMat(&gray_storage_, roi.size(), CV_8U);
   ToGray8(frame(roi), &gray_);
   const cv::Mat* src = &gray_;
   if (s > 1) {
-    cv::resize(gray_, small_, cv::Size(std::max(1, roi.width / s), std::max(1, roi.height / s)), 0,
-               0, cv::INTER_AREA);
+    small_ = internal::ScratchMat(
+        &small_storage_, cv::Size(std::max(1, roi.width / s), std::max(1, roi.height / s)), CV_8U);
+    cv::resize(gray_, small_, small_.size(), 0, 0, cv::INTER_AREA);
     src = &small_;
   }
   if (options_.blur_sigma_px > 0) {
     const double sigma = std::max(0.3, options_.blur_sigma_px / s);
+    blurred_ = internal::ScratchMat(&blurred_storage_, src->size(), CV_8U);
     cv::GaussianBlur(*src, blurred_, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
     src = &blurred_;
   }

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <numeric>
 #include <stdexcept>
 
@@ -9,6 +10,7 @@
 
 #include "sphere/frame_format.hpp"
 #include "sphere/internal/detector_checks.hpp"
+#include "sphere/internal/scratch_mat.hpp"
 
 namespace sphere {
 
@@ -21,18 +23,161 @@ void CheckChannel(const char* field, int value, int max) {
   }
 }
 
-// Mask of `hsv` (CV_8UC3) pixels inside `sig` into `mask`, using `tmp` for the hue wrap.
-void SignatureMask(const cv::Mat& hsv, const HsvSignature& sig, cv::Mat* mask, cv::Mat* tmp) {
-  if (sig.hue_min <= sig.hue_max) {
-    cv::inRange(hsv, cv::Scalar(sig.hue_min, sig.sat_min, sig.val_min),
-                cv::Scalar(sig.hue_max, sig.sat_max, sig.val_max), *mask);
-  } else {
-    cv::inRange(hsv, cv::Scalar(sig.hue_min, sig.sat_min, sig.val_min),
-                cv::Scalar(179, sig.sat_max, sig.val_max), *mask);
-    cv::inRange(hsv, cv::Scalar(0, sig.sat_min, sig.val_min),
-                cv::Scalar(sig.hue_max, sig.sat_max, sig.val_max), *tmp);
-    cv::bitwise_or(*mask, *tmp, *mask);
+// Mask (255 inside, 0 outside) of the `hsv` (CV_8UC3) pixels inside `sig`, hue with wrap,
+// into `mask` (same size, CV_8U). The same test as cv::inRange (plus an OR for the wrap), in one
+// pass and without the heap buffers inRange takes for its bounds on every call.
+void SignatureMask(const cv::Mat& hsv, const HsvSignature& sig, cv::Mat* mask) {
+  const bool wraps = sig.hue_min > sig.hue_max;
+  for (int y = 0; y < hsv.rows; ++y) {
+    const std::uint8_t* p = hsv.ptr<std::uint8_t>(y);
+    std::uint8_t* m = mask->ptr<std::uint8_t>(y);
+    for (int x = 0; x < hsv.cols; ++x, p += 3) {
+      const int h = p[0], s = p[1], v = p[2];
+      const bool hue_ok =
+          wraps ? (h >= sig.hue_min || h <= sig.hue_max) : (h >= sig.hue_min && h <= sig.hue_max);
+      m[x] = hue_ok && s >= sig.sat_min && s <= sig.sat_max && v >= sig.val_min && v <= sig.val_max
+                 ? 255
+                 : 0;
+    }
   }
+}
+
+// cv::inRange of a gray (CV_8UC1) image against [lo, hi] into `mask`, without its heap buffers.
+void BandMask(const cv::Mat& gray, int lo, int hi, cv::Mat* mask) {
+  for (int y = 0; y < gray.rows; ++y) {
+    const std::uint8_t* p = gray.ptr<std::uint8_t>(y);
+    std::uint8_t* m = mask->ptr<std::uint8_t>(y);
+    for (int x = 0; x < gray.cols; ++x) m[x] = p[x] >= lo && p[x] <= hi ? 255 : 0;
+  }
+}
+
+// cv::erode (or cv::dilate) of `src` by the structuring element whose non-zero cells are
+// `offsets` (relative to its centre) into `dst`, with OpenCV's default constant border: a pixel
+// outside the image never wins the min (max). OpenCV builds a filter engine, with heap buffers,
+// on every call; here each offset is one contiguous (vectorisable) min/max pass over a row.
+void Morph(const cv::Mat& src, const std::vector<cv::Point>& offsets, bool erode, cv::Mat* dst) {
+  const int rows = src.rows, cols = src.cols;
+  for (int y = 0; y < rows; ++y) {
+    std::uint8_t* d = dst->ptr<std::uint8_t>(y);
+    std::fill(d, d + cols, erode ? 255 : 0);
+    for (const cv::Point& o : offsets) {
+      const int sy = y + o.y;
+      if (sy < 0 || sy >= rows) continue;
+      const std::uint8_t* s = src.ptr<std::uint8_t>(sy) + o.x;
+      const int x0 = std::max(0, -o.x), x1 = std::min(cols, cols - o.x);
+      if (erode) {
+        for (int x = x0; x < x1; ++x) d[x] = std::min(d[x], s[x]);
+      } else {
+        for (int x = x0; x < x1; ++x) d[x] = std::max(d[x], s[x]);
+      }
+    }
+  }
+}
+
+int FindRoot(std::vector<int>* parent, int i) {
+  std::vector<int>& p = *parent;
+  while (p[static_cast<std::size_t>(i)] != i) {
+    p[static_cast<std::size_t>(i)] = p[static_cast<std::size_t>(p[static_cast<std::size_t>(i)])];
+    i = p[static_cast<std::size_t>(i)];
+  }
+  return i;
+}
+
+// 8-connected components of `mask` (non-zero = foreground) with the outputs of
+// cv::connectedComponentsWithStats (`labels` CV_32S of the mask's size, `stats` one row per
+// label with CC_STAT_LEFT/TOP/WIDTH/HEIGHT/AREA, label 0 the background; no centroids), both
+// already sized by the caller; returns the label count (background included), and the number
+// of stats rows the caller must provide is at most labels->total() + 1. Labels are numbered as
+// OpenCV's default 8-way algorithm (Spaghetti, 2x2 blocks) numbers them: in the raster order of
+// each component's first 2x2 block, so ties in later sorts break as before. OpenCV allocates
+// its equivalence tables on every call; `parent` and `final_label` keep theirs.
+int ConnectedComponents(const cv::Mat& mask, cv::Mat* labels, std::vector<int>* parent,
+                        std::vector<int>* final_label, cv::Mat* stats_storage, cv::Mat* stats) {
+  const int rows = mask.rows, cols = mask.cols;
+  parent->clear();
+  parent->push_back(0);
+  for (int y = 0; y < rows; ++y) {
+    const std::uint8_t* m = mask.ptr<std::uint8_t>(y);
+    int* l = labels->ptr<int>(y);
+    const int* up = y > 0 ? labels->ptr<int>(y - 1) : nullptr;
+    for (int x = 0; x < cols; ++x) {
+      if (m[x] == 0) {
+        l[x] = 0;
+        continue;
+      }
+      int label = 0;
+      auto join = [&](int other) {
+        if (other == 0) return;
+        if (label == 0) {
+          label = FindRoot(parent, other);
+          return;
+        }
+        const int a = FindRoot(parent, label), b = FindRoot(parent, other);
+        if (a == b) return;
+        const int root = std::min(a, b);
+        (*parent)[static_cast<std::size_t>(std::max(a, b))] = root;
+        label = root;
+      };
+      if (x > 0) join(l[x - 1]);
+      if (up != nullptr) {
+        if (x > 0) join(up[x - 1]);
+        join(up[x]);
+        if (x + 1 < cols) join(up[x + 1]);
+      }
+      if (label == 0) {
+        label = static_cast<int>(parent->size());
+        parent->push_back(label);
+      }
+      l[x] = label;
+    }
+  }
+  final_label->assign(parent->size(), 0);
+  int n = 1;
+  for (int by = 0; by < rows; by += 2) {
+    for (int bx = 0; bx < cols; bx += 2) {
+      for (int y = by; y < std::min(rows, by + 2); ++y) {
+        const int* l = labels->ptr<int>(y);
+        for (int x = bx; x < std::min(cols, bx + 2); ++x) {
+          if (l[x] == 0) continue;
+          int& f = (*final_label)[static_cast<std::size_t>(FindRoot(parent, l[x]))];
+          if (f == 0) f = n++;
+        }
+      }
+    }
+  }
+  *stats = internal::ScratchMat(stats_storage, cv::Size(cv::CC_STAT_MAX, n), CV_32S);
+  for (int i = 0; i < n; ++i) {
+    int* s = stats->ptr<int>(i);
+    s[cv::CC_STAT_LEFT] = cols;
+    s[cv::CC_STAT_TOP] = rows;
+    s[cv::CC_STAT_WIDTH] = -1;  // right edge until the end
+    s[cv::CC_STAT_HEIGHT] = -1;
+    s[cv::CC_STAT_AREA] = 0;
+  }
+  for (int y = 0; y < rows; ++y) {
+    int* l = labels->ptr<int>(y);
+    for (int x = 0; x < cols; ++x) {
+      if (l[x] != 0) {
+        l[x] = (*final_label)[static_cast<std::size_t>(FindRoot(parent, l[x]))];
+      }
+      int* s = stats->ptr<int>(l[x]);
+      s[cv::CC_STAT_LEFT] = std::min(s[cv::CC_STAT_LEFT], x);
+      s[cv::CC_STAT_TOP] = std::min(s[cv::CC_STAT_TOP], y);
+      s[cv::CC_STAT_WIDTH] = std::max(s[cv::CC_STAT_WIDTH], x);
+      s[cv::CC_STAT_HEIGHT] = std::max(s[cv::CC_STAT_HEIGHT], y);
+      ++s[cv::CC_STAT_AREA];
+    }
+  }
+  for (int i = 0; i < n; ++i) {
+    int* s = stats->ptr<int>(i);
+    if (s[cv::CC_STAT_AREA] == 0) {
+      s[cv::CC_STAT_LEFT] = s[cv::CC_STAT_TOP] = s[cv::CC_STAT_WIDTH] = s[cv::CC_STAT_HEIGHT] = 0;
+      continue;
+    }
+    s[cv::CC_STAT_WIDTH] = s[cv::CC_STAT_WIDTH] - s[cv::CC_STAT_LEFT] + 1;
+    s[cv::CC_STAT_HEIGHT] = s[cv::CC_STAT_HEIGHT] - s[cv::CC_STAT_TOP] + 1;
+  }
+  return n;
 }
 
 double Percentile(std::vector<int>* values, double q) {
@@ -175,6 +320,13 @@ HsvDetector::HsvDetector(const Options& options) : options_(options) {
   if (options_.morphology_kernel_px > 1) {
     kernel_ = cv::getStructuringElement(
         cv::MORPH_ELLIPSE, cv::Size(options_.morphology_kernel_px, options_.morphology_kernel_px));
+    const cv::Point anchor(kernel_.cols / 2, kernel_.rows / 2);
+    for (int y = 0; y < kernel_.rows; ++y) {
+      for (int x = 0; x < kernel_.cols; ++x) {
+        if (kernel_.at<std::uint8_t>(y, x) != 0)
+          kernel_offsets_.push_back(cv::Point(x, y) - anchor);
+      }
+    }
   }
 }
 
@@ -197,28 +349,31 @@ void HsvDetector::ComputeMask(const cv::Mat& frame, const cv::Rect& roi) {
     src = &bgr_;
   }
   if (scale > 1) {
-    cv::resize(*src, small_,
-               cv::Size(std::max(1, roi.width / scale), std::max(1, roi.height / scale)), 0, 0,
-               cv::INTER_AREA);
+    small_ = internal::ScratchMat(
+        &small_storage_, cv::Size(std::max(1, roi.width / scale), std::max(1, roi.height / scale)),
+        src->type());
+    cv::resize(*src, small_, small_.size(), 0, 0, cv::INTER_AREA);
     src = &small_;
   }
   src_view_ = *src;  // a header: the pixels stay owned by the frame or bgr_/small_
+  raw_mask_ = internal::ScratchMat(&raw_mask_storage_, src->size(), CV_8U);
   if (gray) {
     hsv_.release();
     // Only V is observable on a gray frame: V of a gray pixel is its value.
-    auto band = [&](const HsvSignature& s, cv::Mat* m) {
-      cv::inRange(*src, cv::Scalar(s.val_min), cv::Scalar(s.val_max), *m);
-    };
+    auto band = [&](const HsvSignature& s, cv::Mat* m) { BandMask(*src, s.val_min, s.val_max, m); };
     band(options_.signature, &raw_mask_);
     for (const HsvSignature& s : options_.extra_signatures) {
+      tmp_mask_ = internal::ScratchMat(&tmp_mask_storage_, src->size(), CV_8U);
       band(s, &tmp_mask_);
       cv::bitwise_or(raw_mask_, tmp_mask_, raw_mask_);
     }
   } else {
+    hsv_ = internal::ScratchMat(&hsv_storage_, src->size(), CV_8UC3);
     cv::cvtColor(*src, hsv_, cv::COLOR_BGR2HSV);
-    SignatureMask(hsv_, options_.signature, &raw_mask_, &tmp_mask_);
+    SignatureMask(hsv_, options_.signature, &raw_mask_);
     for (const HsvSignature& s : options_.extra_signatures) {
-      SignatureMask(hsv_, s, &mask_, &tmp_mask_);
+      mask_ = internal::ScratchMat(&mask_storage_, src->size(), CV_8U);
+      SignatureMask(hsv_, s, &mask_);
       cv::bitwise_or(raw_mask_, mask_, raw_mask_);
     }
   }
@@ -237,10 +392,11 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   const bool gray = hsv_.empty() || frame.channels() == 1;
   for (std::size_t k = 0; k <= options_.extra_signatures.size(); ++k) {
     const HsvSignature& sig = k == 0 ? options_.signature : options_.extra_signatures[k - 1];
+    sig_mask_ = internal::ScratchMat(&sig_mask_storage_, src_view_.size(), CV_8U);
     if (gray) {
-      cv::inRange(src_view_, cv::Scalar(sig.val_min), cv::Scalar(sig.val_max), sig_mask_);
+      BandMask(src_view_, sig.val_min, sig.val_max, &sig_mask_);
     } else {
-      SignatureMask(hsv_, sig, &sig_mask_, &tmp_mask_);
+      SignatureMask(hsv_, sig, &sig_mask_);
     }
     ComponentsOf(sig_mask_, roi, out);
   }
@@ -249,14 +405,21 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
 void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
                                std::vector<CircleCandidate>* out) {
   const int scale = options_.downscale;
+  mask_ = internal::ScratchMat(&mask_storage_, raw.size(), CV_8U);
   if (!kernel_.empty()) {
     // Opening removes speckle from noise and texture; closing fills specular holes.
-    cv::morphologyEx(raw, tmp_mask_, cv::MORPH_OPEN, kernel_);
-    cv::morphologyEx(tmp_mask_, mask_, cv::MORPH_CLOSE, kernel_);
+    tmp_mask_ = internal::ScratchMat(&tmp_mask_storage_, raw.size(), CV_8U);
+    morph_ = internal::ScratchMat(&morph_storage_, raw.size(), CV_8U);
+    Morph(raw, kernel_offsets_, true, &morph_);
+    Morph(morph_, kernel_offsets_, false, &tmp_mask_);
+    Morph(tmp_mask_, kernel_offsets_, false, &morph_);
+    Morph(morph_, kernel_offsets_, true, &mask_);
   } else {
     raw.copyTo(mask_);
   }
-  const int n = cv::connectedComponentsWithStats(mask_, labels_, stats_, centroids_, 8, CV_32S);
+  labels_ = internal::ScratchMat(&labels_storage_, raw.size(), CV_32S);
+  const int n =
+      ConnectedComponents(mask_, &labels_, &parent_, &final_label_, &stats_storage_, &stats_);
   order_.clear();
   const double min_r = options_.min_radius_px / scale;
   const double max_r = options_.max_radius_px / scale;

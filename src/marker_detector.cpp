@@ -5,6 +5,7 @@
 
 #include "sphere/frame_format.hpp"
 #include "sphere/internal/detector_checks.hpp"
+#include "sphere/internal/scratch_mat.hpp"
 
 namespace sphere {
 
@@ -156,6 +157,7 @@ void MarkerDetector::PrepareGray(const cv::Mat& frame, const cv::Rect& roi, doub
       cv::Rect(roi.x - margin, roi.y - margin, roi.width + 2 * margin, roi.height + 2 * margin) &
       cv::Rect(0, 0, frame.cols, frame.rows);
   if (region == gray_region_ && !gray_.empty() && gray_source_ == frame.data) return;
+  gray_ = internal::ScratchMat(&gray_storage_, region.size(), CV_8U);
   ToGray8(frame(region), &gray_);
   gray_region_ = region;
   gray_source_ = frame.data;

@@ -48,6 +48,7 @@ class HoughDetector {
  private:
   Options options_;
   cv::Mat gray_, small_, blurred_;
+  cv::Mat gray_storage_, small_storage_, blurred_storage_;  // see internal::ScratchMat
   std::vector<cv::Vec3f> circles_;
 };
 

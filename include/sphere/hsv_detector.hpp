@@ -76,9 +76,13 @@ class HsvDetector {
   cv::Rect roi_;
   cv::Mat src_view_;  // 8-bit (shrunk) view of the last roi
   cv::Mat sig_mask_;  // of the last Detect, frame coordinates
-  cv::Mat bgr_, small_, hsv_, raw_mask_, mask_, tmp_mask_, kernel_;
-  cv::Mat labels_, stats_, centroids_;
-  std::vector<int> order_;
+  cv::Mat bgr_, small_, hsv_, raw_mask_, mask_, tmp_mask_, morph_, kernel_;
+  cv::Mat labels_, stats_;
+  // Pixels of the images above (see internal::ScratchMat): window sizes change every frame.
+  cv::Mat small_storage_, hsv_storage_, raw_mask_storage_, mask_storage_, tmp_mask_storage_;
+  cv::Mat morph_storage_, sig_mask_storage_, labels_storage_, stats_storage_;
+  std::vector<cv::Point> kernel_offsets_;  // non-zero cells of kernel_, from its centre
+  std::vector<int> order_, parent_, final_label_;
 };
 
 }  // namespace sphere

@@ -75,7 +75,8 @@ class MarkerDetector {
   HsvDetector roi_hsv_, full_hsv_;
   HoughDetector roi_hough_, full_hough_;
   CircleRefiner refiner_;
-  cv::Mat gray_;  // gray copy of gray_region_ of the current frame
+  cv::Mat gray_;          // gray copy of gray_region_ of the current frame
+  cv::Mat gray_storage_;  // gray_'s pixels (see internal::ScratchMat)
   cv::Rect gray_region_;
   const std::uint8_t* gray_source_ = nullptr;
   std::vector<CircleCandidate> raw_, refined_;
