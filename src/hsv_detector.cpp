@@ -1,6 +1,7 @@
 #include "sphere/hsv_detector.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <numeric>
@@ -27,17 +28,22 @@ void CheckChannel(const char* field, int value, int max) {
 // into `mask` (same size, CV_8U). The same test as cv::inRange (plus an OR for the wrap), in one
 // pass and without the heap buffers inRange takes for its bounds on every call.
 void SignatureMask(const cv::Mat& hsv, const HsvSignature& sig, cv::Mat* mask) {
-  const bool wraps = sig.hue_min > sig.hue_max;
+  // One table per channel (255 where the value passes), so a pixel costs three loads and two
+  // ANDs instead of six compares and branches.
+  std::array<std::uint8_t, 256> hue_ok{}, sat_ok{}, val_ok{};
+  for (int i = 0; i < 256; ++i) {
+    const bool hue = sig.hue_min <= sig.hue_max
+                         ? (i >= sig.hue_min && i <= sig.hue_max)
+                         : ((i >= sig.hue_min && i <= 179) || i <= sig.hue_max);
+    hue_ok[static_cast<std::size_t>(i)] = hue ? 255 : 0;
+    sat_ok[static_cast<std::size_t>(i)] = i >= sig.sat_min && i <= sig.sat_max ? 255 : 0;
+    val_ok[static_cast<std::size_t>(i)] = i >= sig.val_min && i <= sig.val_max ? 255 : 0;
+  }
   for (int y = 0; y < hsv.rows; ++y) {
     const std::uint8_t* p = hsv.ptr<std::uint8_t>(y);
     std::uint8_t* m = mask->ptr<std::uint8_t>(y);
     for (int x = 0; x < hsv.cols; ++x, p += 3) {
-      const int h = p[0], s = p[1], v = p[2];
-      const bool hue_ok =
-          wraps ? (h >= sig.hue_min || h <= sig.hue_max) : (h >= sig.hue_min && h <= sig.hue_max);
-      m[x] = hue_ok && s >= sig.sat_min && s <= sig.sat_max && v >= sig.val_min && v <= sig.val_max
-                 ? 255
-                 : 0;
+      m[x] = hue_ok[p[0]] & sat_ok[p[1]] & val_ok[p[2]];
     }
   }
 }
@@ -74,108 +80,116 @@ void Morph(const cv::Mat& src, const std::vector<cv::Point>& offsets, bool erode
   }
 }
 
-int FindRoot(std::vector<int>* parent, int i) {
-  std::vector<int>& p = *parent;
-  while (p[static_cast<std::size_t>(i)] != i) {
-    p[static_cast<std::size_t>(i)] = p[static_cast<std::size_t>(p[static_cast<std::size_t>(i)])];
-    i = p[static_cast<std::size_t>(i)];
-  }
+int FindRoot(const std::vector<int>& parent, int i) {
+  while (parent[static_cast<std::size_t>(i)] != i) i = parent[static_cast<std::size_t>(i)];
   return i;
 }
 
-// 8-connected components of `mask` (non-zero = foreground) with the outputs of
-// cv::connectedComponentsWithStats (`labels` CV_32S of the mask's size, `stats` one row per
-// label with CC_STAT_LEFT/TOP/WIDTH/HEIGHT/AREA, label 0 the background; no centroids), both
-// already sized by the caller; returns the label count (background included), and the number
-// of stats rows the caller must provide is at most labels->total() + 1. Labels are numbered as
-// OpenCV's default 8-way algorithm (Spaghetti, 2x2 blocks) numbers them: in the raster order of
-// each component's first 2x2 block, so ties in later sorts break as before. OpenCV allocates
-// its equivalence tables on every call; `parent` and `final_label` keep theirs.
+// Joins the sets of provisional labels a and b; the smaller root becomes the root, so every
+// label's parent is never larger than the label (Flatten relies on it).
+int Union(std::vector<int>* parent, int a, int b) {
+  const int ra = FindRoot(*parent, a), rb = FindRoot(*parent, b);
+  if (ra == rb) return ra;
+  const int root = std::min(ra, rb);
+  (*parent)[static_cast<std::size_t>(std::max(ra, rb))] = root;
+  return root;
+}
+
+// Per provisional label: bounding box, pixel count and the raster index of its first 2x2 block.
+enum LabelStat { kLeft, kTop, kRight, kBottom, kArea, kFirstBlock, kLabelStats };
+static_assert(kLabelStats == 6, "HsvDetector::label_stats_ holds kLabelStats ints per label");
+
+// 8-connected components of `mask` (non-zero = foreground) with the stats of
+// cv::connectedComponentsWithStats (`stats` one row per label with CC_STAT_LEFT/TOP/WIDTH/
+// HEIGHT/AREA, label 0 the background, whose row is left zero; no centroids); returns the label
+// count, background included. `labels` (CV_32S, the mask's size) holds provisional labels
+// afterwards, not final ones. Components are numbered as OpenCV's default 8-way algorithm
+// (Spaghetti, on 2x2 blocks) numbers them: in the raster order of each component's first 2x2
+// block, so ties in later sorts break as before. One raster pass with the classic
+// neighbourhood decisions (Wu et al. 2005, SAUF), stats gathered per provisional label and
+// merged after. OpenCV allocates its equivalence tables on every call; the vectors here keep
+// theirs.
 int ConnectedComponents(const cv::Mat& mask, cv::Mat* labels, std::vector<int>* parent,
-                        std::vector<int>* final_label, cv::Mat* stats_storage, cv::Mat* stats) {
+                        std::vector<std::array<int, kLabelStats>>* label_stats,
+                        std::vector<int>* roots, cv::Mat* stats_storage, cv::Mat* stats) {
   const int rows = mask.rows, cols = mask.cols;
+  const int blocks_per_row = (cols + 1) / 2;
   parent->clear();
+  label_stats->clear();
   parent->push_back(0);
+  label_stats->push_back({});
   for (int y = 0; y < rows; ++y) {
     const std::uint8_t* m = mask.ptr<std::uint8_t>(y);
     int* l = labels->ptr<int>(y);
     const int* up = y > 0 ? labels->ptr<int>(y - 1) : nullptr;
+    const int block_row = (y / 2) * blocks_per_row;
     for (int x = 0; x < cols; ++x) {
       if (m[x] == 0) {
         l[x] = 0;
         continue;
       }
-      int label = 0;
-      auto join = [&](int other) {
-        if (other == 0) return;
-        if (label == 0) {
-          label = FindRoot(parent, other);
-          return;
-        }
-        const int a = FindRoot(parent, label), b = FindRoot(parent, other);
-        if (a == b) return;
-        const int root = std::min(a, b);
-        (*parent)[static_cast<std::size_t>(std::max(a, b))] = root;
-        label = root;
-      };
-      if (x > 0) join(l[x - 1]);
-      if (up != nullptr) {
-        if (x > 0) join(up[x - 1]);
-        join(up[x]);
-        if (x + 1 < cols) join(up[x + 1]);
-      }
-      if (label == 0) {
+      const int a = up != nullptr && x > 0 ? up[x - 1] : 0;
+      const int b = up != nullptr ? up[x] : 0;
+      const int c = up != nullptr && x + 1 < cols ? up[x + 1] : 0;
+      const int d = x > 0 ? l[x - 1] : 0;
+      int label;
+      // b touches a, c and d; a touches d: only c with a (or d) can be two sets yet.
+      if (b != 0) {
+        label = b;
+      } else if (c != 0) {
+        label = a != 0 ? Union(parent, c, a) : d != 0 ? Union(parent, c, d) : c;
+      } else if (a != 0) {
+        label = a;
+      } else if (d != 0) {
+        label = d;
+      } else {
         label = static_cast<int>(parent->size());
         parent->push_back(label);
+        label_stats->push_back({x, y, x, y, 0, block_row + x / 2});
       }
       l[x] = label;
+      std::array<int, kLabelStats>& st = (*label_stats)[static_cast<std::size_t>(label)];
+      st[kLeft] = std::min(st[kLeft], x);
+      st[kRight] = std::max(st[kRight], x);
+      st[kBottom] = y;  // rows come in order; kTop was set by the label's first pixel
+      ++st[kArea];
+      st[kFirstBlock] = std::min(st[kFirstBlock], block_row + x / 2);
     }
   }
-  final_label->assign(parent->size(), 0);
-  int n = 1;
-  for (int by = 0; by < rows; by += 2) {
-    for (int bx = 0; bx < cols; bx += 2) {
-      for (int y = by; y < std::min(rows, by + 2); ++y) {
-        const int* l = labels->ptr<int>(y);
-        for (int x = bx; x < std::min(cols, bx + 2); ++x) {
-          if (l[x] == 0) continue;
-          int& f = (*final_label)[static_cast<std::size_t>(FindRoot(parent, l[x]))];
-          if (f == 0) f = n++;
-        }
-      }
-    }
-  }
-  *stats = internal::ScratchMat(stats_storage, cv::Size(cv::CC_STAT_MAX, n), CV_32S);
-  for (int i = 0; i < n; ++i) {
-    int* s = stats->ptr<int>(i);
-    s[cv::CC_STAT_LEFT] = cols;
-    s[cv::CC_STAT_TOP] = rows;
-    s[cv::CC_STAT_WIDTH] = -1;  // right edge until the end
-    s[cv::CC_STAT_HEIGHT] = -1;
-    s[cv::CC_STAT_AREA] = 0;
-  }
-  for (int y = 0; y < rows; ++y) {
-    int* l = labels->ptr<int>(y);
-    for (int x = 0; x < cols; ++x) {
-      if (l[x] != 0) {
-        l[x] = (*final_label)[static_cast<std::size_t>(FindRoot(parent, l[x]))];
-      }
-      int* s = stats->ptr<int>(l[x]);
-      s[cv::CC_STAT_LEFT] = std::min(s[cv::CC_STAT_LEFT], x);
-      s[cv::CC_STAT_TOP] = std::min(s[cv::CC_STAT_TOP], y);
-      s[cv::CC_STAT_WIDTH] = std::max(s[cv::CC_STAT_WIDTH], x);
-      s[cv::CC_STAT_HEIGHT] = std::max(s[cv::CC_STAT_HEIGHT], y);
-      ++s[cv::CC_STAT_AREA];
-    }
-  }
-  for (int i = 0; i < n; ++i) {
-    int* s = stats->ptr<int>(i);
-    if (s[cv::CC_STAT_AREA] == 0) {
-      s[cv::CC_STAT_LEFT] = s[cv::CC_STAT_TOP] = s[cv::CC_STAT_WIDTH] = s[cv::CC_STAT_HEIGHT] = 0;
+  // Parents never exceed their label, so one forward pass leaves every label on its root.
+  roots->clear();
+  for (std::size_t i = 1; i < parent->size(); ++i) {
+    const int root = (*parent)[static_cast<std::size_t>((*parent)[i])];
+    (*parent)[i] = root;
+    if (static_cast<std::size_t>(root) == i) {
+      roots->push_back(root);
       continue;
     }
-    s[cv::CC_STAT_WIDTH] = s[cv::CC_STAT_WIDTH] - s[cv::CC_STAT_LEFT] + 1;
-    s[cv::CC_STAT_HEIGHT] = s[cv::CC_STAT_HEIGHT] - s[cv::CC_STAT_TOP] + 1;
+    std::array<int, kLabelStats>& r = (*label_stats)[static_cast<std::size_t>(root)];
+    const std::array<int, kLabelStats>& s = (*label_stats)[i];
+    r[kLeft] = std::min(r[kLeft], s[kLeft]);
+    r[kTop] = std::min(r[kTop], s[kTop]);
+    r[kRight] = std::max(r[kRight], s[kRight]);
+    r[kBottom] = std::max(r[kBottom], s[kBottom]);
+    r[kArea] += s[kArea];
+    r[kFirstBlock] = std::min(r[kFirstBlock], s[kFirstBlock]);
+  }
+  std::sort(roots->begin(), roots->end(), [&](int p, int q) {
+    return (*label_stats)[static_cast<std::size_t>(p)][kFirstBlock] <
+           (*label_stats)[static_cast<std::size_t>(q)][kFirstBlock];
+  });
+  const int n = static_cast<int>(roots->size()) + 1;
+  *stats = internal::ScratchMat(stats_storage, cv::Size(cv::CC_STAT_MAX, n), CV_32S);
+  std::fill(stats->ptr<int>(0), stats->ptr<int>(0) + cv::CC_STAT_MAX, 0);
+  for (int i = 1; i < n; ++i) {
+    const std::array<int, kLabelStats>& r =
+        (*label_stats)[static_cast<std::size_t>((*roots)[static_cast<std::size_t>(i - 1)])];
+    int* st = stats->ptr<int>(i);
+    st[cv::CC_STAT_LEFT] = r[kLeft];
+    st[cv::CC_STAT_TOP] = r[kTop];
+    st[cv::CC_STAT_WIDTH] = r[kRight] - r[kLeft] + 1;
+    st[cv::CC_STAT_HEIGHT] = r[kBottom] - r[kTop] + 1;
+    st[cv::CC_STAT_AREA] = r[kArea];
   }
   return n;
 }
@@ -418,8 +432,8 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
     raw.copyTo(mask_);
   }
   labels_ = internal::ScratchMat(&labels_storage_, raw.size(), CV_32S);
-  const int n =
-      ConnectedComponents(mask_, &labels_, &parent_, &final_label_, &stats_storage_, &stats_);
+  const int n = ConnectedComponents(mask_, &labels_, &parent_, &label_stats_, &roots_,
+                                    &stats_storage_, &stats_);
   order_.clear();
   const double min_r = options_.min_radius_px / scale;
   const double max_r = options_.max_radius_px / scale;
