@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "sphere/internal/scratch_mat.hpp"
+
 namespace sphere::internal {
 namespace {
 
@@ -120,17 +122,41 @@ void SampleWindow(const cv::Mat& img, const cv::Point2f& p, int win, float* out)
 }  // namespace
 
 void LkPyramid::Build(const cv::Mat& patch8, int levels) {
+  constexpr std::size_t kMaxCount = 6;  // levels 0..5
+  constexpr std::size_t kImagesPerLevel = 6;
   levels_ = std::clamp(levels, 0, 5);
   const std::size_t count = static_cast<std::size_t>(levels_) + 1;
-  if (images_.size() < count) {
-    images_.resize(count);
-    grad_x_.resize(count);
-    grad_y_.resize(count);
-    padded_.resize(2 * count);
-    blurred_.resize(count);
+  if (images_.size() < kMaxCount) {
+    // Sized for the most levels at once, so a larger patch later does not grow them.
+    images_.resize(kMaxCount);
+    grad_x_.resize(kMaxCount);
+    grad_y_.resize(kMaxCount);
+    padded_.resize(2 * kMaxCount);
+    blurred_.resize(kMaxCount);
+    storage_.resize(kImagesPerLevel * kMaxCount);
   }
   // Scratch per level and filter: a buffer shared between sizes would be reallocated on
-  // every call.
+  // every call. Each image is first laid over its grow-only storage (see ScratchMat) at the
+  // size the filters below create it with, so their create() keeps it: the patch size follows
+  // the marker's radius and changes with every re-seed.
+  auto storage = [&](std::size_t level, std::size_t k) {
+    return &storage_[kImagesPerLevel * level + k];
+  };
+  cv::Size size = patch8.size();
+  for (std::size_t l = 0; l < count; ++l) {
+    if (l > 0) {
+      const cv::Size previous = size;
+      size = cv::Size((previous.width + 1) / 2, (previous.height + 1) / 2);
+      padded_[2 * l] =
+          ScratchMat(storage(l, 0), cv::Size(previous.width + 4, previous.height + 4), CV_32F);
+      blurred_[l] = ScratchMat(storage(l, 1), cv::Size(size.width, previous.height + 4), CV_32F);
+    }
+    images_[l] = ScratchMat(storage(l, 2), size, CV_32F);
+    padded_[2 * l + 1] =
+        ScratchMat(storage(l, 3), cv::Size(size.width + 2, size.height + 2), CV_32F);
+    grad_x_[l] = ScratchMat(storage(l, 4), size, CV_32F);
+    grad_y_[l] = ScratchMat(storage(l, 5), size, CV_32F);
+  }
   patch8.convertTo(images_[0], CV_32F);
   for (std::size_t l = 1; l < count; ++l) {
     Downsample(images_[l - 1], &padded_[2 * l], &blurred_[l], &images_[l]);

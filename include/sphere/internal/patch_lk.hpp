@@ -27,6 +27,7 @@ class LkPyramid {
   int levels_ = 0;
   std::vector<cv::Mat> images_, grad_x_, grad_y_;
   std::vector<cv::Mat> padded_, blurred_;  // scratch of the filters, per level
+  std::vector<cv::Mat> storage_;           // pixels of all the images above (see ScratchMat)
 };
 
 struct LkSettings {
