@@ -1,7 +1,9 @@
 #include "sphere/hsv_detector.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstdint>
 #include <numeric>
 #include <stdexcept>
 
@@ -9,6 +11,7 @@
 
 #include "sphere/frame_format.hpp"
 #include "sphere/internal/detector_checks.hpp"
+#include "sphere/internal/scratch_mat.hpp"
 
 namespace sphere {
 
@@ -21,18 +24,174 @@ void CheckChannel(const char* field, int value, int max) {
   }
 }
 
-// Mask of `hsv` (CV_8UC3) pixels inside `sig` into `mask`, using `tmp` for the hue wrap.
-void SignatureMask(const cv::Mat& hsv, const HsvSignature& sig, cv::Mat* mask, cv::Mat* tmp) {
-  if (sig.hue_min <= sig.hue_max) {
-    cv::inRange(hsv, cv::Scalar(sig.hue_min, sig.sat_min, sig.val_min),
-                cv::Scalar(sig.hue_max, sig.sat_max, sig.val_max), *mask);
-  } else {
-    cv::inRange(hsv, cv::Scalar(sig.hue_min, sig.sat_min, sig.val_min),
-                cv::Scalar(179, sig.sat_max, sig.val_max), *mask);
-    cv::inRange(hsv, cv::Scalar(0, sig.sat_min, sig.val_min),
-                cv::Scalar(sig.hue_max, sig.sat_max, sig.val_max), *tmp);
-    cv::bitwise_or(*mask, *tmp, *mask);
+// Mask (255 inside, 0 outside) of the `hsv` (CV_8UC3) pixels inside `sig`, hue with wrap,
+// into `mask` (same size, CV_8U). The same test as cv::inRange (plus an OR for the wrap), in one
+// pass and without the heap buffers inRange takes for its bounds on every call.
+void SignatureMask(const cv::Mat& hsv, const HsvSignature& sig, cv::Mat* mask) {
+  // One table per channel (255 where the value passes), so a pixel costs three loads and two
+  // ANDs instead of six compares and branches.
+  std::array<std::uint8_t, 256> hue_ok{}, sat_ok{}, val_ok{};
+  for (int i = 0; i < 256; ++i) {
+    const bool hue = sig.hue_min <= sig.hue_max
+                         ? (i >= sig.hue_min && i <= sig.hue_max)
+                         : ((i >= sig.hue_min && i <= 179) || i <= sig.hue_max);
+    hue_ok[static_cast<std::size_t>(i)] = hue ? 255 : 0;
+    sat_ok[static_cast<std::size_t>(i)] = i >= sig.sat_min && i <= sig.sat_max ? 255 : 0;
+    val_ok[static_cast<std::size_t>(i)] = i >= sig.val_min && i <= sig.val_max ? 255 : 0;
   }
+  for (int y = 0; y < hsv.rows; ++y) {
+    const std::uint8_t* p = hsv.ptr<std::uint8_t>(y);
+    std::uint8_t* m = mask->ptr<std::uint8_t>(y);
+    for (int x = 0; x < hsv.cols; ++x, p += 3) {
+      m[x] = hue_ok[p[0]] & sat_ok[p[1]] & val_ok[p[2]];
+    }
+  }
+}
+
+// cv::inRange of a gray (CV_8UC1) image against [lo, hi] into `mask`, without its heap buffers.
+void BandMask(const cv::Mat& gray, int lo, int hi, cv::Mat* mask) {
+  for (int y = 0; y < gray.rows; ++y) {
+    const std::uint8_t* p = gray.ptr<std::uint8_t>(y);
+    std::uint8_t* m = mask->ptr<std::uint8_t>(y);
+    for (int x = 0; x < gray.cols; ++x) m[x] = p[x] >= lo && p[x] <= hi ? 255 : 0;
+  }
+}
+
+// cv::erode (or cv::dilate) of `src` by the structuring element whose non-zero cells are
+// `offsets` (relative to its centre) into `dst`, with OpenCV's default constant border: a pixel
+// outside the image never wins the min (max). OpenCV builds a filter engine, with heap buffers,
+// on every call; here each offset is one contiguous (vectorisable) min/max pass over a row.
+void Morph(const cv::Mat& src, const std::vector<cv::Point>& offsets, bool erode, cv::Mat* dst) {
+  const int rows = src.rows, cols = src.cols;
+  for (int y = 0; y < rows; ++y) {
+    std::uint8_t* d = dst->ptr<std::uint8_t>(y);
+    std::fill(d, d + cols, erode ? 255 : 0);
+    for (const cv::Point& o : offsets) {
+      const int sy = y + o.y;
+      if (sy < 0 || sy >= rows) continue;
+      const std::uint8_t* s = src.ptr<std::uint8_t>(sy) + o.x;
+      const int x0 = std::max(0, -o.x), x1 = std::min(cols, cols - o.x);
+      if (erode) {
+        for (int x = x0; x < x1; ++x) d[x] = std::min(d[x], s[x]);
+      } else {
+        for (int x = x0; x < x1; ++x) d[x] = std::max(d[x], s[x]);
+      }
+    }
+  }
+}
+
+int FindRoot(const std::vector<int>& parent, int i) {
+  while (parent[static_cast<std::size_t>(i)] != i) i = parent[static_cast<std::size_t>(i)];
+  return i;
+}
+
+// Joins the sets of provisional labels a and b; the smaller root becomes the root, so every
+// label's parent is never larger than the label (Flatten relies on it).
+int Union(std::vector<int>* parent, int a, int b) {
+  const int ra = FindRoot(*parent, a), rb = FindRoot(*parent, b);
+  if (ra == rb) return ra;
+  const int root = std::min(ra, rb);
+  (*parent)[static_cast<std::size_t>(std::max(ra, rb))] = root;
+  return root;
+}
+
+// Per provisional label: bounding box, pixel count and the raster index of its first 2x2 block.
+enum LabelStat { kLeft, kTop, kRight, kBottom, kArea, kFirstBlock, kLabelStats };
+static_assert(kLabelStats == 6, "HsvDetector::label_stats_ holds kLabelStats ints per label");
+
+// 8-connected components of `mask` (non-zero = foreground) with the stats of
+// cv::connectedComponentsWithStats (`stats` one row per label with CC_STAT_LEFT/TOP/WIDTH/
+// HEIGHT/AREA, label 0 the background, whose row is left zero; no centroids); returns the label
+// count, background included. `labels` (CV_32S, the mask's size) holds provisional labels
+// afterwards, not final ones. Components are numbered as OpenCV's default 8-way algorithm
+// (Spaghetti, on 2x2 blocks) numbers them: in the raster order of each component's first 2x2
+// block, so ties in later sorts break as before. One raster pass with the classic
+// neighbourhood decisions (Wu et al. 2005, SAUF), stats gathered per provisional label and
+// merged after. OpenCV allocates its equivalence tables on every call; the vectors here keep
+// theirs.
+int ConnectedComponents(const cv::Mat& mask, cv::Mat* labels, std::vector<int>* parent,
+                        std::vector<std::array<int, kLabelStats>>* label_stats,
+                        std::vector<int>* roots, cv::Mat* stats_storage, cv::Mat* stats) {
+  const int rows = mask.rows, cols = mask.cols;
+  const int blocks_per_row = (cols + 1) / 2;
+  parent->clear();
+  label_stats->clear();
+  parent->push_back(0);
+  label_stats->push_back({});
+  for (int y = 0; y < rows; ++y) {
+    const std::uint8_t* m = mask.ptr<std::uint8_t>(y);
+    int* l = labels->ptr<int>(y);
+    const int* up = y > 0 ? labels->ptr<int>(y - 1) : nullptr;
+    const int block_row = (y / 2) * blocks_per_row;
+    for (int x = 0; x < cols; ++x) {
+      if (m[x] == 0) {
+        l[x] = 0;
+        continue;
+      }
+      const int a = up != nullptr && x > 0 ? up[x - 1] : 0;
+      const int b = up != nullptr ? up[x] : 0;
+      const int c = up != nullptr && x + 1 < cols ? up[x + 1] : 0;
+      const int d = x > 0 ? l[x - 1] : 0;
+      int label;
+      // b touches a, c and d; a touches d: only c with a (or d) can be two sets yet.
+      if (b != 0) {
+        label = b;
+      } else if (c != 0) {
+        label = a != 0 ? Union(parent, c, a) : d != 0 ? Union(parent, c, d) : c;
+      } else if (a != 0) {
+        label = a;
+      } else if (d != 0) {
+        label = d;
+      } else {
+        label = static_cast<int>(parent->size());
+        parent->push_back(label);
+        label_stats->push_back({x, y, x, y, 0, block_row + x / 2});
+      }
+      l[x] = label;
+      std::array<int, kLabelStats>& st = (*label_stats)[static_cast<std::size_t>(label)];
+      st[kLeft] = std::min(st[kLeft], x);
+      st[kRight] = std::max(st[kRight], x);
+      st[kBottom] = y;  // rows come in order; kTop was set by the label's first pixel
+      ++st[kArea];
+      st[kFirstBlock] = std::min(st[kFirstBlock], block_row + x / 2);
+    }
+  }
+  // Parents never exceed their label, so one forward pass leaves every label on its root.
+  roots->clear();
+  for (std::size_t i = 1; i < parent->size(); ++i) {
+    const int root = (*parent)[static_cast<std::size_t>((*parent)[i])];
+    (*parent)[i] = root;
+    if (static_cast<std::size_t>(root) == i) {
+      roots->push_back(root);
+      continue;
+    }
+    std::array<int, kLabelStats>& r = (*label_stats)[static_cast<std::size_t>(root)];
+    const std::array<int, kLabelStats>& s = (*label_stats)[i];
+    r[kLeft] = std::min(r[kLeft], s[kLeft]);
+    r[kTop] = std::min(r[kTop], s[kTop]);
+    r[kRight] = std::max(r[kRight], s[kRight]);
+    r[kBottom] = std::max(r[kBottom], s[kBottom]);
+    r[kArea] += s[kArea];
+    r[kFirstBlock] = std::min(r[kFirstBlock], s[kFirstBlock]);
+  }
+  std::sort(roots->begin(), roots->end(), [&](int p, int q) {
+    return (*label_stats)[static_cast<std::size_t>(p)][kFirstBlock] <
+           (*label_stats)[static_cast<std::size_t>(q)][kFirstBlock];
+  });
+  const int n = static_cast<int>(roots->size()) + 1;
+  *stats = internal::ScratchMat(stats_storage, cv::Size(cv::CC_STAT_MAX, n), CV_32S);
+  std::fill(stats->ptr<int>(0), stats->ptr<int>(0) + cv::CC_STAT_MAX, 0);
+  for (int i = 1; i < n; ++i) {
+    const std::array<int, kLabelStats>& r =
+        (*label_stats)[static_cast<std::size_t>((*roots)[static_cast<std::size_t>(i - 1)])];
+    int* st = stats->ptr<int>(i);
+    st[cv::CC_STAT_LEFT] = r[kLeft];
+    st[cv::CC_STAT_TOP] = r[kTop];
+    st[cv::CC_STAT_WIDTH] = r[kRight] - r[kLeft] + 1;
+    st[cv::CC_STAT_HEIGHT] = r[kBottom] - r[kTop] + 1;
+    st[cv::CC_STAT_AREA] = r[kArea];
+  }
+  return n;
 }
 
 double Percentile(std::vector<int>* values, double q) {
@@ -175,6 +334,13 @@ HsvDetector::HsvDetector(const Options& options) : options_(options) {
   if (options_.morphology_kernel_px > 1) {
     kernel_ = cv::getStructuringElement(
         cv::MORPH_ELLIPSE, cv::Size(options_.morphology_kernel_px, options_.morphology_kernel_px));
+    const cv::Point anchor(kernel_.cols / 2, kernel_.rows / 2);
+    for (int y = 0; y < kernel_.rows; ++y) {
+      for (int x = 0; x < kernel_.cols; ++x) {
+        if (kernel_.at<std::uint8_t>(y, x) != 0)
+          kernel_offsets_.push_back(cv::Point(x, y) - anchor);
+      }
+    }
   }
 }
 
@@ -197,28 +363,31 @@ void HsvDetector::ComputeMask(const cv::Mat& frame, const cv::Rect& roi) {
     src = &bgr_;
   }
   if (scale > 1) {
-    cv::resize(*src, small_,
-               cv::Size(std::max(1, roi.width / scale), std::max(1, roi.height / scale)), 0, 0,
-               cv::INTER_AREA);
+    small_ = internal::ScratchMat(
+        &small_storage_, cv::Size(std::max(1, roi.width / scale), std::max(1, roi.height / scale)),
+        src->type());
+    cv::resize(*src, small_, small_.size(), 0, 0, cv::INTER_AREA);
     src = &small_;
   }
   src_view_ = *src;  // a header: the pixels stay owned by the frame or bgr_/small_
+  raw_mask_ = internal::ScratchMat(&raw_mask_storage_, src->size(), CV_8U);
   if (gray) {
     hsv_.release();
     // Only V is observable on a gray frame: V of a gray pixel is its value.
-    auto band = [&](const HsvSignature& s, cv::Mat* m) {
-      cv::inRange(*src, cv::Scalar(s.val_min), cv::Scalar(s.val_max), *m);
-    };
+    auto band = [&](const HsvSignature& s, cv::Mat* m) { BandMask(*src, s.val_min, s.val_max, m); };
     band(options_.signature, &raw_mask_);
     for (const HsvSignature& s : options_.extra_signatures) {
+      tmp_mask_ = internal::ScratchMat(&tmp_mask_storage_, src->size(), CV_8U);
       band(s, &tmp_mask_);
       cv::bitwise_or(raw_mask_, tmp_mask_, raw_mask_);
     }
   } else {
+    hsv_ = internal::ScratchMat(&hsv_storage_, src->size(), CV_8UC3);
     cv::cvtColor(*src, hsv_, cv::COLOR_BGR2HSV);
-    SignatureMask(hsv_, options_.signature, &raw_mask_, &tmp_mask_);
+    SignatureMask(hsv_, options_.signature, &raw_mask_);
     for (const HsvSignature& s : options_.extra_signatures) {
-      SignatureMask(hsv_, s, &mask_, &tmp_mask_);
+      mask_ = internal::ScratchMat(&mask_storage_, src->size(), CV_8U);
+      SignatureMask(hsv_, s, &mask_);
       cv::bitwise_or(raw_mask_, mask_, raw_mask_);
     }
   }
@@ -237,10 +406,11 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   const bool gray = hsv_.empty() || frame.channels() == 1;
   for (std::size_t k = 0; k <= options_.extra_signatures.size(); ++k) {
     const HsvSignature& sig = k == 0 ? options_.signature : options_.extra_signatures[k - 1];
+    sig_mask_ = internal::ScratchMat(&sig_mask_storage_, src_view_.size(), CV_8U);
     if (gray) {
-      cv::inRange(src_view_, cv::Scalar(sig.val_min), cv::Scalar(sig.val_max), sig_mask_);
+      BandMask(src_view_, sig.val_min, sig.val_max, &sig_mask_);
     } else {
-      SignatureMask(hsv_, sig, &sig_mask_, &tmp_mask_);
+      SignatureMask(hsv_, sig, &sig_mask_);
     }
     ComponentsOf(sig_mask_, roi, out);
   }
@@ -249,14 +419,21 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
 void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
                                std::vector<CircleCandidate>* out) {
   const int scale = options_.downscale;
+  mask_ = internal::ScratchMat(&mask_storage_, raw.size(), CV_8U);
   if (!kernel_.empty()) {
     // Opening removes speckle from noise and texture; closing fills specular holes.
-    cv::morphologyEx(raw, tmp_mask_, cv::MORPH_OPEN, kernel_);
-    cv::morphologyEx(tmp_mask_, mask_, cv::MORPH_CLOSE, kernel_);
+    tmp_mask_ = internal::ScratchMat(&tmp_mask_storage_, raw.size(), CV_8U);
+    morph_ = internal::ScratchMat(&morph_storage_, raw.size(), CV_8U);
+    Morph(raw, kernel_offsets_, true, &morph_);
+    Morph(morph_, kernel_offsets_, false, &tmp_mask_);
+    Morph(tmp_mask_, kernel_offsets_, false, &morph_);
+    Morph(morph_, kernel_offsets_, true, &mask_);
   } else {
     raw.copyTo(mask_);
   }
-  const int n = cv::connectedComponentsWithStats(mask_, labels_, stats_, centroids_, 8, CV_32S);
+  labels_ = internal::ScratchMat(&labels_storage_, raw.size(), CV_32S);
+  const int n = ConnectedComponents(mask_, &labels_, &parent_, &label_stats_, &roots_,
+                                    &stats_storage_, &stats_);
   order_.clear();
   const double min_r = options_.min_radius_px / scale;
   const double max_r = options_.max_radius_px / scale;
