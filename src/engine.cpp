@@ -26,6 +26,15 @@ std::string Describe(const char* field, T value, const char* rule) {
 // A filtered radius is never reported below this (a circle has a positive radius).
 constexpr double kMinOutputRadiusPx = 0.5;
 
+// Normalised cross-correlation below which the last frame's look is not found again (a
+// marker's own look, blurred alike on consecutive frames, correlates well above this; a
+// background patch of another structure does not).
+constexpr double kMinLookCorrelation = 0.6;
+
+// A detection within this relative radius change of the filtered radius is a whole disc (the
+// same bound below which MeasurementOf does not inflate its sigma).
+constexpr double kWholeDiscRadiusChange = 0.08;
+
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
 bool CircleInside(const Circle& c, const cv::Size& size) {
@@ -72,6 +81,9 @@ void Engine::Options::Validate() const {
     throw std::invalid_argument(Describe("max_radius_change", max_radius_change, "> 0"));
   if (!(min_position_sigma_px > 0))
     throw std::invalid_argument(Describe("min_position_sigma_px", min_position_sigma_px, "> 0 px"));
+  if (!(tracker_prior_sigma_radii > 0))
+    throw std::invalid_argument(
+        Describe("tracker_prior_sigma_radii", tracker_prior_sigma_radii, "> 0"));
   if (full_frame_search_interval < 1)
     throw std::invalid_argument(
         Describe("full_frame_search_interval", full_frame_search_interval, ">= 1"));
@@ -109,7 +121,9 @@ struct Engine::Impl {
     Circle lost_anchor;        // where a lost marker is searched for
     double appearance = -1.0;  // running mean gray of the inner disc; -1 = unknown
     double lost_since_s = 0.0;
-    cv::Rect search;       // this frame's ROI
+    cv::Rect search;                   // this frame's ROI
+    std::optional<Circle> look_match;  // this frame's MatchLastLook result, if it ran and found
+    double look_correlation = 0.0;
     RtsSmoother smoother;  // with record_for_smoothing
     std::vector<std::int64_t> recorded_frames;
     std::vector<MarkerStatus> recorded_status;
@@ -158,6 +172,7 @@ struct Engine::Impl {
   std::vector<int> assignment;
   std::vector<int> lost_tracks;
   std::vector<char> taken;  // candidates assigned to a followed marker this frame
+  cv::Mat match_scores;     // MatchLastLook's correlation map
   AssignmentSolver solver;
 
   // `expected_r` is the marker's filtered radius. A detection much smaller or larger is most
@@ -445,15 +460,102 @@ struct Engine::Impl {
   // The tracker runs only then, not on every frame: on the synthetic presets the filter's
   // window already holds the marker on almost every frame, and the tracker costs about as
   // much as the whole per-marker budget (see the engine notes in the README).
+  // Where the marker's look on the last frame (its inner square, blur included) matches best
+  // in this frame's search window, by normalised cross-correlation over every shift. Why not
+  // KCF: its search area is bounded by its padding and damped by its cosine window, so a
+  // displacement of two radii that the velocity uncertainty of a new marker allows falls
+  // outside it; the exhaustive match costs ~1 ms and runs only while the prediction is
+  // unreliable. False when no shift correlates well (the marker is hidden or changed look).
+  bool MatchLastLook(const Track& t, Circle* matched, double* correlation) {
+    if (prev_gray.empty() || t.search.area() == 0) return false;
+    const int half = std::max(2, static_cast<int>(std::lround(t.last_measured.r)));
+    const int cx = static_cast<int>(std::lround(t.last_measured.cx));
+    const int cy = static_cast<int>(std::lround(t.last_measured.cy));
+    const cv::Rect look(cx - half, cy - half, 2 * half + 1, 2 * half + 1);
+    if ((look & cv::Rect(0, 0, frame_size.width, frame_size.height)) != look) return false;
+    const cv::Rect area = cv::Rect(t.search.x - half, t.search.y - half, t.search.width + 2 * half,
+                                   t.search.height + 2 * half) &
+                          cv::Rect(0, 0, frame_size.width, frame_size.height);
+    if (area.width <= look.width || area.height <= look.height) return false;
+    cv::matchTemplate(gray(area), prev_gray(look), match_scores, cv::TM_CCOEFF_NORMED);
+    // The best shift under the prediction's Gaussian, not the best anywhere in the window:
+    // another marker of the same look may be in it (a window this wide spans ~100 px).
+    const Circle predicted = t.filter.circle();
+    const double sigma_px = std::max(1.0, t.filter.PositionSigmaPx());
+    const double offset_x = area.x + half + (t.last_measured.cx - cx) - predicted.cx;
+    const double offset_y = area.y + half + (t.last_measured.cy - cy) - predicted.cy;
+    double best = -1.0, best_weighted = 0.0;
+    cv::Point at(-1, -1);
+    for (int y = 0; y < match_scores.rows; ++y) {
+      const float* row = match_scores.ptr<float>(y);
+      const double ey = (y + offset_y) / sigma_px;
+      for (int x = 0; x < match_scores.cols; ++x) {
+        if (!(row[x] >= kMinLookCorrelation)) continue;
+        const double ex = (x + offset_x) / sigma_px;
+        const double weighted = row[x] * std::exp(-0.5 * (ex * ex + ey * ey));
+        if (weighted > best_weighted) {
+          best_weighted = weighted;
+          best = row[x];
+          at = cv::Point(x, y);
+        }
+      }
+    }
+    if (at.x < 0) return false;
+    *correlation = best;
+    // Sub-pixel peak by a parabola through the neighbours in each direction.
+    auto vertex = [](float minus, float centre, float plus) {
+      const double d = minus - 2.0 * centre + plus;
+      return d < 0 ? std::clamp(0.5 * (minus - plus) / d, -0.5, 0.5) : 0.0;
+    };
+    double dx = 0.0, dy = 0.0;
+    if (at.x > 0 && at.x + 1 < match_scores.cols)
+      dx = vertex(match_scores.at<float>(at.y, at.x - 1), match_scores.at<float>(at.y, at.x),
+                  match_scores.at<float>(at.y, at.x + 1));
+    if (at.y > 0 && at.y + 1 < match_scores.rows)
+      dy = vertex(match_scores.at<float>(at.y - 1, at.x), match_scores.at<float>(at.y, at.x),
+                  match_scores.at<float>(at.y + 1, at.x));
+    *matched = Circle{area.x + at.x + half + dx + (t.last_measured.cx - cx),
+                      area.y + at.y + half + dy + (t.last_measured.cy - cy), t.last_measured.r};
+    return true;
+  }
+
+  // While the prediction is unreliable (a new marker's unknown velocity, a manoeuvre), a
+  // marker whose rim the detector cannot fit (a streak of motion blur over clutter) but whose
+  // look was found again is still measured: the match's centre, trusted to a quarter radius
+  // (the matched square holds some background), and the last size. Coasting instead would
+  // extrapolate a velocity that is not known yet, and lose the marker. The match must pass
+  // the filter's gate like any measurement.
+  bool MeasureByLook(Track* t, double time_s) {
+    CircleMeasurement m;
+    m.circle = *t->look_match;
+    m.position_sigma_px = std::max(options.min_position_sigma_px, 0.25 * m.circle.r);
+    m.radius_sigma_px = std::max(options.min_position_sigma_px, 0.25 * m.circle.r);
+    if (!t->filter.Gate(m)) return false;
+    t->filter.Update(m, false);
+    t->status = MarkerStatus::kMeasured;
+    t->quality = 0.5 * t->look_correlation;
+    t->last_measured = m.circle;
+    t->last_measured_time_s = time_s;
+    return true;
+  }
+
+  // KCF + LK seeded on last frame's detected circle, followed into this frame; false when
+  // the tracker lost it.
+  bool TrackFromLastFrame(Track* t, Circle* tracked) {
+    if (prev_gray.empty()) return false;
+    t->tracker.Init(prev_gray, t->last_measured);
+    const Circle predicted = t->filter.circle();
+    const TrackResult tr = t->tracker.Update(gray, cv::Point2d(predicted.cx, predicted.cy));
+    if (tr.status != TrackStatus::kTracking) return false;
+    *tracked = tr.estimate;
+    if (!(tracked->r > 0)) tracked->r = predicted.r;
+    return true;
+  }
+
   int TrackAndDetectAgain(const cv::Mat& frame, int index, double time_s) {
     Track& t = tracks[index];
-    if (t.status != MarkerStatus::kMeasured || prev_gray.empty()) return -1;
-    t.tracker.Init(prev_gray, t.last_measured);
-    const Circle predicted = t.filter.circle();
-    const TrackResult tr = t.tracker.Update(gray, cv::Point2d(predicted.cx, predicted.cy));
-    if (tr.status != TrackStatus::kTracking) return -1;
-    t.estimate = tr.estimate;
-    if (!(t.estimate.r > 0)) t.estimate.r = predicted.r;
+    if (t.status != MarkerStatus::kMeasured) return -1;
+    if (!TrackFromLastFrame(&t, &t.estimate)) return -1;
     const double half = options.search_radius_scale * t.estimate.r;
     t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
     if (t.search.area() == 0) return -1;
@@ -511,8 +613,27 @@ struct Engine::Impl {
         half = std::min(half, 2.0 * t.last_measured.r + options.coast_drift_px_s * coast_s);
       }
       t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
-      DetectIn(&detector, frame, t.search, t.estimate, std::max(sigma_px, 0.5),
-               static_cast<int>(i));
+      t.look_match.reset();
+      Circle prior = t.estimate;
+      double prior_sigma_px = std::max(sigma_px, 0.5);
+      // A prediction uncertain by more than a fraction of the radius (a new marker whose
+      // velocity is unknown, a manoeuvre) is no place to seed the fit from: seeded a radius
+      // or more off, the refinement settles on a partial rim, and a prior that wide does not
+      // rank candidates. The tracker, which follows the marker's look from the last frame
+      // (blur included), gives the prior then; the window still covers the prediction's
+      // uncertainty, so a tracker that slipped only costs the prior's help.
+      if (options.use_tracker && t.status == MarkerStatus::kMeasured &&
+          sigma_px > options.tracker_prior_sigma_radii * t.estimate.r) {
+        Circle matched;
+        double correlation = 0.0;
+        if (MatchLastLook(t, &matched, &correlation)) {
+          prior = matched;
+          prior_sigma_px = std::max(0.5, 0.25 * matched.r);
+          t.look_match = matched;
+          t.look_correlation = correlation;
+        }
+      }
+      DetectIn(&detector, frame, t.search, prior, prior_sigma_px, static_cast<int>(i));
     }
     // Lost markers are searched for every few frames (a search costs milliseconds): in a
     // window widening around where each was lost, or in the whole frame once a window would
@@ -565,13 +686,20 @@ struct Engine::Impl {
       if (t.status == MarkerStatus::kLost) continue;
       if (assignment[r] >= 0) {
         const CircleCandidate& d = candidates[assignment[r]].detection;
-        t.filter.Update(MeasurementOf(d, t.filter.circle().r));
+        // Only a whole disc of the marker's size tells a manoeuvre: a partly hidden or merged
+        // one has a biased centre (occluder edges, a neighbour).
+        const double expected_r = std::max(t.filter.circle().r, 1.0);
+        const bool whole_disc =
+            d.refined && std::abs(d.circle.r - expected_r) / expected_r <= kWholeDiscRadiusChange;
+        t.filter.Update(MeasurementOf(d, t.filter.circle().r), whole_disc);
         const double mean = DiscMean(gray, d.circle);
         if (mean >= 0) t.appearance = t.appearance < 0 ? mean : 0.9 * t.appearance + 0.1 * mean;
         t.status = MarkerStatus::kMeasured;
         t.quality = d.score;
         t.last_measured = d.circle;
         t.last_measured_time_s = time_s;
+      } else if (t.look_match && MeasureByLook(&t, time_s)) {
+        // Measured by the look alone: position only, coarse.
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
                  InsideFraction(t.filter.circle()) > 0.0) {
         t.status = MarkerStatus::kPredicted;

@@ -30,6 +30,7 @@ void VisitEngineOptions(Visitor& v, Engine::Options* o) {
   v.Field("engine.appearance_tolerance", &o->appearance_tolerance);
   v.Field("engine.min_appearance_tolerance", &o->min_appearance_tolerance);
   v.Field("engine.min_position_sigma_px", &o->min_position_sigma_px);
+  v.Field("engine.tracker_prior_sigma_radii", &o->tracker_prior_sigma_radii);
   v.Field("engine.full_frame_search_interval", &o->full_frame_search_interval);
   v.Field("engine.min_separation_radii", &o->min_separation_radii);
   v.Field("engine.acquisition_tile_px", &o->acquisition_tile_px);
@@ -100,6 +101,8 @@ void VisitEngineOptions(Visitor& v, Engine::Options* o) {
   v.Field("filter.initial_velocity_sigma_px_s", &k.initial_velocity_sigma_px_s);
   v.Field("filter.initial_radius_velocity_sigma_px_s", &k.initial_radius_velocity_sigma_px_s);
   v.Field("filter.gate_probability", &k.gate_probability);
+  v.Field("filter.max_accel_psd_scale", &k.max_accel_psd_scale);
+  v.Field("filter.nis_fading_weight", &k.nis_fading_weight);
 }
 
 std::vector<std::string> Split(const std::string& dotted) {

@@ -1,5 +1,6 @@
 #include "sphere/kalman_filter.hpp"
 
+#include <algorithm>
 #include <cassert>
 #include <cmath>
 #include <sstream>
@@ -16,6 +17,11 @@ namespace {
 
 // State indices: the three (position, velocity) pairs that share one 1-D model.
 constexpr int kX = 0, kY = 1, kVx = 2, kVy = 3, kR = 4, kVr = 5;
+
+// Mean of a chi^2 with 2 dof: the position NIS of a filter whose covariance is right.
+constexpr double kExpectedPositionNis = 2.0;
+// Bounds of one update's change of the process-noise scale.
+constexpr double kMinScaleStep = 0.5, kMaxScaleStep = 4.0;
 
 void RequirePositive(const char* field, double value) {
   if (!(value > 0.0) || !std::isfinite(value)) {
@@ -75,6 +81,18 @@ void KalmanFilter::Options::Validate() const {
   RequirePositive("radius_accel_psd", radius_accel_psd);
   RequirePositive("initial_velocity_sigma_px_s", initial_velocity_sigma_px_s);
   RequirePositive("initial_radius_velocity_sigma_px_s", initial_radius_velocity_sigma_px_s);
+  if (!(max_accel_psd_scale >= 1.0) || !std::isfinite(max_accel_psd_scale)) {
+    std::ostringstream msg;
+    msg << "KalmanFilter::Options::max_accel_psd_scale is " << max_accel_psd_scale
+        << "; it must be finite and >= 1";
+    throw std::invalid_argument(msg.str());
+  }
+  if (!(nis_fading_weight > 0.0 && nis_fading_weight <= 1.0)) {
+    std::ostringstream msg;
+    msg << "KalmanFilter::Options::nis_fading_weight is " << nis_fading_weight
+        << "; it must lie in (0, 1]";
+    throw std::invalid_argument(msg.str());
+  }
   if (!(gate_probability > 0.0 && gate_probability < 1.0)) {
     std::ostringstream msg;
     msg << "KalmanFilter::Options::gate_probability is " << gate_probability
@@ -105,7 +123,8 @@ KalmanFilter::Covariance KalmanFilter::ProcessNoiseFor(double dt_s) const {
   const int pos[3] = {kX, kY, kR};
   const int vel[3] = {kVx, kVy, kVr};
   for (int axis = 0; axis < 3; ++axis) {
-    const double psd = axis < 2 ? options_.position_accel_psd : options_.radius_accel_psd;
+    const double psd =
+        axis < 2 ? options_.position_accel_psd * accel_psd_scale_ : options_.radius_accel_psd;
     q(pos[axis], pos[axis]) = psd * pp;
     q(pos[axis], vel[axis]) = psd * pv;
     q(vel[axis], pos[axis]) = psd * pv;
@@ -133,6 +152,8 @@ void KalmanFilter::Init(const CircleMeasurement& first, double time_s) {
       options_.initial_radius_velocity_sigma_px_s * options_.initial_radius_velocity_sigma_px_s;
   time_s_ = time_s;
   last_update_time_s_ = time_s;
+  accel_psd_scale_ = options_.max_accel_psd_scale;
+  mean_position_nis_ = kExpectedPositionNis;
   initialized_ = true;
   last_innovation_.setZero();
   last_s_.setIdentity();
@@ -189,7 +210,7 @@ bool KalmanFilter::Gate(const CircleMeasurement& m) const {
   return MahalanobisSquared(m) <= gate_threshold_;
 }
 
-void KalmanFilter::Update(const CircleMeasurement& m) {
+void KalmanFilter::Update(const CircleMeasurement& m, bool adapt_noise) {
   assert(initialized_ && "KalmanFilter::Update before Init");
   RequireMeasurement(m);
   const InnovationTerms t = Innovate(x_, p_, m);
@@ -207,7 +228,23 @@ void KalmanFilter::Update(const CircleMeasurement& m) {
   last_innovation_ = t.y;
   last_s_ = t.s;
   last_update_time_s_ = time_s_;
+  if (adapt_noise) AdaptProcessNoise(t.y, t.s);
   if (recorder_ != nullptr) recorder_->UpdateLastFiltered(x_, p_);
+}
+
+void KalmanFilter::AdaptProcessNoise(const Innovation& y, const InnovationCovariance& s) {
+  if (!(options_.max_accel_psd_scale > 1.0)) return;
+  const Eigen::Vector2d y_position = y.head<2>();
+  const Eigen::Matrix2d s_position = s.topLeftCorner<2, 2>();
+  const double nis = y_position.dot(s_position.llt().solve(y_position));
+  const double w = options_.nis_fading_weight;
+  mean_position_nis_ = (1.0 - w) * mean_position_nis_ + w * nis;
+  // Multiplicative step toward the scale at which the average NIS equals its expectation
+  // under a consistent filter. The step is bounded so one outlier (a poor fit) cannot blow
+  // the gate open and one lucky small innovation cannot close it in the middle of a turn.
+  const double step =
+      std::clamp(mean_position_nis_ / kExpectedPositionNis, kMinScaleStep, kMaxScaleStep);
+  accel_psd_scale_ = std::clamp(accel_psd_scale_ * step, 1.0, options_.max_accel_psd_scale);
 }
 
 Circle KalmanFilter::circle() const { return Circle{x_(kX), x_(kY), x_(kR)}; }

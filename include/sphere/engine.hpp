@@ -52,14 +52,17 @@ class Engine {
                                            // marker may be found again, per second of coast
     double max_radius_change = 0.2;        // relative radius change a measurement may bring, > 0
     double min_position_sigma_px = 0.15;   // px, floor of a measurement's position sigma, > 0
-    int full_frame_search_interval = 4;    // frames between full-frame searches while any marker
-                                           // is lost, >= 1
-    double acquisition_interval_s = 0.1;   // s, > 0: how often Acquire's missing markers are
-                                           // searched for again
-    int acquisition_tile_px = 160;         // px, >= 32: side of the tiles searched by Acquire
-    double min_separation_radii = 1.0;     // new markers must be this many radii apart, > 0
-    double min_inside_fraction = 0.5;      // 0..1, share of a disc in the frame to be measured
-    double reacquire_speed_px_s = 2400;    // px/s, > 0: how fast a lost marker's search grows
+    // > 0: with use_tracker, a prediction whose position sigma exceeds this many radii hands
+    // the detection prior to the tracker (a new marker's unknown velocity, a manoeuvre).
+    double tracker_prior_sigma_radii = 0.2;
+    int full_frame_search_interval = 4;   // frames between full-frame searches while any marker
+                                          // is lost, >= 1
+    double acquisition_interval_s = 0.1;  // s, > 0: how often Acquire's missing markers are
+                                          // searched for again
+    int acquisition_tile_px = 160;        // px, >= 32: side of the tiles searched by Acquire
+    double min_separation_radii = 1.0;    // new markers must be this many radii apart, > 0
+    double min_inside_fraction = 0.5;     // 0..1, share of a disc in the frame to be measured
+    double reacquire_speed_px_s = 2400;   // px/s, > 0: how fast a lost marker's search grows
     // px, > 0: a lost marker is taken back only this close to where it was lost; farther, a
     // look-alike (another ball, a bolt) is more likely than the marker itself.
     double max_reacquire_distance_px = 200;
@@ -70,10 +73,15 @@ class Engine {
     void Validate() const;
 
     // The filter's defaults for 240 fps human motion: before the first measurement the
-    // velocity is unknown up to ~20 px/frame (a wrist in the push phase).
+    // velocity is unknown up to ~20 px/frame (a wrist in the push phase). Manoeuvres: a marker
+    // at 5000 px/s on a 100 px arc (a hand at the end of a swing) accelerates at ~2.5e5
+    // px/s^2, ~8x the 1-sigma level of position_accel_psd; the adaptive scale lets the
+    // density grow 64x (1-sigma ~2.5e5 px/s^2) while innovations say so, and the gate stays
+    // tight on smooth motion, where distractors wait.
     static KalmanFilter::Options DefaultFilterOptions() {
       KalmanFilter::Options o;
       o.initial_velocity_sigma_px_s = 4800.0;
+      o.max_accel_psd_scale = 64.0;
       return o;
     }
   };

@@ -44,6 +44,17 @@ class KalmanFilter {
     double initial_radius_velocity_sigma_px_s = 50.0;
     // (0, 1): probability mass of the chi^2 (3 dof) gate on the innovation.
     double gate_probability = 0.999;
+    // >= 1: manoeuvre adaptation (Bar-Shalom, Li & Kirubarajan 2001, section 11.2, adjustable
+    // process noise). The centre's acceleration density is position_accel_psd times a scale in
+    // [1, max_accel_psd_scale] that follows the normalised innovation squared (NIS) of the
+    // position: a turn that the constant-velocity model cannot follow shows as innovations
+    // larger than the covariance predicts, and the scale grows until they agree again; on
+    // smooth motion it falls back to 1. A new track starts at the largest scale, because its
+    // acceleration is as unknown as its velocity. 1 = fixed process noise.
+    double max_accel_psd_scale = 1.0;
+    // (0, 1]: weight of the newest position NIS in the fading average that drives the scale
+    // (0.3 remembers ~3 updates: a turn is followed within a few frames).
+    double nis_fading_weight = 0.3;
     // Throws std::invalid_argument naming the first bad field, its value and the rule.
     void Validate() const;
   };
@@ -65,7 +76,9 @@ class KalmanFilter {
   bool Gate(const CircleMeasurement& m) const;
   // Corrects the current prediction with `m` (Joseph form, so the covariance stays symmetric
   // positive definite). Records the innovation for calibration and consistency tests.
-  void Update(const CircleMeasurement& m);
+  // `adapt_noise` = false keeps the process-noise scale as it is: a measurement the caller
+  // knows to be biased (a partly hidden disc) must not be read as a manoeuvre.
+  void Update(const CircleMeasurement& m, bool adapt_noise = true);
 
   bool initialized() const { return initialized_; }
   const Options& options() const { return options_; }
@@ -81,6 +94,8 @@ class KalmanFilter {
   double TimeSinceUpdateS() const { return time_s_ - last_update_time_s_; }
   // chi^2 (3 dof) threshold used by Gate.
   double gate_threshold() const { return gate_threshold_; }
+  // Current factor on position_accel_psd, in [1, max_accel_psd_scale] (see Options).
+  double accel_psd_scale() const { return accel_psd_scale_; }
 
   // Innovation y = z - H x_pred and its covariance S = H P_pred H^T + R of the last Update:
   // the Gaussian log-likelihood of a track is the sum of -0.5 (y^T S^-1 y + log det 2 pi S).
@@ -93,13 +108,19 @@ class KalmanFilter {
   // the filter or be reset to nullptr) for an offline Rauch-Tung-Striebel pass.
   void set_recorder(RtsSmoother* smoother) { recorder_ = smoother; }
 
-  // Transition and process noise over dt_s (exposed for the smoother and for calibration).
+  // Transition and process noise over dt_s (exposed for the smoother and for calibration), at
+  // the current accel_psd_scale().
   static Transition TransitionFor(double dt_s);
   Covariance ProcessNoiseFor(double dt_s) const;
 
  private:
+  // After an Update: moves accel_psd_scale_ by the fading position NIS (Options).
+  void AdaptProcessNoise(const Innovation& y, const InnovationCovariance& s);
+
   Options options_;
   double gate_threshold_ = 0.0;
+  double accel_psd_scale_ = 1.0;
+  double mean_position_nis_ = 2.0;  // fading average of the position NIS (2 dof)
   bool initialized_ = false;
   double time_s_ = 0.0;
   double last_update_time_s_ = 0.0;
