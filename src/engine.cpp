@@ -30,6 +30,15 @@ constexpr double kMinOutputRadiusPx = 0.5;
 // marker's own look, blurred alike on consecutive frames, correlates well above this; a
 // background patch of another structure does not).
 constexpr double kMinLookCorrelation = 0.6;
+// px: 1-sigma of a look match's centre. Measured on the fast preset (markers at 18..24
+// px/frame, streaks of ~10 px), a frame-to-frame match from the true centre is off by 0.48 px
+// median; the radius is not measured by it (a loose sigma leaves it to the filter).
+constexpr double kLookPositionSigmaPx = 0.6;
+constexpr double kLookRadiusSigmaPx = 100.0;
+// 1-sigma of a smeared disc's fitted centre as a share of its radius: measured on the same
+// preset from the true centre, fits are unbiased (mean error < 0.2 px along and across the
+// motion) but 1.7 px off median for r 9..15 px.
+constexpr double kBlurredFitSigmaRadii = 0.15;
 
 // A detection within this relative radius change of the filtered radius is a whole disc (the
 // same bound below which MeasurementOf does not inflate its sigma).
@@ -81,6 +90,12 @@ void Engine::Options::Validate() const {
     throw std::invalid_argument(Describe("max_radius_change", max_radius_change, "> 0"));
   if (!(min_position_sigma_px > 0))
     throw std::invalid_argument(Describe("min_position_sigma_px", min_position_sigma_px, "> 0 px"));
+  if (!(blur_speed_px_per_frame > 0))
+    throw std::invalid_argument(
+        Describe("blur_speed_px_per_frame", blur_speed_px_per_frame, "> 0 px/frame"));
+  if (!(blur_max_edge_sigma_px > 0 && blur_max_edge_sigma_px <= 10))
+    throw std::invalid_argument(
+        Describe("blur_max_edge_sigma_px", blur_max_edge_sigma_px, "in (0, 10] px"));
   if (!(tracker_prior_sigma_radii > 0))
     throw std::invalid_argument(
         Describe("tracker_prior_sigma_radii", tracker_prior_sigma_radii, "> 0"));
@@ -123,6 +138,8 @@ struct Engine::Impl {
     double lost_since_s = 0.0;
     cv::Rect search;                   // this frame's ROI
     std::optional<Circle> look_match;  // this frame's MatchLastLook result, if it ran and found
+    cv::Mat look;        // gray square of side 2 r + 1 around look_centre, last measured frame
+    Circle look_centre;  // the filtered circle on that frame
     double look_correlation = 0.0;
     RtsSmoother smoother;  // with record_for_smoothing
     std::vector<std::int64_t> recorded_frames;
@@ -140,7 +157,29 @@ struct Engine::Impl {
   };
 
   explicit Impl(const Options& o)
-      : options(o), detector(o.detection), full_frame_detector(FullFrameOptions(o)) {}
+      : options(o),
+        detector(o.detection),
+        blur_detector(BlurOptions(o)),
+        full_frame_detector(FullFrameOptions(o)) {}
+
+  // Fast markers: rims smeared into ramps are edges too, and their profiles must hold them.
+  static MarkerDetector::Options BlurOptions(const Options& o) {
+    MarkerDetector::Options d = o.detection;
+    d.refinement.max_edge_sigma_px =
+        std::max(d.refinement.max_edge_sigma_px, o.blur_max_edge_sigma_px);
+    d.refinement.profile_half_width_px = std::clamp(
+        std::max(d.refinement.profile_half_width_px, 1.6 * o.blur_max_edge_sigma_px), 2.0, 20.0);
+    return d;
+  }
+
+  // A marker travelling so far per frame that its rims are smeared into ramps.
+  bool IsFast(const Track& t, double dt_s) const {
+    return t.filter.velocity_px_s().norm() * dt_s > options.blur_speed_px_per_frame;
+  }
+  // The detector for a marker moving at its filtered velocity over dt_s.
+  MarkerDetector* DetectorFor(const Track& t, double dt_s) {
+    return IsFast(t, dt_s) ? &blur_detector : &detector;
+  }
 
   // Full-frame searches want many candidates (every marker and what looks like one).
   static MarkerDetector::Options FullFrameOptions(const Options& o) {
@@ -152,6 +191,7 @@ struct Engine::Impl {
 
   Options options;
   MarkerDetector detector;             // search windows
+  MarkerDetector blur_detector;        // search windows of fast (motion-blurred) markers
   MarkerDetector full_frame_detector;  // acquisition and re-acquisition over the whole frame
   std::vector<Track> tracks;
   cv::Size frame_size;
@@ -232,6 +272,7 @@ struct Engine::Impl {
     track->last_measured = circle;
     track->last_measured_time_s = time_s;
     track->appearance = DiscMean(gray, circle);
+    StoreLook(track);
   }
 
   void FillResult(FrameResult* out, double time_s) const {
@@ -467,23 +508,22 @@ struct Engine::Impl {
   // outside it; the exhaustive match costs ~1 ms and runs only while the prediction is
   // unreliable. False when no shift correlates well (the marker is hidden or changed look).
   bool MatchLastLook(const Track& t, Circle* matched, double* correlation) {
-    if (prev_gray.empty() || t.search.area() == 0) return false;
-    const int half = std::max(2, static_cast<int>(std::lround(t.last_measured.r)));
-    const int cx = static_cast<int>(std::lround(t.last_measured.cx));
-    const int cy = static_cast<int>(std::lround(t.last_measured.cy));
-    const cv::Rect look(cx - half, cy - half, 2 * half + 1, 2 * half + 1);
-    if ((look & cv::Rect(0, 0, frame_size.width, frame_size.height)) != look) return false;
+    if (t.look.empty() || t.search.area() == 0) return false;
+    const Circle& from = t.look_centre;
+    const int half = t.look.cols / 2;
+    const int cx = static_cast<int>(std::lround(from.cx));
+    const int cy = static_cast<int>(std::lround(from.cy));
     const cv::Rect area = cv::Rect(t.search.x - half, t.search.y - half, t.search.width + 2 * half,
                                    t.search.height + 2 * half) &
                           cv::Rect(0, 0, frame_size.width, frame_size.height);
-    if (area.width <= look.width || area.height <= look.height) return false;
-    cv::matchTemplate(gray(area), prev_gray(look), match_scores, cv::TM_CCOEFF_NORMED);
+    if (area.width <= t.look.cols || area.height <= t.look.rows) return false;
+    cv::matchTemplate(gray(area), t.look, match_scores, cv::TM_CCOEFF_NORMED);
     // The best shift under the prediction's Gaussian, not the best anywhere in the window:
     // another marker of the same look may be in it (a window this wide spans ~100 px).
     const Circle predicted = t.filter.circle();
     const double sigma_px = std::max(1.0, t.filter.PositionSigmaPx());
-    const double offset_x = area.x + half + (t.last_measured.cx - cx) - predicted.cx;
-    const double offset_y = area.y + half + (t.last_measured.cy - cy) - predicted.cy;
+    const double offset_x = area.x + half + (from.cx - cx) - predicted.cx;
+    const double offset_y = area.y + half + (from.cy - cy) - predicted.cy;
     double best = -1.0, best_weighted = 0.0;
     cv::Point at(-1, -1);
     for (int y = 0; y < match_scores.rows; ++y) {
@@ -501,6 +541,24 @@ struct Engine::Impl {
       }
     }
     if (at.x < 0) return false;
+    // The weight picks the peak, it must not move it: climb to the correlation's own maximum
+    // (a broad peak times a narrow prior would drift toward the prediction, frame by frame).
+    for (bool moved = true; moved;) {
+      moved = false;
+      cv::Point next = at;
+      for (int dy = -1; dy <= 1; ++dy) {
+        for (int dx = -1; dx <= 1; ++dx) {
+          const cv::Point q(at.x + dx, at.y + dy);
+          if (q.x < 0 || q.y < 0 || q.x >= match_scores.cols || q.y >= match_scores.rows) continue;
+          if (match_scores.at<float>(q) > match_scores.at<float>(next)) next = q;
+        }
+      }
+      if (next != at) {
+        at = next;
+        moved = true;
+      }
+    }
+    best = match_scores.at<float>(at);
     *correlation = best;
     // Sub-pixel peak by a parabola through the neighbours in each direction.
     auto vertex = [](float minus, float centre, float plus) {
@@ -514,8 +572,8 @@ struct Engine::Impl {
     if (at.y > 0 && at.y + 1 < match_scores.rows)
       dy = vertex(match_scores.at<float>(at.y - 1, at.x), match_scores.at<float>(at.y, at.x),
                   match_scores.at<float>(at.y + 1, at.x));
-    *matched = Circle{area.x + at.x + half + dx + (t.last_measured.cx - cx),
-                      area.y + at.y + half + dy + (t.last_measured.cy - cy), t.last_measured.r};
+    *matched = Circle{area.x + at.x + half + dx + (from.cx - cx),
+                      area.y + at.y + half + dy + (from.cy - cy), from.r};
     return true;
   }
 
@@ -526,16 +584,40 @@ struct Engine::Impl {
   // extrapolate a velocity that is not known yet, and lose the marker. The match must pass
   // the filter's gate like any measurement.
   bool MeasureByLook(Track* t, double time_s) {
-    CircleMeasurement m;
-    m.circle = *t->look_match;
-    m.position_sigma_px = std::max(options.min_position_sigma_px, 0.25 * m.circle.r);
-    m.radius_sigma_px = std::max(options.min_position_sigma_px, 0.25 * m.circle.r);
-    if (!t->filter.Gate(m)) return false;
-    t->filter.Update(m, false);
+    if (!UpdateByLook(t, true)) return false;
     t->status = MarkerStatus::kMeasured;
     t->quality = 0.5 * t->look_correlation;
-    t->last_measured = m.circle;
+    t->last_measured = t->filter.circle();
     t->last_measured_time_s = time_s;
+    StoreLook(t);
+    return true;
+  }
+
+  // Keeps the measured marker's look (blur included) for the next frames' MatchLastLook.
+  void StoreLook(Track* t) {
+    const Circle c = t->filter.circle();
+    const int half = std::max(2, static_cast<int>(std::lround(c.r)));
+    const cv::Rect square(static_cast<int>(std::lround(c.cx)) - half,
+                          static_cast<int>(std::lround(c.cy)) - half, 2 * half + 1, 2 * half + 1);
+    if ((square & cv::Rect(0, 0, frame_size.width, frame_size.height)) != square) {
+      t->look.release();  // a marker at the border: its look is cut, not worth matching
+      return;
+    }
+    gray(square).copyTo(t->look);
+    t->look_centre = c;
+  }
+
+  // Updates the filter's position with this frame's look match (the radius is left to the
+  // filter: a match does not measure it). With `gate`, refused outside the filter's gate.
+  bool UpdateByLook(Track* t, bool gate) {
+    CircleMeasurement m;
+    m.circle = *t->look_match;
+    m.circle.r = t->filter.circle().r;
+    m.position_sigma_px = kLookPositionSigmaPx;
+    m.radius_sigma_px = kLookRadiusSigmaPx;
+    if (gate && !t->filter.Gate(m)) return false;
+    // A shift of the whole look is the sharpest evidence of a manoeuvre there is.
+    t->filter.Update(m, true);
     return true;
   }
 
@@ -560,8 +642,8 @@ struct Engine::Impl {
     t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
     if (t.search.area() == 0) return -1;
     roi_candidates.clear();
-    detector.Detect(frame, t.search, t.estimate, std::max(0.5, 0.25 * t.estimate.r),
-                    &roi_candidates);
+    DetectorFor(t, time_s - last_time_s)
+        ->Detect(frame, t.search, t.estimate, std::max(0.5, 0.25 * t.estimate.r), &roi_candidates);
     int best = -1;
     double best_cost = kForbiddenCost;
     for (std::size_t c = 0; c < roi_candidates.size(); ++c) {
@@ -622,18 +704,23 @@ struct Engine::Impl {
       // rank candidates. The tracker, which follows the marker's look from the last frame
       // (blur included), gives the prior then; the window still covers the prediction's
       // uncertainty, so a tracker that slipped only costs the prior's help.
-      if (options.use_tracker && t.status == MarkerStatus::kMeasured &&
-          sigma_px > options.tracker_prior_sigma_radii * t.estimate.r) {
+      const bool fast = IsFast(t, time_s - last_time_s);
+      // A fast marker's look is also searched for while it coasts: it is where a missed fit
+      // of a smeared rim is bridged (a coasting prediction on a turn is off by pixels a frame).
+      if (options.use_tracker && ((t.status == MarkerStatus::kMeasured &&
+                                   sigma_px > options.tracker_prior_sigma_radii * t.estimate.r) ||
+                                  (t.status != MarkerStatus::kLost && fast))) {
         Circle matched;
         double correlation = 0.0;
         if (MatchLastLook(t, &matched, &correlation)) {
           prior = matched;
-          prior_sigma_px = std::max(0.5, 0.25 * matched.r);
+          prior_sigma_px = std::max(kLookPositionSigmaPx, 0.25 * sigma_px);
           t.look_match = matched;
           t.look_correlation = correlation;
         }
       }
-      DetectIn(&detector, frame, t.search, prior, prior_sigma_px, static_cast<int>(i));
+      DetectIn(DetectorFor(t, time_s - last_time_s), frame, t.search, prior, prior_sigma_px,
+               static_cast<int>(i));
     }
     // Lost markers are searched for every few frames (a search costs milliseconds): in a
     // window widening around where each was lost, or in the whole frame once a window would
@@ -691,13 +778,22 @@ struct Engine::Impl {
         const double expected_r = std::max(t.filter.circle().r, 1.0);
         const bool whole_disc =
             d.refined && std::abs(d.circle.r - expected_r) / expected_r <= kWholeDiscRadiusChange;
-        t.filter.Update(MeasurementOf(d, t.filter.circle().r), whole_disc);
+        CircleMeasurement m = MeasurementOf(d, t.filter.circle().r);
+        if (t.look_match) {
+          // The look's shift from the last frame is the finer position (a streak matches a
+          // streak); the fit of a smeared rim is unbiased but coarse, and anchors the chain
+          // of shifts, which would otherwise drift.
+          UpdateByLook(&t, false);
+          m.position_sigma_px = std::max(m.position_sigma_px, kBlurredFitSigmaRadii * d.circle.r);
+        }
+        t.filter.Update(m, whole_disc);
         const double mean = DiscMean(gray, d.circle);
         if (mean >= 0) t.appearance = t.appearance < 0 ? mean : 0.9 * t.appearance + 0.1 * mean;
         t.status = MarkerStatus::kMeasured;
         t.quality = d.score;
         t.last_measured = d.circle;
         t.last_measured_time_s = time_s;
+        StoreLook(&t);
       } else if (t.look_match && MeasureByLook(&t, time_s)) {
         // Measured by the look alone: position only, coarse.
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&

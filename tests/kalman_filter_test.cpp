@@ -1,6 +1,7 @@
 // Kalman filter and RTS smoother: exactness without noise, statistical consistency (NEES)
 // with noise, smoother gain, gating, no heap allocation per step, and bad input.
 #include <cmath>
+#include <cstdio>
 #include <random>
 #include <stdexcept>
 #include <vector>
@@ -249,6 +250,109 @@ TEST(KalmanFilter, GateRejectsATenSigmaOutlier) {
   EXPECT_FALSE(filter.Gate(outlier));
   // The threshold is the 99.9 % quantile of chi^2 with 3 dof.
   EXPECT_NEAR(filter.gate_threshold(), 16.2662361962381, 1e-6);
+}
+
+// A marker on a swinging wrist: 5000 px/s on a circle of 80 px radius, i.e. a centripetal
+// acceleration of 3.1e5 px/s^2, ~10x the 1-sigma level of the default white acceleration.
+constexpr double kOrbitSpeedPxS = 5000.0;
+constexpr double kOrbitRadiusPx = 80.0;
+constexpr double kOrbitMeasurementSigmaPx = 0.5;
+constexpr int kOrbitFrames = 240;
+constexpr double kOrbitMaxAccelPsdScale = 64.0;
+// Every measurement of the orbit must pass the 99.9 % gate once adaptive (a fixed filter
+// gates most of them out), and the mean position NEES over the second half (the turn's steady
+// state) must stay below this: twice the 2-dof expectation, the price of modelling a
+// deterministic turn as white noise.
+constexpr double kMaxOrbitMeanPositionNees = 4.0;
+constexpr double kMaxOrbitRmsErrorPx = 1.0;
+
+struct OrbitRun {
+  int gated_out = 0;
+  double mean_position_nees = 0.0;  // second half
+  double rms_error_px = 0.0;        // second half
+};
+
+OrbitRun RunOrbit(double max_accel_psd_scale) {
+  KalmanFilter::Options o;
+  o.initial_velocity_sigma_px_s = 6000.0;
+  o.max_accel_psd_scale = max_accel_psd_scale;
+  KalmanFilter filter(o);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> noise(0.0, kOrbitMeasurementSigmaPx);
+  const double omega = kOrbitSpeedPxS / kOrbitRadiusPx;
+  auto truth = [&](int k) {
+    const double t = k * kFrameDtS;
+    return Eigen::Vector2d(400.0 + kOrbitRadiusPx * std::cos(omega * t),
+                           240.0 + kOrbitRadiusPx * std::sin(omega * t));
+  };
+  auto measure = [&](int k) {
+    const Eigen::Vector2d p = truth(k);
+    return CircleMeasurement{Circle{p.x() + noise(rng), p.y() + noise(rng), 12.0},
+                             kOrbitMeasurementSigmaPx, kOrbitMeasurementSigmaPx};
+  };
+  OrbitRun run;
+  filter.Init(measure(0), 0.0);
+  int scored = 0;
+  double nees_sum = 0.0, squared_error_sum = 0.0;
+  for (int k = 1; k < kOrbitFrames; ++k) {
+    filter.Predict(k * kFrameDtS);
+    const CircleMeasurement m = measure(k);
+    if (!filter.Gate(m)) {
+      ++run.gated_out;
+      continue;
+    }
+    filter.Update(m);
+    if (k < kOrbitFrames / 2) continue;
+    const Eigen::Vector2d e = filter.state().head<2>() - truth(k);
+    const Eigen::Matrix2d p = filter.covariance().topLeftCorner<2, 2>();
+    nees_sum += e.dot(p.llt().solve(e));
+    squared_error_sum += e.squaredNorm();
+    ++scored;
+  }
+  if (scored > 0) {
+    run.mean_position_nees = nees_sum / scored;
+    run.rms_error_px = std::sqrt(squared_error_sum / scored);
+  }
+  return run;
+}
+
+TEST(KalmanFilter, AdaptiveNoiseFollowsATightOrbit) {
+  const OrbitRun fixed = RunOrbit(1.0);
+  const OrbitRun adaptive = RunOrbit(kOrbitMaxAccelPsdScale);
+  std::printf("orbit: fixed q gated out %d of %d; adaptive gated out %d, NEES %.2f, RMS %.3f px\n",
+              fixed.gated_out, kOrbitFrames - 1, adaptive.gated_out, adaptive.mean_position_nees,
+              adaptive.rms_error_px);
+  EXPECT_GT(fixed.gated_out, 0);  // the reason for the adaptation
+  EXPECT_EQ(adaptive.gated_out, 0);
+  EXPECT_LE(adaptive.mean_position_nees, kMaxOrbitMeanPositionNees);
+  EXPECT_LE(adaptive.rms_error_px, kMaxOrbitRmsErrorPx);
+}
+
+TEST(KalmanFilter, AdaptiveNoiseSettlesOnSmoothMotion) {
+  // On the filter's own (smooth) model the scale falls back to 1 and consistency holds.
+  KalmanFilter::Options o;
+  o.max_accel_psd_scale = kOrbitMaxAccelPsdScale;
+  KalmanFilter filter(o);
+  EXPECT_DOUBLE_EQ(filter.accel_psd_scale(), 1.0);
+  const KalmanFilter model;  // the truth moves by the fixed default noise
+  Simulator sim(model, 0.5, 0.5, 3);
+  State x = sim.InitialTruth();
+  filter.Init(sim.Measure(x), 0.0);
+  EXPECT_DOUBLE_EQ(filter.accel_psd_scale(), kOrbitMaxAccelPsdScale);  // unknown at start
+  double scale_sum = 0.0;
+  int scored = 0;
+  for (int k = 1; k <= 240; ++k) {
+    x = sim.Propagate(x, kFrameDtS);
+    filter.Predict(k * kFrameDtS);
+    filter.Update(sim.Measure(x));
+    if (k > 120) {
+      scale_sum += filter.accel_psd_scale();
+      ++scored;
+    }
+  }
+  constexpr double kMaxMeanSmoothScale = 3.0;
+  std::printf("smooth motion: mean scale %.2f over the second half\n", scale_sum / scored);
+  EXPECT_LE(scale_sum / scored, kMaxMeanSmoothScale);
 }
 
 TEST(KalmanFilter, PredictAndUpdateDoNotAllocate) {

@@ -52,6 +52,13 @@ class Engine {
                                            // marker may be found again, per second of coast
     double max_radius_change = 0.2;        // relative radius change a measurement may bring, > 0
     double min_position_sigma_px = 0.15;   // px, floor of a measurement's position sigma, > 0
+    // px/frame, > 0: above this speed the rims along the motion are ramps of motion blur
+    // (a 180-degree shutter smears a rim over half the frame's travel; past ~10 px/frame that
+    // ramp is wider than refinement.max_edge_sigma_px allows), and the marker is refined with
+    // blur_max_edge_sigma_px instead, so the leading and trailing rims count at their 50 %
+    // crossing, which is the rim at mid-exposure.
+    double blur_speed_px_per_frame = 10.0;
+    double blur_max_edge_sigma_px = 5.0;  // px, (0, 10]: the refinement's bound on fast markers
     // > 0: with use_tracker, a prediction whose position sigma exceeds this many radii hands
     // the detection prior to the tracker (a new marker's unknown velocity, a manoeuvre).
     double tracker_prior_sigma_radii = 0.2;
