@@ -32,13 +32,21 @@ constexpr double kMinOutputRadiusPx = 0.5;
 constexpr double kMinLookCorrelation = 0.6;
 // px: 1-sigma of a look match's centre. Measured on the fast preset (markers at 18..24
 // px/frame, streaks of ~10 px), a frame-to-frame match from the true centre is off by 0.48 px
-// median; the radius is not measured by it (a loose sigma leaves it to the filter).
-constexpr double kLookPositionSigmaPx = 0.6;
+// median and unbiased (< 0.05 px mean along and across the motion); a 2-D Gaussian with that
+// median has sigma 0.41 px. The radius is not measured by it (a loose sigma leaves it to the
+// filter).
+constexpr double kLookPositionSigmaPx = 0.4;
 constexpr double kLookRadiusSigmaPx = 100.0;
-// 1-sigma of a smeared disc's fitted centre as a share of its radius: measured on the same
-// preset from the true centre, fits are unbiased (mean error < 0.2 px along and across the
-// motion) but 1.7 px off median for r 9..15 px.
-constexpr double kBlurredFitSigmaRadii = 0.15;
+// Correlation a look match beyond the gate needs to be taken for a manoeuvre.
+constexpr double kManoeuvreLookCorrelation = 0.7;
+// Floor of the 1-sigma of a smeared disc's fitted centre, as a share of its radius. The fit
+// anchors the chain of look shifts (each is relative to the last estimate, so their errors
+// add up); measured on the same preset from the true centre, fits are unbiased (< 0.2 px
+// mean along and across the motion) but 1.7 px off median for r 9..15 px. A floor below
+// that measured spread (0.05 r ~ 0.6 px) is what keeps the chain from drifting behind the
+// marker on a turn, where the constant-velocity prediction lags: with 0.15 r the estimates
+// trailed by 1.6 px on average, with 0.05 r by 0.2 px.
+constexpr double kBlurredFitSigmaRadii = 0.05;
 
 // A detection within this relative radius change of the filtered radius is a whole disc (the
 // same bound below which MeasurementOf does not inflate its sigma).
@@ -141,6 +149,9 @@ struct Engine::Impl {
     cv::Mat look;        // gray square of side 2 r + 1 around look_centre, last measured frame
     Circle look_centre;  // the filtered circle on that frame
     double look_correlation = 0.0;
+    // The look match is finer than this frame's fit (a smeared disc) and is fused with it;
+    // otherwise it only seeds the fit, or stands in for a missing one.
+    bool look_is_fine = false;
     RtsSmoother smoother;  // with record_for_smoothing
     std::vector<std::int64_t> recorded_frames;
     std::vector<MarkerStatus> recorded_status;
@@ -584,7 +595,15 @@ struct Engine::Impl {
   // extrapolate a velocity that is not known yet, and lose the marker. The match must pass
   // the filter's gate like any measurement.
   bool MeasureByLook(Track* t, double time_s) {
-    if (!UpdateByLook(t, true)) return false;
+    // A fast marker's look found well beyond the gate is a turn the filter's noise level did
+    // not allow for (the fit of its smeared rim was missed or gated out): the prediction is
+    // redone at the manoeuvre level and the match gated again. A strong correlation is
+    // asked for, as the wider gate must not take a look-alike.
+    if (!UpdateByLook(t, true)) {
+      if (!(t->look_is_fine && t->look_correlation >= kManoeuvreLookCorrelation &&
+            t->filter.RaiseToManoeuvreNoise() && UpdateByLook(t, true)))
+        return false;
+    }
     t->status = MarkerStatus::kMeasured;
     t->quality = 0.5 * t->look_correlation;
     t->last_measured = t->filter.circle();
@@ -714,9 +733,11 @@ struct Engine::Impl {
         double correlation = 0.0;
         if (MatchLastLook(t, &matched, &correlation)) {
           prior = matched;
-          prior_sigma_px = std::max(kLookPositionSigmaPx, 0.25 * sigma_px);
+          // Loose: the fit is fused with the match, so it must not lean on it.
+          prior_sigma_px = std::max(kLookPositionSigmaPx, 0.25 * matched.r);
           t.look_match = matched;
           t.look_correlation = correlation;
+          t.look_is_fine = fast;
         }
       }
       DetectIn(DetectorFor(t, time_s - last_time_s), frame, t.search, prior, prior_sigma_px,
@@ -779,7 +800,7 @@ struct Engine::Impl {
         const bool whole_disc =
             d.refined && std::abs(d.circle.r - expected_r) / expected_r <= kWholeDiscRadiusChange;
         CircleMeasurement m = MeasurementOf(d, t.filter.circle().r);
-        if (t.look_match) {
+        if (t.look_match && t.look_is_fine) {
           // The look's shift from the last frame is the finer position (a streak matches a
           // streak); the fit of a smeared rim is unbiased but coarse, and anchors the chain
           // of shifts, which would otherwise drift.

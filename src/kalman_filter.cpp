@@ -20,6 +20,9 @@ constexpr int kX = 0, kY = 1, kVx = 2, kVy = 3, kR = 4, kVr = 5;
 
 // Mean of a chi^2 with 2 dof: the position NIS of a filter whose covariance is right.
 constexpr double kExpectedPositionNis = 2.0;
+// Average position NIS above which the process noise is raised: ~the 87 % quantile of chi^2
+// with 2 dof, which a consistent filter's fading average seldom passes.
+constexpr double kRaisePositionNis = 4.0;
 // Bounds of one update's change of the process-noise scale.
 constexpr double kMinScaleStep = 0.5, kMaxScaleStep = 4.0;
 
@@ -175,6 +178,7 @@ void KalmanFilter::Predict(double time_s) {
   x_ = f * x_;
   p_ = f * p_ * f.transpose() + ProcessNoiseFor(dt_s);
   time_s_ = time_s;
+  last_predict_dt_s_ = dt_s;
   if (recorder_ != nullptr) recorder_->AddStep(time_s_, false, f, x_, p_, x_, p_);
 }
 
@@ -228,6 +232,7 @@ void KalmanFilter::Update(const CircleMeasurement& m, bool adapt_noise) {
   last_innovation_ = t.y;
   last_s_ = t.s;
   last_update_time_s_ = time_s_;
+  last_predict_dt_s_ = 0.0;
   if (adapt_noise) AdaptProcessNoise(t.y, t.s);
   if (recorder_ != nullptr) recorder_->UpdateLastFiltered(x_, p_);
 }
@@ -242,9 +247,36 @@ void KalmanFilter::AdaptProcessNoise(const Innovation& y, const InnovationCovari
   // Multiplicative step toward the scale at which the average NIS equals its expectation
   // under a consistent filter. The step is bounded so one outlier (a poor fit) cannot blow
   // the gate open and one lucky small innovation cannot close it in the middle of a turn.
-  const double step =
-      std::clamp(mean_position_nis_ / kExpectedPositionNis, kMinScaleStep, kMaxScaleStep);
+  // Up only past kRaisePositionNis: on smooth motion the average NIS wanders above 2 by
+  // chance, and every raise lets more measurement noise through to the output.
+  const double ratio = mean_position_nis_ / kExpectedPositionNis;
+  double step = 1.0;
+  if (mean_position_nis_ > kRaisePositionNis) {
+    step = std::min(ratio, kMaxScaleStep);
+  } else if (ratio < 1.0) {
+    step = std::max(ratio, kMinScaleStep);
+  }
   accel_psd_scale_ = std::clamp(accel_psd_scale_ * step, 1.0, options_.max_accel_psd_scale);
+}
+
+bool KalmanFilter::RaiseToManoeuvreNoise() {
+  if (!(last_predict_dt_s_ > 0.0) || !(accel_psd_scale_ < options_.max_accel_psd_scale))
+    return false;
+  // The process noise is linear in the scale: the step's extra share is added on top.
+  const double old_scale = accel_psd_scale_;
+  accel_psd_scale_ = 1.0;
+  const Covariance unit = ProcessNoiseFor(last_predict_dt_s_);
+  accel_psd_scale_ = options_.max_accel_psd_scale;
+  Covariance extra = (accel_psd_scale_ - old_scale) * unit;
+  // The radius block does not scale (ProcessNoiseFor's radius density is fixed).
+  extra.row(kR).setZero();
+  extra.col(kR).setZero();
+  extra.row(kVr).setZero();
+  extra.col(kVr).setZero();
+  p_ += extra;
+  mean_position_nis_ = std::max(mean_position_nis_, kRaisePositionNis);
+  if (recorder_ != nullptr) recorder_->UpdateLastPredictedCovariance(p_);
+  return true;
 }
 
 Circle KalmanFilter::circle() const { return Circle{x_(kX), x_(kY), x_(kR)}; }

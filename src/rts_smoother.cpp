@@ -26,6 +26,12 @@ void RtsSmoother::UpdateLastFiltered(const State& filtered, const Covariance& fi
   steps_.back().filtered_covariance = filtered_covariance;
 }
 
+void RtsSmoother::UpdateLastPredictedCovariance(const Covariance& predicted_covariance) {
+  assert(!steps_.empty());
+  steps_.back().predicted_covariance = predicted_covariance;
+  steps_.back().filtered_covariance = predicted_covariance;
+}
+
 std::vector<RtsSmoother::State> RtsSmoother::Smooth() const {
   std::vector<State> states;
   Smooth(&states, nullptr);

@@ -61,7 +61,7 @@ class Engine {
     double blur_max_edge_sigma_px = 5.0;  // px, (0, 10]: the refinement's bound on fast markers
     // > 0: with use_tracker, a prediction whose position sigma exceeds this many radii hands
     // the detection prior to the tracker (a new marker's unknown velocity, a manoeuvre).
-    double tracker_prior_sigma_radii = 0.2;
+    double tracker_prior_sigma_radii = 0.5;
     int full_frame_search_interval = 4;   // frames between full-frame searches while any marker
                                           // is lost, >= 1
     double acquisition_interval_s = 0.1;  // s, > 0: how often Acquire's missing markers are

@@ -96,6 +96,11 @@ class KalmanFilter {
   double gate_threshold() const { return gate_threshold_; }
   // Current factor on position_accel_psd, in [1, max_accel_psd_scale] (see Options).
   double accel_psd_scale() const { return accel_psd_scale_; }
+  // A manoeuvre detected outside the innovations (e.g. the marker's look found beyond the
+  // gate): right after Predict, raises the scale to max_accel_psd_scale and redoes the last
+  // prediction step's process noise at that level. Returns false (and changes nothing) when
+  // the scale is already at its maximum or the last call was not Predict.
+  bool RaiseToManoeuvreNoise();
 
   // Innovation y = z - H x_pred and its covariance S = H P_pred H^T + R of the last Update:
   // the Gaussian log-likelihood of a track is the sum of -0.5 (y^T S^-1 y + log det 2 pi S).
@@ -120,6 +125,7 @@ class KalmanFilter {
   Options options_;
   double gate_threshold_ = 0.0;
   double accel_psd_scale_ = 1.0;
+  double last_predict_dt_s_ = 0.0;  // dt of the last Predict; 0 once an Update followed
   double mean_position_nis_ = 2.0;  // fading average of the position NIS (2 dof)
   bool initialized_ = false;
   double time_s_ = 0.0;

@@ -35,6 +35,9 @@ class RtsSmoother {
                const State& filtered, const Covariance& filtered_covariance);
   // Replaces the filtered moments of the last step (a measurement update after its predict).
   void UpdateLastFiltered(const State& filtered, const Covariance& filtered_covariance);
+  // Replaces the predicted (and, no update having followed, filtered) covariance of the last
+  // step: the filter redid its process noise (KalmanFilter::RaiseToManoeuvreNoise).
+  void UpdateLastPredictedCovariance(const Covariance& predicted_covariance);
 
   std::size_t size() const { return steps_.size(); }
   const std::vector<Step>& steps() const { return steps_; }
