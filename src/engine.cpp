@@ -37,7 +37,11 @@ constexpr double kMinLookCorrelation = 0.6;
 // filter).
 constexpr double kLookPositionSigmaPx = 0.4;
 constexpr double kLookRadiusSigmaPx = 100.0;
-// Correlation a look match beyond the gate needs to be taken for a manoeuvre.
+// Farthest a fit may lie from a strong look match, in radii, while the prediction is
+// unreliable.
+constexpr double kMaxFitToLookRadii = 0.5;
+// Correlation a look match beyond the gate needs to be taken for a manoeuvre (or to veto a
+// fit far from it).
 constexpr double kManoeuvreLookCorrelation = 0.7;
 // Floor of the 1-sigma of a smeared disc's fitted centre, as a share of its radius. The fit
 // anchors the chain of look shifts (each is relative to the last estimate, so their errors
@@ -732,9 +736,14 @@ struct Engine::Impl {
         Circle matched;
         double correlation = 0.0;
         if (MatchLastLook(t, &matched, &correlation)) {
-          prior = matched;
-          // Loose: the fit is fused with the match, so it must not lean on it.
-          prior_sigma_px = std::max(kLookPositionSigmaPx, 0.25 * matched.r);
+          // A fast marker's fit is seeded from the match, loosely: the fit is fused with the
+          // match, so it must not lean on it. A slow marker's fit keeps the filter's prior
+          // (a sharp disc's fit does not need the help, and the match only vetoes a fit
+          // far from it).
+          if (fast) {
+            prior = matched;
+            prior_sigma_px = std::max(kLookPositionSigmaPx, 0.25 * matched.r);
+          }
           t.look_match = matched;
           t.look_correlation = correlation;
           t.look_is_fine = fast;
@@ -792,6 +801,14 @@ struct Engine::Impl {
     for (int r = 0; r < rows; ++r) {
       Track& t = tracks[r];
       if (t.status == MarkerStatus::kLost) continue;
+      // While the prediction is unreliable, a fit far from where the marker's look was found
+      // again is a partial rim or another object (the prior was too wide to rank them).
+      if (assignment[r] >= 0 && t.look_match && !t.look_is_fine &&
+          t.look_correlation >= kManoeuvreLookCorrelation &&
+          Distance(candidates[assignment[r]].detection.circle, *t.look_match) >
+              kMaxFitToLookRadii * t.look_match->r) {
+        assignment[r] = -1;
+      }
       if (assignment[r] >= 0) {
         const CircleCandidate& d = candidates[assignment[r]].detection;
         // Only a whole disc of the marker's size tells a manoeuvre: a partly hidden or merged

@@ -155,7 +155,7 @@ void KalmanFilter::Init(const CircleMeasurement& first, double time_s) {
       options_.initial_radius_velocity_sigma_px_s * options_.initial_radius_velocity_sigma_px_s;
   time_s_ = time_s;
   last_update_time_s_ = time_s;
-  accel_psd_scale_ = options_.max_accel_psd_scale;
+  accel_psd_scale_ = 1.0;
   mean_position_nis_ = kExpectedPositionNis;
   initialized_ = true;
   last_innovation_.setZero();

@@ -259,10 +259,10 @@ constexpr double kOrbitRadiusPx = 80.0;
 constexpr double kOrbitMeasurementSigmaPx = 0.5;
 constexpr int kOrbitFrames = 240;
 constexpr double kOrbitMaxAccelPsdScale = 64.0;
-// Every measurement of the orbit must pass the 99.9 % gate once adaptive (a fixed filter
-// gates most of them out), and the mean position NEES over the second half (the turn's steady
-// state) must stay below this: twice the 2-dof expectation, the price of modelling a
-// deterministic turn as white noise.
+// Every measurement of the orbit must pass the 99.9 % gate once adaptive (raised where one
+// falls outside; a fixed filter gates most of them out), and the mean position NEES over the
+// second half (the turn's steady state) must stay below this: twice the 2-dof expectation,
+// the price of modelling a deterministic turn as white noise.
 constexpr double kMaxOrbitMeanPositionNees = 4.0;
 constexpr double kMaxOrbitRmsErrorPx = 1.0;
 
@@ -297,7 +297,9 @@ OrbitRun RunOrbit(double max_accel_psd_scale) {
   for (int k = 1; k < kOrbitFrames; ++k) {
     filter.Predict(k * kFrameDtS);
     const CircleMeasurement m = measure(k);
-    if (!filter.Gate(m)) {
+    // The engine raises the noise when another cue (the marker's look) confirms a
+    // measurement beyond the gate; here the truth confirms it.
+    if (!filter.Gate(m) && !(filter.RaiseToManoeuvreNoise() && filter.Gate(m))) {
       ++run.gated_out;
       continue;
     }
@@ -338,10 +340,18 @@ TEST(KalmanFilter, AdaptiveNoiseSettlesOnSmoothMotion) {
   Simulator sim(model, 0.5, 0.5, 3);
   State x = sim.InitialTruth();
   filter.Init(sim.Measure(x), 0.0);
-  EXPECT_DOUBLE_EQ(filter.accel_psd_scale(), kOrbitMaxAccelPsdScale);  // unknown at start
+  EXPECT_DOUBLE_EQ(filter.accel_psd_scale(), 1.0);
+  // A manoeuvre raised by the caller decays again on smooth motion.
+  x = sim.Propagate(x, kFrameDtS);
+  filter.Predict(kFrameDtS);
+  EXPECT_TRUE(filter.RaiseToManoeuvreNoise());
+  EXPECT_DOUBLE_EQ(filter.accel_psd_scale(), kOrbitMaxAccelPsdScale);
+  EXPECT_FALSE(filter.RaiseToManoeuvreNoise());  // already at the maximum
+  filter.Update(sim.Measure(x));
+  EXPECT_FALSE(filter.RaiseToManoeuvreNoise());  // only right after Predict
   double scale_sum = 0.0;
   int scored = 0;
-  for (int k = 1; k <= 240; ++k) {
+  for (int k = 2; k <= 240; ++k) {
     x = sim.Propagate(x, kFrameDtS);
     filter.Predict(k * kFrameDtS);
     filter.Update(sim.Measure(x));

@@ -49,8 +49,10 @@ class KalmanFilter {
     // [1, max_accel_psd_scale] that follows the normalised innovation squared (NIS) of the
     // position: a turn that the constant-velocity model cannot follow shows as innovations
     // larger than the covariance predicts, and the scale grows until they agree again; on
-    // smooth motion it falls back to 1. A new track starts at the largest scale, because its
-    // acceleration is as unknown as its velocity. 1 = fixed process noise.
+    // smooth motion it falls back to 1. A track starts at 1 (measured on the approach preset,
+    // starting at the maximum let the first frames' noise into the output of a slow marker);
+    // a caller that sees a manoeuvre the innovations cannot show (the measurement fell outside
+    // the gate) raises it with RaiseToManoeuvreNoise. 1 = fixed process noise.
     double max_accel_psd_scale = 1.0;
     // (0, 1]: weight of the newest position NIS in the fading average that drives the scale
     // (0.3 remembers ~3 updates: a turn is followed within a few frames).
