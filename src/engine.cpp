@@ -108,9 +108,8 @@ void Engine::Options::Validate() const {
   if (!(blur_max_edge_sigma_px > 0 && blur_max_edge_sigma_px <= 10))
     throw std::invalid_argument(
         Describe("blur_max_edge_sigma_px", blur_max_edge_sigma_px, "in (0, 10] px"));
-  if (!(tracker_prior_sigma_radii > 0))
-    throw std::invalid_argument(
-        Describe("tracker_prior_sigma_radii", tracker_prior_sigma_radii, "> 0"));
+  if (!(look_prior_sigma_radii > 0))
+    throw std::invalid_argument(Describe("look_prior_sigma_radii", look_prior_sigma_radii, "> 0"));
   if (full_frame_search_interval < 1)
     throw std::invalid_argument(
         Describe("full_frame_search_interval", full_frame_search_interval, ">= 1"));
@@ -724,14 +723,13 @@ struct Engine::Impl {
       // A prediction uncertain by more than a fraction of the radius (a new marker whose
       // velocity is unknown, a manoeuvre) is no place to seed the fit from: seeded a radius
       // or more off, the refinement settles on a partial rim, and a prior that wide does not
-      // rank candidates. The tracker, which follows the marker's look from the last frame
-      // (blur included), gives the prior then; the window still covers the prediction's
-      // uncertainty, so a tracker that slipped only costs the prior's help.
+      // rank candidates. The marker's look, found again over the whole window (blur
+      // included), checks the fit then (MatchLastLook, and the veto in step 5).
       const bool fast = IsFast(t, time_s - last_time_s);
       // A fast marker's look is also searched for while it coasts: it is where a missed fit
       // of a smeared rim is bridged (a coasting prediction on a turn is off by pixels a frame).
       if (options.use_tracker && ((t.status == MarkerStatus::kMeasured &&
-                                   sigma_px > options.tracker_prior_sigma_radii * t.estimate.r) ||
+                                   sigma_px > options.look_prior_sigma_radii * t.estimate.r) ||
                                   (t.status != MarkerStatus::kLost && fast))) {
         Circle matched;
         double correlation = 0.0;

@@ -30,7 +30,7 @@ void VisitEngineOptions(Visitor& v, Engine::Options* o) {
   v.Field("engine.appearance_tolerance", &o->appearance_tolerance);
   v.Field("engine.min_appearance_tolerance", &o->min_appearance_tolerance);
   v.Field("engine.min_position_sigma_px", &o->min_position_sigma_px);
-  v.Field("engine.tracker_prior_sigma_radii", &o->tracker_prior_sigma_radii);
+  v.Field("engine.look_prior_sigma_radii", &o->look_prior_sigma_radii);
   v.Field("engine.blur_speed_px_per_frame", &o->blur_speed_px_per_frame);
   v.Field("engine.blur_max_edge_sigma_px", &o->blur_max_edge_sigma_px);
   v.Field("engine.full_frame_search_interval", &o->full_frame_search_interval);

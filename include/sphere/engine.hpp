@@ -52,30 +52,35 @@ class Engine {
                                            // marker may be found again, per second of coast
     double max_radius_change = 0.2;        // relative radius change a measurement may bring, > 0
     double min_position_sigma_px = 0.15;   // px, floor of a measurement's position sigma, > 0
-    // px/frame, > 0: above this speed the rims along the motion are ramps of motion blur
-    // (a 180-degree shutter smears a rim over half the frame's travel; past ~10 px/frame that
-    // ramp is wider than refinement.max_edge_sigma_px allows), and the marker is refined with
-    // blur_max_edge_sigma_px instead, so the leading and trailing rims count at their 50 %
-    // crossing, which is the rim at mid-exposure.
-    double blur_speed_px_per_frame = 10.0;
-    double blur_max_edge_sigma_px = 5.0;  // px, (0, 10]: the refinement's bound on fast markers
-    // > 0: with use_tracker, a prediction whose position sigma exceeds this many radii hands
-    // the detection prior to the tracker (a new marker's unknown velocity, a manoeuvre).
-    double tracker_prior_sigma_radii = 0.5;
-    int full_frame_search_interval = 4;   // frames between full-frame searches while any marker
-                                          // is lost, >= 1
-    double acquisition_interval_s = 0.1;  // s, > 0: how often Acquire's missing markers are
-                                          // searched for again
-    int acquisition_tile_px = 160;        // px, >= 32: side of the tiles searched by Acquire
-    double min_separation_radii = 1.0;    // new markers must be this many radii apart, > 0
-    double min_inside_fraction = 0.5;     // 0..1, share of a disc in the frame to be measured
-    double reacquire_speed_px_s = 2400;   // px/s, > 0: how fast a lost marker's search grows
+    int full_frame_search_interval = 4;    // frames between full-frame searches while any marker
+                                           // is lost, >= 1
+    double acquisition_interval_s = 0.1;   // s, > 0: how often Acquire's missing markers are
+                                           // searched for again
+    int acquisition_tile_px = 160;         // px, >= 32: side of the tiles searched by Acquire
+    double min_separation_radii = 1.0;     // new markers must be this many radii apart, > 0
+    double min_inside_fraction = 0.5;      // 0..1, share of a disc in the frame to be measured
+    double reacquire_speed_px_s = 2400;    // px/s, > 0: how fast a lost marker's search grows
     // px, > 0: a lost marker is taken back only this close to where it was lost; farther, a
     // look-alike (another ball, a bolt) is more likely than the marker itself.
     double max_reacquire_distance_px = 200;
     double min_reacquire_score = 0.5;             // 0..1, weakest candidate that may (re)acquire
     double max_reacquire_radius_log_ratio = 0.5;  // > 0, |ln(r_new / r_lost)| allowed
     bool record_for_smoothing = false;  // keep per-frame filter states for SmoothedTrajectory()
+
+    // Fast markers and unreliable predictions (issue 6, the fast preset).
+    // px/frame, > 0: above this speed the rims along the motion are ramps of motion blur
+    // (a 180-degree shutter smears a rim over half the frame's travel; past ~10 px/frame that
+    // ramp is wider than refinement.max_edge_sigma_px allows), and the marker is refined with
+    // blur_max_edge_sigma_px instead, so the leading and trailing rims count at their 50 %
+    // crossing, which is the rim at mid-exposure. Such a marker is also followed by its look
+    // (normalised cross-correlation with its last measured look, blur included), whose shift
+    // is fused with the coarse fit of the smeared rim.
+    double blur_speed_px_per_frame = 10.0;
+    double blur_max_edge_sigma_px = 5.0;  // px, (0, 10]: the refinement's bound on fast markers
+    // > 0: with use_tracker, a prediction whose position sigma exceeds this many radii (a new
+    // marker's unknown velocity) has the marker's look searched for too; a fit far from a
+    // strong match is refused.
+    double look_prior_sigma_radii = 0.5;
 
     void Validate() const;
 
