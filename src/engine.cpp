@@ -26,6 +26,36 @@ std::string Describe(const char* field, T value, const char* rule) {
 // A filtered radius is never reported below this (a circle has a positive radius).
 constexpr double kMinOutputRadiusPx = 0.5;
 
+// Normalised cross-correlation below which the last frame's look is not found again (a
+// marker's own look, blurred alike on consecutive frames, correlates well above this; a
+// background patch of another structure does not).
+constexpr double kMinLookCorrelation = 0.6;
+// px: 1-sigma of a look match's centre. Measured on the fast preset (markers at 18..24
+// px/frame, streaks of ~10 px), a frame-to-frame match from the true centre is off by 0.48 px
+// median and unbiased (< 0.05 px mean along and across the motion); a 2-D Gaussian with that
+// median has sigma 0.41 px. The radius is not measured by it (a loose sigma leaves it to the
+// filter).
+constexpr double kLookPositionSigmaPx = 0.4;
+constexpr double kLookRadiusSigmaPx = 100.0;
+// Farthest a fit may lie from a strong look match, in radii, while the prediction is
+// unreliable.
+constexpr double kMaxFitToLookRadii = 0.5;
+// Correlation a look match beyond the gate needs to be taken for a manoeuvre (or to veto a
+// fit far from it).
+constexpr double kManoeuvreLookCorrelation = 0.7;
+// Floor of the 1-sigma of a smeared disc's fitted centre, as a share of its radius. The fit
+// anchors the chain of look shifts (each is relative to the last estimate, so their errors
+// add up); measured on the same preset from the true centre, fits are unbiased (< 0.2 px
+// mean along and across the motion) but 1.7 px off median for r 9..15 px. A floor below
+// that measured spread (0.05 r ~ 0.6 px) is what keeps the chain from drifting behind the
+// marker on a turn, where the constant-velocity prediction lags: with 0.15 r the estimates
+// trailed by 1.6 px on average, with 0.05 r by 0.2 px.
+constexpr double kBlurredFitSigmaRadii = 0.05;
+
+// A detection within this relative radius change of the filtered radius is a whole disc (the
+// same bound below which MeasurementOf does not inflate its sigma).
+constexpr double kWholeDiscRadiusChange = 0.08;
+
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
 bool CircleInside(const Circle& c, const cv::Size& size) {
@@ -72,6 +102,14 @@ void Engine::Options::Validate() const {
     throw std::invalid_argument(Describe("max_radius_change", max_radius_change, "> 0"));
   if (!(min_position_sigma_px > 0))
     throw std::invalid_argument(Describe("min_position_sigma_px", min_position_sigma_px, "> 0 px"));
+  if (!(blur_speed_px_per_frame > 0))
+    throw std::invalid_argument(
+        Describe("blur_speed_px_per_frame", blur_speed_px_per_frame, "> 0 px/frame"));
+  if (!(blur_max_edge_sigma_px > 0 && blur_max_edge_sigma_px <= 10))
+    throw std::invalid_argument(
+        Describe("blur_max_edge_sigma_px", blur_max_edge_sigma_px, "in (0, 10] px"));
+  if (!(look_prior_sigma_radii > 0))
+    throw std::invalid_argument(Describe("look_prior_sigma_radii", look_prior_sigma_radii, "> 0"));
   if (full_frame_search_interval < 1)
     throw std::invalid_argument(
         Describe("full_frame_search_interval", full_frame_search_interval, ">= 1"));
@@ -115,7 +153,14 @@ struct Engine::Impl {
     Circle lost_anchor;        // where a lost marker is searched for
     double appearance = -1.0;  // running mean of inner-disc gray / FrameLevel; -1 = unknown
     double lost_since_s = 0.0;
-    cv::Rect search;       // this frame's ROI
+    cv::Rect search;                   // this frame's ROI
+    std::optional<Circle> look_match;  // this frame's MatchLastLook result, if it ran and found
+    cv::Mat look;        // gray square of side 2 r + 1 around look_centre, last measured frame
+    Circle look_centre;  // the filtered circle on that frame
+    double look_correlation = 0.0;
+    // The look match is finer than this frame's fit (a smeared disc) and is fused with it;
+    // otherwise it only seeds the fit, or stands in for a missing one.
+    bool look_is_fine = false;
     RtsSmoother smoother;  // with record_for_smoothing
     std::vector<std::int64_t> recorded_frames;
     std::vector<MarkerStatus> recorded_status;
@@ -139,7 +184,29 @@ struct Engine::Impl {
   };
 
   explicit Impl(const Options& o)
-      : options(o), detector(o.detection), full_frame_detector(FullFrameOptions(o)) {}
+      : options(o),
+        detector(o.detection),
+        blur_detector(BlurOptions(o)),
+        full_frame_detector(FullFrameOptions(o)) {}
+
+  // Fast markers: rims smeared into ramps are edges too, and their profiles must hold them.
+  static MarkerDetector::Options BlurOptions(const Options& o) {
+    MarkerDetector::Options d = o.detection;
+    d.refinement.max_edge_sigma_px =
+        std::max(d.refinement.max_edge_sigma_px, o.blur_max_edge_sigma_px);
+    d.refinement.profile_half_width_px = std::clamp(
+        std::max(d.refinement.profile_half_width_px, 1.6 * o.blur_max_edge_sigma_px), 2.0, 20.0);
+    return d;
+  }
+
+  // A marker travelling so far per frame that its rims are smeared into ramps.
+  bool IsFast(const Track& t, double dt_s) const {
+    return t.filter.velocity_px_s().norm() * dt_s > options.blur_speed_px_per_frame;
+  }
+  // The detector for a marker moving at its filtered velocity over dt_s.
+  MarkerDetector* DetectorFor(const Track& t, double dt_s) {
+    return IsFast(t, dt_s) ? &blur_detector : &detector;
+  }
 
   // Full-frame searches want many candidates (every marker and what looks like one).
   static MarkerDetector::Options FullFrameOptions(const Options& o) {
@@ -151,6 +218,7 @@ struct Engine::Impl {
 
   Options options;
   MarkerDetector detector;             // search windows
+  MarkerDetector blur_detector;        // search windows of fast (motion-blurred) markers
   MarkerDetector full_frame_detector;  // acquisition and re-acquisition over the whole frame
   std::vector<Track> tracks;
   cv::Size frame_size;
@@ -172,6 +240,7 @@ struct Engine::Impl {
   std::vector<int> assignment;
   std::vector<int> lost_tracks;
   std::vector<char> taken;  // candidates assigned to a followed marker this frame
+  cv::Mat match_scores;     // MatchLastLook's correlation map
   AssignmentSolver solver;
 
   // `expected_r` is the marker's filtered radius. A detection much smaller or larger is most
@@ -260,6 +329,7 @@ struct Engine::Impl {
     track->marker_r = circle.r;
     track->left_frame = false;
     track->appearance = RelativeDiscMean(circle);
+    StoreLook(track);
   }
 
   void FillResult(FrameResult* out, double time_s) const {
@@ -526,21 +596,157 @@ struct Engine::Impl {
   // The tracker runs only then, not on every frame: on the synthetic presets the filter's
   // window already holds the marker on almost every frame, and the tracker costs about as
   // much as the whole per-marker budget (see the engine notes in the README).
+  // Where the marker's look on the last frame (its inner square, blur included) matches best
+  // in this frame's search window, by normalised cross-correlation over every shift. Why not
+  // KCF: its search area is bounded by its padding and damped by its cosine window, so a
+  // displacement of two radii that the velocity uncertainty of a new marker allows falls
+  // outside it; the exhaustive match costs ~1 ms and runs only while the prediction is
+  // unreliable. False when no shift correlates well (the marker is hidden or changed look).
+  bool MatchLastLook(const Track& t, Circle* matched, double* correlation) {
+    if (t.look.empty() || t.search.area() == 0) return false;
+    const Circle& from = t.look_centre;
+    const int half = t.look.cols / 2;
+    const int cx = static_cast<int>(std::lround(from.cx));
+    const int cy = static_cast<int>(std::lround(from.cy));
+    const cv::Rect area = cv::Rect(t.search.x - half, t.search.y - half, t.search.width + 2 * half,
+                                   t.search.height + 2 * half) &
+                          cv::Rect(0, 0, frame_size.width, frame_size.height);
+    if (area.width <= t.look.cols || area.height <= t.look.rows) return false;
+    cv::matchTemplate(gray(area), t.look, match_scores, cv::TM_CCOEFF_NORMED);
+    // The best shift under the prediction's Gaussian, not the best anywhere in the window:
+    // another marker of the same look may be in it (a window this wide spans ~100 px).
+    const Circle predicted = t.filter.circle();
+    const double sigma_px = std::max(1.0, t.filter.PositionSigmaPx());
+    const double offset_x = area.x + half + (from.cx - cx) - predicted.cx;
+    const double offset_y = area.y + half + (from.cy - cy) - predicted.cy;
+    double best = -1.0, best_weighted = 0.0;
+    cv::Point at(-1, -1);
+    for (int y = 0; y < match_scores.rows; ++y) {
+      const float* row = match_scores.ptr<float>(y);
+      const double ey = (y + offset_y) / sigma_px;
+      for (int x = 0; x < match_scores.cols; ++x) {
+        if (!(row[x] >= kMinLookCorrelation)) continue;
+        const double ex = (x + offset_x) / sigma_px;
+        const double weighted = row[x] * std::exp(-0.5 * (ex * ex + ey * ey));
+        if (weighted > best_weighted) {
+          best_weighted = weighted;
+          best = row[x];
+          at = cv::Point(x, y);
+        }
+      }
+    }
+    if (at.x < 0) return false;
+    // The weight picks the peak, it must not move it: climb to the correlation's own maximum
+    // (a broad peak times a narrow prior would drift toward the prediction, frame by frame).
+    for (bool moved = true; moved;) {
+      moved = false;
+      cv::Point next = at;
+      for (int dy = -1; dy <= 1; ++dy) {
+        for (int dx = -1; dx <= 1; ++dx) {
+          const cv::Point q(at.x + dx, at.y + dy);
+          if (q.x < 0 || q.y < 0 || q.x >= match_scores.cols || q.y >= match_scores.rows) continue;
+          if (match_scores.at<float>(q) > match_scores.at<float>(next)) next = q;
+        }
+      }
+      if (next != at) {
+        at = next;
+        moved = true;
+      }
+    }
+    best = match_scores.at<float>(at);
+    *correlation = best;
+    // Sub-pixel peak by a parabola through the neighbours in each direction.
+    auto vertex = [](float minus, float centre, float plus) {
+      const double d = minus - 2.0 * centre + plus;
+      return d < 0 ? std::clamp(0.5 * (minus - plus) / d, -0.5, 0.5) : 0.0;
+    };
+    double dx = 0.0, dy = 0.0;
+    if (at.x > 0 && at.x + 1 < match_scores.cols)
+      dx = vertex(match_scores.at<float>(at.y, at.x - 1), match_scores.at<float>(at.y, at.x),
+                  match_scores.at<float>(at.y, at.x + 1));
+    if (at.y > 0 && at.y + 1 < match_scores.rows)
+      dy = vertex(match_scores.at<float>(at.y - 1, at.x), match_scores.at<float>(at.y, at.x),
+                  match_scores.at<float>(at.y + 1, at.x));
+    *matched = Circle{area.x + at.x + half + dx + (from.cx - cx),
+                      area.y + at.y + half + dy + (from.cy - cy), from.r};
+    return true;
+  }
+
+  // While the prediction is unreliable (a new marker's unknown velocity, a manoeuvre), a
+  // marker whose rim the detector cannot fit (a streak of motion blur over clutter) but whose
+  // look was found again is still measured: the match's centre, trusted to a quarter radius
+  // (the matched square holds some background), and the last size. Coasting instead would
+  // extrapolate a velocity that is not known yet, and lose the marker. The match must pass
+  // the filter's gate like any measurement.
+  bool MeasureByLook(Track* t, double time_s) {
+    // A fast marker's look found well beyond the gate is a turn the filter's noise level did
+    // not allow for (the fit of its smeared rim was missed or gated out): the prediction is
+    // redone at the manoeuvre level and the match gated again. A strong correlation is
+    // asked for, as the wider gate must not take a look-alike.
+    if (!UpdateByLook(t, true)) {
+      if (!(t->look_is_fine && t->look_correlation >= kManoeuvreLookCorrelation &&
+            t->filter.RaiseToManoeuvreNoise() && UpdateByLook(t, true)))
+        return false;
+    }
+    t->status = MarkerStatus::kMeasured;
+    t->quality = 0.5 * t->look_correlation;
+    t->last_measured = t->filter.circle();
+    t->last_measured_time_s = time_s;
+    StoreLook(t);
+    return true;
+  }
+
+  // Keeps the measured marker's look (blur included) for the next frames' MatchLastLook.
+  void StoreLook(Track* t) {
+    const Circle c = t->filter.circle();
+    const int half = std::max(2, static_cast<int>(std::lround(c.r)));
+    const cv::Rect square(static_cast<int>(std::lround(c.cx)) - half,
+                          static_cast<int>(std::lround(c.cy)) - half, 2 * half + 1, 2 * half + 1);
+    if ((square & cv::Rect(0, 0, frame_size.width, frame_size.height)) != square) {
+      t->look.release();  // a marker at the border: its look is cut, not worth matching
+      return;
+    }
+    gray(square).copyTo(t->look);
+    t->look_centre = c;
+  }
+
+  // Updates the filter's position with this frame's look match (the radius is left to the
+  // filter: a match does not measure it). With `gate`, refused outside the filter's gate.
+  bool UpdateByLook(Track* t, bool gate) {
+    CircleMeasurement m;
+    m.circle = *t->look_match;
+    m.circle.r = t->filter.circle().r;
+    m.position_sigma_px = kLookPositionSigmaPx;
+    m.radius_sigma_px = kLookRadiusSigmaPx;
+    if (gate && !t->filter.Gate(m)) return false;
+    // A shift of the whole look is the sharpest evidence of a manoeuvre there is.
+    t->filter.Update(m, true);
+    return true;
+  }
+
+  // KCF + LK seeded on last frame's detected circle, followed into this frame; false when
+  // the tracker lost it.
+  bool TrackFromLastFrame(Track* t, Circle* tracked) {
+    if (prev_gray.empty()) return false;
+    t->tracker.Init(prev_gray, t->last_measured);
+    const Circle predicted = t->filter.circle();
+    const TrackResult tr = t->tracker.Update(gray, cv::Point2d(predicted.cx, predicted.cy));
+    if (tr.status != TrackStatus::kTracking) return false;
+    *tracked = tr.estimate;
+    if (!(tracked->r > 0)) tracked->r = predicted.r;
+    return true;
+  }
+
   int TrackAndDetectAgain(const cv::Mat& frame, int index, double time_s) {
     Track& t = tracks[index];
-    if (t.status != MarkerStatus::kMeasured || prev_gray.empty()) return -1;
-    t.tracker.Init(prev_gray, t.last_measured);
-    const Circle predicted = t.filter.circle();
-    const TrackResult tr = t.tracker.Update(gray, cv::Point2d(predicted.cx, predicted.cy));
-    if (tr.status != TrackStatus::kTracking) return -1;
-    t.estimate = tr.estimate;
-    if (!(t.estimate.r > 0)) t.estimate.r = predicted.r;
+    if (t.status != MarkerStatus::kMeasured) return -1;
+    if (!TrackFromLastFrame(&t, &t.estimate)) return -1;
     const double half = options.search_radius_scale * t.estimate.r;
     t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
     if (t.search.area() == 0) return -1;
     roi_candidates.clear();
-    detector.Detect(frame, t.search, t.estimate, std::max(0.5, 0.25 * t.estimate.r),
-                    &roi_candidates);
+    DetectorFor(t, time_s - last_time_s)
+        ->Detect(frame, t.search, t.estimate, std::max(0.5, 0.25 * t.estimate.r), &roi_candidates);
     int best = -1;
     double best_cost = kForbiddenCost;
     for (std::size_t c = 0; c < roi_candidates.size(); ++c) {
@@ -619,7 +825,37 @@ struct Engine::Impl {
         half = std::min(half, 2.0 * t.last_measured.r + options.coast_drift_px_s * coast_s);
       }
       t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
-      DetectIn(&detector, frame, t.search, t.estimate, std::max(sigma_px, 0.5),
+      t.look_match.reset();
+      Circle prior = t.estimate;
+      double prior_sigma_px = std::max(sigma_px, 0.5);
+      // A prediction uncertain by more than a fraction of the radius (a new marker whose
+      // velocity is unknown, a manoeuvre) is no place to seed the fit from: seeded a radius
+      // or more off, the refinement settles on a partial rim, and a prior that wide does not
+      // rank candidates. The marker's look, found again over the whole window (blur
+      // included), checks the fit then (MatchLastLook, and the veto in step 5).
+      const bool fast = IsFast(t, time_s - last_time_s);
+      // A fast marker's look is also searched for while it coasts: it is where a missed fit
+      // of a smeared rim is bridged (a coasting prediction on a turn is off by pixels a frame).
+      if (options.use_tracker && ((t.status == MarkerStatus::kMeasured &&
+                                   sigma_px > options.look_prior_sigma_radii * t.estimate.r) ||
+                                  (t.status != MarkerStatus::kLost && fast))) {
+        Circle matched;
+        double correlation = 0.0;
+        if (MatchLastLook(t, &matched, &correlation)) {
+          // A fast marker's fit is seeded from the match, loosely: the fit is fused with the
+          // match, so it must not lean on it. A slow marker's fit keeps the filter's prior
+          // (a sharp disc's fit does not need the help, and the match only vetoes a fit
+          // far from it).
+          if (fast) {
+            prior = matched;
+            prior_sigma_px = std::max(kLookPositionSigmaPx, 0.25 * matched.r);
+          }
+          t.look_match = matched;
+          t.look_correlation = correlation;
+          t.look_is_fine = fast;
+        }
+      }
+      DetectIn(DetectorFor(t, time_s - last_time_s), frame, t.search, prior, prior_sigma_px,
                static_cast<int>(i));
     }
     // Lost markers are searched for every few frames (a search costs milliseconds): in a
@@ -676,11 +912,32 @@ struct Engine::Impl {
     for (int r = 0; r < rows; ++r) {
       Track& t = tracks[r];
       if (t.status == MarkerStatus::kLost) continue;
+      // While the prediction is unreliable, a fit far from where the marker's look was found
+      // again is a partial rim or another object (the prior was too wide to rank them).
+      if (assignment[r] >= 0 && t.look_match && !t.look_is_fine &&
+          t.look_correlation >= kManoeuvreLookCorrelation &&
+          Distance(candidates[assignment[r]].detection.circle, *t.look_match) >
+              kMaxFitToLookRadii * t.look_match->r) {
+        assignment[r] = -1;
+      }
       if (assignment[r] >= 0) {
         const CircleCandidate& d = candidates[assignment[r]].detection;
         // A partial disc's radius says how much of the marker shows, not how big it is.
         const bool whole_disc = IsWholeDisc(t, d.circle);
-        t.filter.Update(MeasurementOf(d, t.filter.circle().r));
+        // Only a whole disc of the marker's size tells a manoeuvre: a partly hidden or merged
+        // one has a biased centre (occluder edges, a neighbour).
+        const double expected_r = std::max(t.filter.circle().r, 1.0);
+        const bool shows_manoeuvre =
+            d.refined && std::abs(d.circle.r - expected_r) / expected_r <= kWholeDiscRadiusChange;
+        CircleMeasurement m = MeasurementOf(d, t.filter.circle().r);
+        if (t.look_match && t.look_is_fine) {
+          // The look's shift from the last frame is the finer position (a streak matches a
+          // streak); the fit of a smeared rim is unbiased but coarse, and anchors the chain
+          // of shifts, which would otherwise drift.
+          UpdateByLook(&t, false);
+          m.position_sigma_px = std::max(m.position_sigma_px, kBlurredFitSigmaRadii * d.circle.r);
+        }
+        t.filter.Update(m, shows_manoeuvre);
         if (whole_disc) {
           // A ball's image grows or shrinks only as fast as its distance changes
           // (d ln r / dt = -v_z / Z): a faster change is the detector drifting onto a
@@ -697,6 +954,9 @@ struct Engine::Impl {
         t.quality = d.score;
         t.last_measured = d.circle;
         t.last_measured_time_s = time_s;
+        StoreLook(&t);
+      } else if (t.look_match && MeasureByLook(&t, time_s)) {
+        // Measured by the look alone: position only, coarse.
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
                  InsideFraction(t.filter.circle()) > 0.0) {
         t.status = MarkerStatus::kPredicted;

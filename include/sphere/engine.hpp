@@ -75,13 +75,33 @@ class Engine {
     double max_radius_log_rate_per_s = 2.0;
     bool record_for_smoothing = false;  // keep per-frame filter states for SmoothedTrajectory()
 
+    // Fast markers and unreliable predictions (issue 6, the fast preset).
+    // px/frame, > 0: above this speed the rims along the motion are ramps of motion blur
+    // (a 180-degree shutter smears a rim over half the frame's travel; past ~10 px/frame that
+    // ramp is wider than refinement.max_edge_sigma_px allows), and the marker is refined with
+    // blur_max_edge_sigma_px instead, so the leading and trailing rims count at their 50 %
+    // crossing, which is the rim at mid-exposure. Such a marker is also followed by its look
+    // (normalised cross-correlation with its last measured look, blur included), whose shift
+    // is fused with the coarse fit of the smeared rim.
+    double blur_speed_px_per_frame = 10.0;
+    double blur_max_edge_sigma_px = 5.0;  // px, (0, 10]: the refinement's bound on fast markers
+    // > 0: with use_tracker, a prediction whose position sigma exceeds this many radii (a new
+    // marker's unknown velocity) has the marker's look searched for too; a fit far from a
+    // strong match is refused.
+    double look_prior_sigma_radii = 0.5;
+
     void Validate() const;
 
     // The filter's defaults for 240 fps human motion: before the first measurement the
-    // velocity is unknown up to ~20 px/frame (a wrist in the push phase).
+    // velocity is unknown up to ~20 px/frame (a wrist in the push phase). Manoeuvres: a marker
+    // at 5000 px/s on a 100 px arc (a hand at the end of a swing) accelerates at ~2.5e5
+    // px/s^2, ~8x the 1-sigma level of position_accel_psd; the adaptive scale lets the
+    // density grow 64x (1-sigma ~2.5e5 px/s^2) while innovations say so, and the gate stays
+    // tight on smooth motion, where distractors wait.
     static KalmanFilter::Options DefaultFilterOptions() {
       KalmanFilter::Options o;
       o.initial_velocity_sigma_px_s = 4800.0;
+      o.max_accel_psd_scale = 64.0;
       return o;
     }
   };
