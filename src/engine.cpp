@@ -36,6 +36,9 @@ constexpr double kMinLookCorrelation = 0.6;
 // median has sigma 0.41 px. The radius is not measured by it (a loose sigma leaves it to the
 // filter).
 constexpr double kLookPositionSigmaPx = 0.4;
+// Gray levels: standard deviation of a look that is matched to kLookPositionSigmaPx (a gray
+// marker over a dark background on a normally exposed frame shows 25..60).
+constexpr double kWellLitLookContrast = 20.0;
 constexpr double kLookRadiusSigmaPx = 100.0;
 // Farthest a fit may lie from a strong look match, in radii, while the prediction is
 // unreliable.
@@ -157,6 +160,7 @@ struct Engine::Impl {
     std::optional<Circle> look_match;  // this frame's MatchLastLook result, if it ran and found
     cv::Mat look;        // gray square of side 2 r + 1 around look_centre, last measured frame
     Circle look_centre;  // the filtered circle on that frame
+    double look_contrast = 0.0;  // gray levels, standard deviation of `look`
     double look_correlation = 0.0;
     // The look match is finer than this frame's fit (a smeared disc) and is fused with it;
     // otherwise it only seeds the fit, or stands in for a missing one.
@@ -708,6 +712,9 @@ struct Engine::Impl {
     }
     gray(square).copyTo(t->look);
     t->look_centre = c;
+    cv::Scalar mean, stddev;
+    cv::meanStdDev(t->look, mean, stddev);
+    t->look_contrast = stddev[0];
   }
 
   // Updates the filter's position with this frame's look match (the radius is left to the
@@ -716,7 +723,13 @@ struct Engine::Impl {
     CircleMeasurement m;
     m.circle = *t->look_match;
     m.circle.r = t->filter.circle().r;
-    m.position_sigma_px = kLookPositionSigmaPx;
+    // A match is as sharp as the look has contrast over the noise: kLookPositionSigmaPx was
+    // measured on well-lit streaks; a dim look (a near-black frame of the brightness preset,
+    // where a 3 px slip trusted to 0.4 px set a velocity that carried the marker out of reach)
+    // is trusted less, down to a quarter radius.
+    const double dimness = kWellLitLookContrast / std::max(t->look_contrast, 1.0);
+    m.position_sigma_px = std::clamp(kLookPositionSigmaPx * dimness, kLookPositionSigmaPx,
+                                     std::max(kLookPositionSigmaPx, 0.25 * m.circle.r));
     m.radius_sigma_px = kLookRadiusSigmaPx;
     if (gate && !t->filter.Gate(m)) return false;
     // A shift of the whole look is the sharpest evidence of a manoeuvre there is.
