@@ -115,25 +115,32 @@ TEST(KalmanNoiseFitTest, TooFewInnovationsIsAnErrorSayingHowMany) {
 
 // --- Discrete parameters and the split ------------------------------------------------------
 
-TEST(HoughParameterSearchTest, DiscreteParametersAreEnumeratedAndTheWorkingSourceChosen) {
+// Four frames of two plain markers of radii r0 and r1 moving over a noisy 320x240 frame, with
+// their true circles.
+void RenderTwoMarkers(std::uint64_t seed, double r0, double r1, std::vector<cv::Mat>* frames,
+                      std::vector<std::vector<Circle>>* circles) {
   synth::SceneOptions o;
   o.frame_size = {320, 240};
   o.frame_count = 8;
-  o.seed = 3;
+  o.seed = seed;
   synth::DisableEffects(&o);
   o.camera.noise = true;
-  o.markers.push_back(synth::MarkerSpec::Linear(0, {90.3, 120.6, 14.0}, {240.0, 0.0}));
-  o.markers.push_back(synth::MarkerSpec::Linear(1, {220.4, 100.2, 16.0}, {-200.0, 24.0}));
+  o.markers.push_back(synth::MarkerSpec::Linear(0, {90.3, 120.6, r0}, {240.0, 0.0}));
+  o.markers.push_back(synth::MarkerSpec::Linear(1, {220.4, 100.2, r1}, {-200.0, 24.0}));
   const synth::SceneRenderer renderer(o);
-  std::vector<cv::Mat> frames;
-  std::vector<std::vector<Circle>> circles;
   for (int i = 0; i < 4; ++i) {
     cv::Mat bgr;
     std::vector<GroundTruthRow> truth;
     renderer.Render(i * 2, &bgr, &truth);
-    frames.push_back(bgr);
-    circles.push_back({truth[0].circle, truth[1].circle});
+    frames->push_back(bgr);
+    circles->push_back({truth[0].circle, truth[1].circle});
   }
+}
+
+TEST(HoughParameterSearchTest, DiscreteParametersAreEnumeratedAndTheWorkingSourceChosen) {
+  std::vector<cv::Mat> frames;
+  std::vector<std::vector<Circle>> circles;
+  RenderTwoMarkers(3, 14.0, 16.0, &frames, &circles);
   MarkerDetector::Options start;
   start.source = DetectorSource::kHsv;
   // A signature that matches nothing here: only an edge-based source can find the markers, so
@@ -154,27 +161,12 @@ TEST(HoughParameterSearchTest, DiscreteParametersAreEnumeratedAndTheWorkingSourc
 // radius windows drawn from them exclude the markers, and the search must not hand back a
 // detector worse than the one it started from.
 TEST(HoughParameterSearchTest, NeverEndsWorseThanItsStartOnTheFittedFrames) {
-  synth::SceneOptions o;
-  o.frame_size = {320, 240};
-  o.frame_count = 8;
-  o.seed = 4;
-  synth::DisableEffects(&o);
-  o.camera.noise = true;
-  o.markers.push_back(synth::MarkerSpec::Linear(0, {90.3, 120.6, 24.0}, {240.0, 0.0}));
-  o.markers.push_back(synth::MarkerSpec::Linear(1, {220.4, 100.2, 26.0}, {-200.0, 24.0}));
-  const synth::SceneRenderer renderer(o);
   std::vector<cv::Mat> frames;
   std::vector<std::vector<Circle>> nominal;
+  RenderTwoMarkers(4, 24.0, 26.0, &frames, &nominal);
   constexpr double kNominalRadiusPx = 8.0;  // a third of the true radii
-  for (int i = 0; i < 4; ++i) {
-    cv::Mat bgr;
-    std::vector<GroundTruthRow> truth;
-    renderer.Render(i * 2, &bgr, &truth);
-    frames.push_back(bgr);
-    nominal.push_back({});
-    for (const GroundTruthRow& row : truth)
-      nominal.back().push_back({row.circle.cx, row.circle.cy, kNominalRadiusPx});
-  }
+  for (auto& circles : nominal)
+    for (Circle& c : circles) c.r = kNominalRadiusPx;
   HoughParameterSearchOptions options;
   options.fit_score_weights = false;
   const HoughParameterSearchResult result =
