@@ -120,11 +120,7 @@ TimedRows RunEngine(const Clip& clip) {
   }
   TimedRows out;
   out.rows.reserve(clip.frames.size() * circles.size());
-  auto append = [&out](const FrameResult& result) {
-    for (const MarkerState& m : result.markers) {
-      out.rows.push_back({result.frame_index, result.time_s, m.id, m.circle, m.status, m.quality});
-    }
-  };
+  auto append = [&out](const FrameResult& result) { AppendTrajectoryRows(result, &out.rows); };
   auto engine = Engine::Create({});
   // Rows are appended outside the timed span so that only the engine's work is measured.
   double tracking_s = 0.0;

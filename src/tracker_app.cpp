@@ -342,14 +342,7 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
   std::int64_t frames_with_error = 0;
   auto write_result = [&](const cv::Mat& image, const FrameResult& result) {
     for (const MarkerState& m : result.markers) {
-      TrajectoryRow row;
-      row.frame = result.frame_index;
-      row.time_s = result.time_s;
-      row.id = m.id;
-      row.circle = m.circle;
-      row.status = m.status;
-      row.quality = m.quality;
-      csv->Write(row);
+      csv->Write(ToTrajectoryRow(result, m));
       MarkerTally& t = tallies[m.id];
       (m.status == MarkerStatus::kMeasured    ? t.measured
        : m.status == MarkerStatus::kPredicted ? t.predicted

@@ -10,6 +10,7 @@
 
 #include "sphere/calibration.hpp"
 #include "sphere/synthetic_scene.hpp"
+#include "support/look_scenes.hpp"
 
 namespace sphere {
 namespace {
@@ -20,20 +21,6 @@ constexpr double kMinCalibratedRecall = 0.98;  // check-set detection recall aft
 // Short clips: labelled frames are spread over the clip so fit and check frames differ in pose.
 constexpr int kClipFrames = 240;
 constexpr int kLabelledFrames = 12;
-
-synth::SceneOptions LookScene(const std::string& look, std::uint64_t seed) {
-  if (look == "lowlight") return synth::PresetOptions("lowlight", kClipFrames, seed);
-  synth::SceneOptions o = synth::PresetOptions("athlete", kClipFrames, seed);
-  if (look == "overexposed") {
-    o.gain = 2.0;
-  } else if (look == "coloured") {
-    for (synth::MarkerSpec& m : o.markers) m.albedo_bgr = cv::Vec3d(0.08, 0.35, 0.85);  // orange
-  } else if (look == "background") {
-    o.clutter.base_bgr = cv::Vec3d(0.55, 0.58, 0.50);  // light gray-green wall
-    o.clutter.texture_amplitude = 0.12;
-  }
-  return o;
-}
 
 std::vector<LabelledFrame> RenderLabelled(const synth::SceneRenderer& renderer, int count) {
   std::vector<LabelledFrame> labelled;
@@ -55,7 +42,7 @@ std::vector<LabelledFrame> RenderLabelled(const synth::SceneRenderer& renderer, 
 class HeldOutImprovementTest : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(HeldOutImprovementTest, CalibratedConfigBeatsDefaultsOnCheckFrames) {
-  synth::SceneRenderer renderer(LookScene(GetParam(), 5));
+  synth::SceneRenderer renderer(testing::LookScene(GetParam(), kClipFrames, 5));
   const std::vector<LabelledFrame> labelled = RenderLabelled(renderer, kLabelledFrames);
   CalibrationOptions options;
   options.fit_noise = false;

@@ -18,6 +18,7 @@
 #include "sphere/metrics.hpp"
 #include "sphere/synthetic_scene.hpp"
 #include "sphere/trajectory_io.hpp"
+#include "support/look_scenes.hpp"
 
 namespace sphere {
 namespace {
@@ -27,20 +28,6 @@ constexpr double kMaxNoiseRelativeError = 0.20;  // Kalman noise recovered withi
 
 // Short clips: labelled frames are spread over the clip so fit and check frames differ in pose.
 constexpr int kClipFrames = 240;
-
-synth::SceneOptions LookScene(const std::string& look, std::uint64_t seed) {
-  if (look == "lowlight") return synth::PresetOptions("lowlight", kClipFrames, seed);
-  synth::SceneOptions o = synth::PresetOptions("athlete", kClipFrames, seed);
-  if (look == "overexposed") {
-    o.gain = 2.0;
-  } else if (look == "coloured") {
-    for (synth::MarkerSpec& m : o.markers) m.albedo_bgr = cv::Vec3d(0.08, 0.35, 0.85);  // orange
-  } else if (look == "background") {
-    o.clutter.base_bgr = cv::Vec3d(0.55, 0.58, 0.50);  // light gray-green wall
-    o.clutter.texture_amplitude = 0.12;
-  }
-  return o;
-}
 
 // --- Kalman noise --------------------------------------------------------------------------
 
@@ -191,21 +178,6 @@ TEST(CalibrationSplitTest, DeterministicBySeedAndNeitherSetEmpty) {
 
 // --- End to end -----------------------------------------------------------------------------
 
-std::vector<TrajectoryRow> RowsOf(const FrameResult& r) {
-  std::vector<TrajectoryRow> rows;
-  for (const MarkerState& m : r.markers) {
-    TrajectoryRow row;
-    row.frame = r.frame_index;
-    row.time_s = r.time_s;
-    row.id = m.id;
-    row.circle = m.circle;
-    row.status = m.status;
-    row.quality = m.quality;
-    rows.push_back(row);
-  }
-  return rows;
-}
-
 enum class EngineStart { kFromTruth, kAutomaticAcquisition };
 
 // The engine over the frames that were not labelled, started from the truth of the first frame
@@ -231,8 +203,7 @@ SequenceMetrics RunEngine(const Engine::Options& options, const std::vector<cv::
   for (std::size_t i = 1; i < frames.size(); ++i) {
     const FrameResult& r = engine->Process(frames[i], times_s[i], static_cast<std::int64_t>(i));
     if (labelled[i]) continue;
-    const auto rows = RowsOf(r);
-    output.insert(output.end(), rows.begin(), rows.end());
+    AppendTrajectoryRows(r, &output);
     scored_truth.insert(scored_truth.end(), truth[i].begin(), truth[i].end());
   }
   return Evaluate(scored_truth, output);
@@ -241,7 +212,7 @@ SequenceMetrics RunEngine(const Engine::Options& options, const std::vector<cv::
 TEST(CalibrationEndToEndTest, CalibratedConfigImprovesEnginePrecisionOnTheRestOfTheClip) {
   constexpr int kFrames = 120;
   constexpr int kLabels = 8;
-  synth::SceneOptions scene = LookScene("coloured", 9);
+  synth::SceneOptions scene = testing::LookScene("coloured", kClipFrames, 9);
   scene.frame_count = kFrames;
   const synth::SceneRenderer renderer(scene);
   std::vector<cv::Mat> frames(kFrames);

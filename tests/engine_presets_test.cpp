@@ -37,11 +37,7 @@ EngineRun RunEngine(const testing::RenderedSequence& seq, const Engine::Options&
   auto engine = Engine::Create(options);
   engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
   EngineRun run;
-  auto append = [&](const FrameResult& r) {
-    for (const MarkerState& m : r.markers) {
-      run.rows.push_back({r.frame_index, r.time_s, m.id, m.circle, m.status, m.quality});
-    }
-  };
+  auto append = [&](const FrameResult& r) { AppendTrajectoryRows(r, &run.rows); };
   append(engine->InitialResult());
   for (std::size_t i = 1; i < seq.frames.size(); ++i) {
     append(engine->Process(seq.frames[i], seq.times_s[i]));

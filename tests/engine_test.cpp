@@ -26,21 +26,6 @@ synth::SceneOptions TwoMarkerScene(int frames) {
   return o;
 }
 
-std::vector<TrajectoryRow> Rows(const FrameResult& r) {
-  std::vector<TrajectoryRow> rows;
-  for (const MarkerState& m : r.markers) {
-    TrajectoryRow row;
-    row.frame = r.frame_index;
-    row.time_s = r.time_s;
-    row.id = m.id;
-    row.circle = m.circle;
-    row.status = m.status;
-    row.quality = m.quality;
-    rows.push_back(row);
-  }
-  return rows;
-}
-
 TEST(EngineTest, OptionsRejectBadValuesNamingTheField) {
   Engine::Options o;
   o.max_coast_s = -1;
@@ -109,11 +94,12 @@ TEST(EngineTest, FollowsTwoMovingMarkersWithSubPixelAccuracyAndTheirIds) {
   ASSERT_EQ(circles.size(), 2u);
   auto engine = Engine::Create({});
   engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
-  std::vector<TrajectoryRow> output = Rows(engine->InitialResult());
+  std::vector<TrajectoryRow> output;
+  AppendTrajectoryRows(engine->InitialResult(), &output);
   for (std::size_t i = 1; i < seq.frames.size(); ++i) {
     const FrameResult& r = engine->Process(seq.frames[i], seq.times_s[i]);
     ASSERT_TRUE(r.ok()) << r.error;
-    for (const TrajectoryRow& row : Rows(r)) output.push_back(row);
+    AppendTrajectoryRows(r, &output);
   }
   const SequenceMetrics m = Evaluate(seq.truth, output);
   EXPECT_EQ(m.failure_events, 0);
@@ -205,11 +191,10 @@ TEST(EngineTest, SmoothedTrajectoryHasOneRowPerMarkerPerFrame) {
   o.record_for_smoothing = true;
   auto engine = Engine::Create(o);
   engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
-  std::vector<TrajectoryRow> filtered = Rows(engine->InitialResult());
-  for (std::size_t i = 1; i < seq.frames.size(); ++i) {
-    for (const TrajectoryRow& row : Rows(engine->Process(seq.frames[i], seq.times_s[i])))
-      filtered.push_back(row);
-  }
+  std::vector<TrajectoryRow> filtered;
+  AppendTrajectoryRows(engine->InitialResult(), &filtered);
+  for (std::size_t i = 1; i < seq.frames.size(); ++i)
+    AppendTrajectoryRows(engine->Process(seq.frames[i], seq.times_s[i]), &filtered);
   const std::vector<TrajectoryRow> smoothed = engine->SmoothedTrajectory();
   ASSERT_EQ(smoothed.size(), filtered.size());
   const SequenceMetrics f = Evaluate(seq.truth, filtered);

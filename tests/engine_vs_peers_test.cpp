@@ -24,10 +24,7 @@ SequenceMetrics RunOurs(const testing::RenderedSequence& seq) {
   auto engine = Engine::Create({});
   engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
   std::vector<TrajectoryRow> rows;
-  auto append = [&](const FrameResult& r) {
-    for (const MarkerState& m : r.markers)
-      rows.push_back({r.frame_index, r.time_s, m.id, m.circle, m.status, m.quality});
-  };
+  auto append = [&](const FrameResult& r) { AppendTrajectoryRows(r, &rows); };
   append(engine->InitialResult());
   for (std::size_t i = 1; i < seq.frames.size(); ++i)
     append(engine->Process(seq.frames[i], seq.times_s[i]));

@@ -822,16 +822,7 @@ TEST(TrackerAppEquivalenceTest, BinaryCsvEqualsLibraryFrameByFrame) {
   std::unique_ptr<Engine> engine = Engine::Create(Engine::Options{});
   TrajectoryCsvWriter writer(lib_csv);
   auto write = [&](const FrameResult& result) {
-    for (const MarkerState& m : result.markers) {
-      TrajectoryRow row;
-      row.frame = result.frame_index;
-      row.time_s = result.time_s;
-      row.id = m.id;
-      row.circle = m.circle;
-      row.status = m.status;
-      row.quality = m.quality;
-      writer.Write(row);
-    }
+    for (const MarkerState& m : result.markers) writer.Write(ToTrajectoryRow(result, m));
     writer.EndFrame();
   };
   cv::Mat frame;

@@ -33,4 +33,15 @@ struct FrameResult {
   bool ok() const { return error.empty(); }
 };
 
+// The trajectory row (CSV row) of `marker` on the frame of `result`.
+inline TrajectoryRow ToTrajectoryRow(const FrameResult& result, const MarkerState& marker) {
+  return {result.frame_index, result.time_s, marker.id,
+          marker.circle,      marker.status, marker.quality};
+}
+
+// Appends one trajectory row per marker of `result` to `rows`.
+inline void AppendTrajectoryRows(const FrameResult& result, std::vector<TrajectoryRow>* rows) {
+  for (const MarkerState& m : result.markers) rows->push_back(ToTrajectoryRow(result, m));
+}
+
 }  // namespace sphere
