@@ -40,6 +40,39 @@ TEST(EngineTest, OptionsRejectBadValuesNamingTheField) {
   EXPECT_THROW(Engine::Create(o), std::invalid_argument);
 }
 
+// The options added for fast markers, partial discs and manoeuvres are validated like the rest.
+TEST(EngineTest, NewMotionAndSizeOptionsRejectBadValuesNamingTheField) {
+  const auto expect_named = [](const Engine::Options& o, const std::string& field) {
+    try {
+      Engine::Create(o);
+      ADD_FAILURE() << "expected std::invalid_argument for " << field;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    }
+  };
+  Engine::Options o;
+  o.blur_speed_px_per_frame = 0;
+  expect_named(o, "blur_speed_px_per_frame");
+  o = Engine::Options{};
+  o.blur_max_edge_sigma_px = 11;
+  expect_named(o, "blur_max_edge_sigma_px");
+  o = Engine::Options{};
+  o.look_prior_sigma_radii = -1;
+  expect_named(o, "look_prior_sigma_radii");
+  o = Engine::Options{};
+  o.min_whole_disc_radius_ratio = 1.5;
+  expect_named(o, "min_whole_disc_radius_ratio");
+  o = Engine::Options{};
+  o.max_radius_log_rate_per_s = 0;
+  expect_named(o, "max_radius_log_rate_per_s");
+  o = Engine::Options{};
+  o.filter.max_accel_psd_scale = 0.5;
+  expect_named(o, "max_accel_psd_scale");
+  o = Engine::Options{};
+  o.filter.nis_fading_weight = 0;
+  expect_named(o, "nis_fading_weight");
+}
+
 TEST(EngineTest, InitRejectsCirclesOutsideTheFrameAndDuplicates) {
   auto engine = Engine::Create({});
   const cv::Mat frame(240, 320, CV_8UC3, cv::Scalar::all(50));
