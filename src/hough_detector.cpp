@@ -61,7 +61,29 @@ void HoughDetector::Options::Validate() const {
   }
 }
 
-HoughDetector::HoughDetector(const Options& options) : options_(options) { options_.Validate(); }
+namespace {
+GradientCircleFinder::Options FinderOptions(const HoughDetector::Options& o) {
+  GradientCircleFinder::Options f;
+  f.dp = o.dp;
+  f.min_dist_px = o.min_dist_px;
+  f.canny_threshold = o.canny_threshold;
+  f.accumulator_threshold = o.accumulator_threshold;
+  f.min_radius_px = o.min_radius_px;
+  f.max_radius_px = o.max_radius_px;
+  f.blur_sigma_px = o.blur_sigma_px;
+  f.downscale = o.downscale;
+  f.max_circles = o.max_candidates;
+  return f;
+}
+}  // namespace
+
+HoughDetector::HoughDetector(const Options& options) : options_(options) {
+  options_.Validate();
+  if (options_.allocation_free && options_.method == HoughMethod::kGradient) {
+    finder_.emplace(FinderOptions(options_));
+    found_.reserve(static_cast<std::size_t>(options_.max_candidates));
+  }
+}
 
 void HoughDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
                            std::vector<CircleCandidate>* out) {
@@ -69,6 +91,17 @@ void HoughDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   const int s = options_.downscale;
   gray_ = internal::ScratchMat(&gray_storage_, roi.size(), CV_8U);
   ToGray8(frame(roi), &gray_);
+  if (finder_) {
+    // Downscale and blur included; circles come back in roi coordinates, strongest first.
+    finder_->Find(gray_, &found_);
+    for (const GradientCircleFinder::Found& f : found_) {
+      CircleCandidate c;
+      c.circle = Circle{roi.x + f.circle.cx, roi.y + f.circle.cy, f.circle.r};
+      if (c.circle.r < options_.min_radius_px || c.circle.r > options_.max_radius_px) continue;
+      out->push_back(c);
+    }
+    return;
+  }
   const cv::Mat* src = &gray_;
   if (s > 1) {
     small_ = internal::ScratchMat(

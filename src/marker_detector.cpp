@@ -88,6 +88,12 @@ HoughDetector::Options Shrunk(HoughDetector::Options o, int factor) {
   o.downscale = std::max(o.downscale, factor);
   return o;
 }
+// Search windows are searched on every frame for every marker: there the gradient method
+// runs on the detector's own scratch (the same circles, no allocation per call).
+HoughDetector::Options AllocationFree(HoughDetector::Options o) {
+  o.allocation_free = true;
+  return o;
+}
 const MarkerDetector::Options& Validated(const MarkerDetector::Options& o) {
   o.Validate();
   return o;
@@ -98,7 +104,7 @@ MarkerDetector::MarkerDetector(const Options& options)
     : options_(Validated(options)),
       roi_hsv_(options_.hsv),
       full_hsv_(Shrunk(options_.hsv, options_.full_frame_downscale)),
-      roi_hough_(options_.hough),
+      roi_hough_(AllocationFree(options_.hough)),
       full_hough_(Shrunk(options_.hough, options_.full_frame_downscale)),
       refiner_(options_.refinement) {
   raw_.reserve(256);

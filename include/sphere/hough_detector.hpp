@@ -8,6 +8,7 @@
 #include <opencv2/core.hpp>
 
 #include "sphere/circle_candidate.hpp"
+#include "sphere/gradient_circle_finder.hpp"
 
 namespace sphere {
 
@@ -33,6 +34,10 @@ class HoughDetector {
     double blur_sigma_px = 1.0;           // px, 0 (no blur)..10, Gaussian pre-blur
     int downscale = 1;                    // 1..8, the ROI is shrunk by this factor first
     int max_candidates = 32;              // 1..10000, strongest circles kept
+    // kGradient only: run the method on member scratch (GradientCircleFinder, no allocation
+    // per call in steady state) instead of cv::HoughCircles. The engine's search windows use
+    // it; full-frame and calibration runs keep OpenCV's implementations.
+    bool allocation_free = false;
     void Validate() const;
   };
 
@@ -50,6 +55,8 @@ class HoughDetector {
   cv::Mat gray_, small_, blurred_;
   cv::Mat gray_storage_, small_storage_, blurred_storage_;  // see internal::ScratchMat
   std::vector<cv::Vec3f> circles_;
+  std::optional<GradientCircleFinder> finder_;  // with options.allocation_free and kGradient
+  std::vector<GradientCircleFinder::Found> found_;
 };
 
 }  // namespace sphere
