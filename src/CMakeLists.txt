@@ -39,6 +39,7 @@ target_sources(sphere_core PRIVATE kalman_filter.cpp rts_smoother.cpp patch_samp
 
 # engine and its config file
 target_sources(sphere_core PRIVATE engine.cpp engine_config.cpp)
+target_sources(sphere_core PRIVATE ncc_matcher.cpp)
 
 # streaming: frame queue, frame pool, streaming tracker
 # (frame_queue.hpp and frame_result.hpp are header-only)

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <optional>
 #include <sstream>
 #include <stdexcept>
@@ -10,6 +11,8 @@
 
 #include "sphere/assignment.hpp"
 #include "sphere/frame_format.hpp"
+#include "sphere/internal/ncc_matcher.hpp"
+#include "sphere/internal/scratch_mat.hpp"
 #include "sphere/rts_smoother.hpp"
 
 namespace sphere {
@@ -158,8 +161,9 @@ struct Engine::Impl {
     double lost_since_s = 0.0;
     cv::Rect search;                   // this frame's ROI
     std::optional<Circle> look_match;  // this frame's MatchLastLook result, if it ran and found
-    cv::Mat look;        // gray square of side 2 r + 1 around look_centre, last measured frame
-    Circle look_centre;  // the filtered circle on that frame
+    cv::Mat look;          // gray square of side 2 r + 1 around look_centre, last measured frame
+    cv::Mat look_storage;  // look's pixels (see internal::ScratchMat: the side follows r)
+    Circle look_centre;    // the filtered circle on that frame
     double look_contrast = 0.0;  // gray levels, standard deviation of `look`
     double look_correlation = 0.0;
     // The look match is finer than this frame's fit (a smeared disc) and is fused with it;
@@ -244,7 +248,8 @@ struct Engine::Impl {
   std::vector<int> assignment;
   std::vector<int> lost_tracks;
   std::vector<char> taken;  // candidates assigned to a followed marker this frame
-  cv::Mat match_scores;     // MatchLastLook's correlation map
+  cv::Mat match_scores;     // MatchLastLook's correlation map (a view into look_matcher)
+  internal::NccMatcher look_matcher;
   AssignmentSolver solver;
 
   // `expected_r` is the marker's filtered radius. A detection much smaller or larger is most
@@ -616,7 +621,7 @@ struct Engine::Impl {
                                    t.search.height + 2 * half) &
                           cv::Rect(0, 0, frame_size.width, frame_size.height);
     if (area.width <= t.look.cols || area.height <= t.look.rows) return false;
-    cv::matchTemplate(gray(area), t.look, match_scores, cv::TM_CCOEFF_NORMED);
+    look_matcher.Match(gray(area), t.look, &match_scores);
     // The best shift under the prediction's Gaussian, not the best anywhere in the window:
     // another marker of the same look may be in it (a window this wide spans ~100 px).
     const Circle predicted = t.filter.circle();
@@ -707,14 +712,23 @@ struct Engine::Impl {
     const cv::Rect square(static_cast<int>(std::lround(c.cx)) - half,
                           static_cast<int>(std::lround(c.cy)) - half, 2 * half + 1, 2 * half + 1);
     if ((square & cv::Rect(0, 0, frame_size.width, frame_size.height)) != square) {
-      t->look.release();  // a marker at the border: its look is cut, not worth matching
+      t->look = cv::Mat();  // a marker at the border: its look is cut, not worth matching
       return;
     }
+    t->look = internal::ScratchMat(&t->look_storage, square.size(), CV_8U);
     gray(square).copyTo(t->look);
     t->look_centre = c;
-    cv::Scalar mean, stddev;
-    cv::meanStdDev(t->look, mean, stddev);
-    t->look_contrast = stddev[0];
+    double sum = 0.0, squares = 0.0;
+    for (int y = 0; y < t->look.rows; ++y) {
+      const std::uint8_t* row = t->look.ptr<std::uint8_t>(y);
+      for (int x = 0; x < t->look.cols; ++x) {
+        sum += row[x];
+        squares += static_cast<double>(row[x]) * row[x];
+      }
+    }
+    const double n = static_cast<double>(t->look.total());
+    const double mean = sum / n;
+    t->look_contrast = std::sqrt(std::max(squares / n - mean * mean, 0.0));
   }
 
   // Updates the filter's position with this frame's look match (the radius is left to the

@@ -274,11 +274,14 @@ void GradientCircleFinder::Vote(int min_r, int max_r) {
 
 void GradientCircleFinder::Centres(int threshold) {
   // Local maxima (ties resolved toward the lower-right neighbour, so a plateau gives one
-  // centre), strongest first, ties by position for a deterministic order.
+  // centre), strongest first, ties by position for a deterministic order. The image's first
+  // row and column of cells hold no centre: cv::HoughCircles' vote map is offset by a cell,
+  // so OpenCV never reports one there, and the engine's results are kept identical to it
+  // (such a centre lies on the search window's edge, with most of its rim outside anyway).
   const int acc_stride = acc_cols_ + 2;
   centres_.clear();
-  for (int y = 1; y <= acc_rows_; ++y) {
-    for (int x = 1; x <= acc_cols_; ++x) {
+  for (int y = 2; y <= acc_rows_; ++y) {
+    for (int x = 2; x <= acc_cols_; ++x) {
       const int i = y * acc_stride + x;
       const std::int32_t v = votes_[i];
       if (v > threshold && v > votes_[i - 1] && v >= votes_[i + 1] && v > votes_[i - acc_stride] &&

@@ -91,6 +91,8 @@ sphere_add_test(tracker_alloc SOURCES tracker_alloc_test.cpp support/allocation_
 
 # engine
 sphere_add_test(engine SOURCES engine_test.cpp support/allocation_counter.cpp LIBS sphere_core sphere_synthetic sphere_evaluation)
+sphere_add_test(ncc_matcher SOURCES ncc_matcher_test.cpp support/allocation_counter.cpp
+                LIBS sphere_core)
 sphere_add_test(engine_presets SOURCES engine_presets_test.cpp
                 LIBS sphere_core sphere_synthetic sphere_evaluation LABELS regression TIMEOUT 900)
 sphere_add_test(engine_vs_peers SOURCES engine_vs_peers_test.cpp

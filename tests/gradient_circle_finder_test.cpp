@@ -82,14 +82,12 @@ TEST(GradientCircleFinderTest, OptionsRejectBadValuesNamingTheField) {
   EXPECT_THROW(finder.Find(cv::Mat(20, 20, CV_8UC3), &out), std::invalid_argument);
 }
 
-// The same method as OpenCV's, so on the engine's kind of window (a sphere over clutter, off
-// centre) it finds the same circles, strongest first. One deliberate difference: OpenCV
-// never takes a centre in the window's first row or column (its vote map is offset by one
-// cell), this finder takes them like any other; the windows where that matters are rare.
+// The same method as OpenCV's, down to its rounding, so on the engine's kind of window (a
+// sphere over clutter, off centre) it finds exactly the circles OpenCV finds, in its order.
 // Downscaled, OpenCV's INTER_AREA and this box average round alike for a factor of 2.
 TEST(GradientCircleFinderTest, FindsTheCirclesOpenCvHoughGradientFinds) {
   constexpr double kMaxDifferencePx = 1e-3;
-  constexpr double kMinIdenticalShare = 0.95;
+  constexpr double kMinIdenticalShare = 1.0;
   for (int downscale : {1, 2}) {
     int windows = 0, identical = 0, circles = 0;
     for (std::uint64_t seed : {1, 2, 3}) {
