@@ -4,13 +4,24 @@
 #include <cassert>
 #include <cmath>
 
+#include "sphere/internal/scratch_mat.hpp"
+
 namespace sphere {
+
+void AssignmentSolver::Reserve(int max_rows, int max_cols) {
+  const auto n = static_cast<std::size_t>(std::max({max_rows, max_cols, 0}));
+  internal::ReserveScratch(&padded_, n * n);
+  for (std::vector<double>* v : {&u_, &v_, &min_to_}) internal::ReserveScratch(v, n + 1);
+  internal::ReserveScratch(&match_col_, n + 1);
+  internal::ReserveScratch(&way_, n + 1);
+  internal::ReserveScratch(&used_, n + 1);
+}
 
 int AssignmentSolver::Solve(const std::vector<double>& cost, int rows, int cols,
                             std::vector<int>* row_to_col) {
   assert(rows >= 0 && cols >= 0);
   assert(cost.size() >= static_cast<std::size_t>(rows) * static_cast<std::size_t>(cols));
-  row_to_col->assign(rows, -1);
+  internal::AssignScratch(row_to_col, static_cast<std::size_t>(rows), -1);
   if (rows == 0 || cols == 0) return 0;
 
   // Forbidden pairs become a cost larger than any sum of allowed ones, so the solver first
@@ -22,7 +33,7 @@ int AssignmentSolver::Solve(const std::vector<double>& cost, int rows, int cols,
   }
   const int n = std::max(rows, cols);
   const double forbidden = (max_allowed + 1.0) * (n + 1);
-  padded_.assign(static_cast<std::size_t>(n) * n, 0.0);
+  internal::AssignScratch(&padded_, static_cast<std::size_t>(n) * n, 0.0);
   for (int r = 0; r < rows; ++r) {
     for (int c = 0; c < cols; ++c) {
       const double x = cost[r * cols + c];
@@ -32,15 +43,16 @@ int AssignmentSolver::Solve(const std::vector<double>& cost, int rows, int cols,
 
   // Shortest augmenting path with row/column potentials (1-based, index 0 is a sentinel).
   const double kInf = std::numeric_limits<double>::infinity();
-  u_.assign(n + 1, 0.0);
-  v_.assign(n + 1, 0.0);
-  match_col_.assign(n + 1, 0);  // match_col_[col] = row assigned to col (1-based), 0 = none
-  way_.assign(n + 1, 0);
+  internal::AssignScratch(&u_, static_cast<std::size_t>(n + 1), 0.0);
+  internal::AssignScratch(&v_, static_cast<std::size_t>(n + 1), 0.0);
+  internal::AssignScratch(&match_col_, static_cast<std::size_t>(n + 1),
+                          0);  // match_col_[col] = row assigned to col (1-based), 0 = none
+  internal::AssignScratch(&way_, static_cast<std::size_t>(n + 1), 0);
   for (int row = 1; row <= n; ++row) {
     match_col_[0] = row;
     int col0 = 0;
-    min_to_.assign(n + 1, kInf);
-    used_.assign(n + 1, 0);
+    internal::AssignScratch(&min_to_, static_cast<std::size_t>(n + 1), kInf);
+    internal::AssignScratch(&used_, static_cast<std::size_t>(n + 1), 0);
     do {
       used_[col0] = 1;
       const int row0 = match_col_[col0];

@@ -339,6 +339,12 @@ struct Engine::Impl {
     track->left_frame = false;
     track->appearance = RelativeDiscMean(circle);
     StoreLook(track);
+    // The tracker is seeded afresh on each use (TrackFromLastFrame); running it once here
+    // sizes its scratch for this marker, so that its first use does not allocate.
+    if (options.use_tracker) {
+      track->tracker.Init(gray, circle);
+      track->tracker.Update(gray, cv::Point2d(circle.cx, circle.cy));
+    }
   }
 
   void FillResult(FrameResult* out, double time_s) const {
@@ -397,6 +403,41 @@ struct Engine::Impl {
     tracks.clear();
     tracks.reserve(static_cast<std::size_t>(options.max_markers));
     candidates.reserve(static_cast<std::size_t>(options.max_markers) * 8 + 64);
+    // The assignment's problem is at most every marker against every candidate.
+    const auto max_rows = static_cast<std::size_t>(options.max_markers);
+    internal::ReserveScratch(&cost, max_rows * candidates.capacity());
+    internal::ReserveScratch(&taken, candidates.capacity());
+    internal::ReserveScratch(&assignment, max_rows);
+    internal::ReserveScratch(&lost_tracks, max_rows);
+    solver.Reserve(options.max_markers, static_cast<int>(candidates.capacity()));
+    ReserveWindowScratch(frame);
+  }
+
+  // Issue 7: steady state allocates nothing. Every per-marker step runs on scratch that grows
+  // only when a window is larger than any before, and a marker's window grows while it coasts
+  // (its uncertainty widens the search up to max_search_half_px): without this, the first
+  // occlusion of a run would allocate, on the tracking thread of a live 240 fps capture.
+  // So each window detector is run once here on the largest window (results discarded; a
+  // detector keeps no state from call to call but its scratch), the whole-frame detector on
+  // the frame, and the look matcher is sized for the largest window and look.
+  void ReserveWindowScratch(const cv::Mat& frame) {
+    const double max_r =
+        std::max(options.detection.hough.max_radius_px, options.detection.hsv.max_radius_px);
+    const Circle centre{0.5 * (frame_size.width - 1), 0.5 * (frame_size.height - 1), max_r};
+    const cv::Rect largest =
+        SearchWindow(centre.cx, centre.cy, options.max_search_half_px, frame_size);
+    if (largest.area() == 0) return;
+    for (MarkerDetector* d : {&detector, &blur_detector}) {
+      d->Detect(frame, largest, std::nullopt, 0.0, &roi_candidates);  // every detector runs
+      d->Detect(frame, largest, centre, centre.r, &roi_candidates);   // the widest margins
+    }
+    full_frame_detector.Detect(frame, cv::Rect(cv::Point(0, 0), frame_size), std::nullopt, 0.0,
+                               &roi_candidates);
+    roi_candidates.clear();
+    const int look_side = 2 * static_cast<int>(std::lround(max_r)) + 1;
+    look_matcher.Reserve(cv::Size(std::min(frame_size.width, largest.width + look_side),
+                                  std::min(frame_size.height, largest.height + look_side)),
+                         cv::Size(look_side, look_side));
   }
 
   // Share of the disc inside the image, 0..1 (sampled on a grid near the border). A circle
@@ -914,7 +955,7 @@ struct Engine::Impl {
     // 4: assign candidates to the followed markers on the Mahalanobis cost.
     const int rows = static_cast<int>(tracks.size());
     const int cols = static_cast<int>(candidates.size());
-    cost.assign(static_cast<std::size_t>(rows) * cols, kForbiddenCost);
+    internal::AssignScratch(&cost, static_cast<std::size_t>(rows) * cols, kForbiddenCost);
     for (int r = 0; r < rows; ++r) {
       const Track& t = tracks[r];
       if (t.status == MarkerStatus::kLost) continue;
@@ -930,7 +971,7 @@ struct Engine::Impl {
         }
       }
     }
-    taken.assign(candidates.size(), 0);
+    internal::AssignScratch(&taken, candidates.size(), 0);
     for (int r = 0; r < rows; ++r) {
       if (assignment[r] >= 0) taken[assignment[r]] = 1;
     }
@@ -1006,7 +1047,7 @@ struct Engine::Impl {
     const int rows = static_cast<int>(lost_tracks.size());
     const int cols = static_cast<int>(candidates.size());
     if (rows == 0 || cols == 0) return;
-    cost.assign(static_cast<std::size_t>(rows) * cols, kForbiddenCost);
+    internal::AssignScratch(&cost, static_cast<std::size_t>(rows) * cols, kForbiddenCost);
     for (int c = 0; c < cols; ++c) {
       const CircleCandidate& d = candidates[c].detection;
       if (taken[c] || d.score < options.min_reacquire_score || NearActiveTrack(d.circle)) continue;

@@ -5,9 +5,13 @@
 #include <stdexcept>
 
 #include "sphere/internal/detector_checks.hpp"
+#include "sphere/internal/scratch_mat.hpp"
 
 namespace sphere {
 
+using internal::AssignScratch;
+using internal::ReserveScratch;
+using internal::ResizeScratch;
 using internal::ThrowOption;
 
 void GradientCircleFinder::Options::Validate() const {
@@ -96,7 +100,7 @@ void GradientCircleFinder::Downscale(const cv::Mat& gray) {
   const int s = options_.downscale;
   width_ = std::max(1, gray.cols / s);
   height_ = std::max(1, gray.rows / s);
-  small_.resize(static_cast<std::size_t>(width_) * height_);
+  ResizeScratch(&small_, static_cast<std::size_t>(width_) * height_);
   for (int y = 0; y < height_; ++y) {
     const int y_end = std::min(gray.rows, (y + 1) * s);
     for (int x = 0; x < width_; ++x) {
@@ -121,7 +125,7 @@ void GradientCircleFinder::Blur() {
   const int size = static_cast<int>(kernel_.size());
   const int half = size / 2;
   const std::size_t w = static_cast<std::size_t>(width_);
-  row_blurred_.resize(w * height_);
+  ResizeScratch(&row_blurred_, w * height_);
   for (int y = 0; y < height_; ++y) {
     const std::uint8_t* in = source_ + y * source_step_;
     std::uint16_t* out = row_blurred_.data() + y * w;
@@ -134,7 +138,7 @@ void GradientCircleFinder::Blur() {
       out[x] = static_cast<std::uint16_t>(sum);
     }
   }
-  blurred_.resize(w * height_);
+  ResizeScratch(&blurred_, w * height_);
   constexpr std::int32_t kHalfUnit = 1 << (2 * kKernelFractionBits - 1);
   for (int y = 0; y < height_; ++y) {
     std::uint8_t* out = blurred_.data() + y * w;
@@ -154,8 +158,8 @@ void GradientCircleFinder::Blur() {
 void GradientCircleFinder::Gradient() {
   // 3x3 Sobel, replicated border.
   const std::size_t w = static_cast<std::size_t>(width_);
-  dx_.resize(w * height_);
-  dy_.resize(w * height_);
+  ResizeScratch(&dx_, w * height_);
+  ResizeScratch(&dy_, w * height_);
   for (int y = 0; y < height_; ++y) {
     const std::uint8_t* up = source_ + std::max(y - 1, 0) * source_step_;
     const std::uint8_t* mid = source_ + y * source_step_;
@@ -179,8 +183,8 @@ void GradientCircleFinder::Edges(int low, int high) {
   // around the image keeps the neighbour reads inside.
   const int stride = width_ + 2;
   const std::size_t cells = static_cast<std::size_t>(stride) * (height_ + 2);
-  magnitude_.assign(cells, 0);
-  edge_state_.assign(cells, 1);
+  AssignScratch(&magnitude_, cells, 0);
+  AssignScratch(&edge_state_, cells, 1);
   const std::size_t w = static_cast<std::size_t>(width_);
   for (int y = 0; y < height_; ++y) {
     for (int x = 0; x < width_; ++x) {
@@ -238,7 +242,7 @@ void GradientCircleFinder::Vote(int min_r, int max_r) {
   acc_cols_ = static_cast<int>(std::ceil(width_ * inv_dp));
   acc_rows_ = static_cast<int>(std::ceil(height_ * inv_dp));
   const int acc_stride = acc_cols_ + 2;
-  votes_.assign(static_cast<std::size_t>(acc_stride) * (acc_rows_ + 2), 0);
+  AssignScratch(&votes_, static_cast<std::size_t>(acc_stride) * (acc_rows_ + 2), 0);
   edge_points_.clear();
   const int edge_stride = width_ + 2;
   const std::size_t w = static_cast<std::size_t>(width_);
@@ -306,7 +310,7 @@ void GradientCircleFinder::Radii(int min_r, int max_r, int threshold) {
   for (std::int32_t index : centres_) {
     const float cx = (index % acc_stride - 1 + 0.5f) * dp;
     const float cy = (index / acc_stride - 1 + 0.5f) * dp;
-    bin_counts_.assign(static_cast<std::size_t>(bins), 0);
+    AssignScratch(&bin_counts_, static_cast<std::size_t>(bins), 0);
     for (const cv::Point& p : edge_points_) {
       const float ex = p.x - cx, ey = p.y - cy;
       const float d2 = ex * ex + ey * ey;
@@ -365,12 +369,10 @@ void GradientCircleFinder::Find(const cv::Mat& gray, std::vector<Found>* circles
   // Point lists are bounded by the pixel count: reserving that keeps their growth (and so the
   // allocations) to calls on a larger image than before, whatever the image holds.
   const std::size_t pixels = static_cast<std::size_t>(width_) * height_;
-  if (edge_points_.capacity() < pixels) {
-    edge_points_.reserve(pixels);
-    edge_stack_.reserve(pixels);
-    centres_.reserve(pixels);
-    estimated_.reserve(pixels);
-  }
+  ReserveScratch(&edge_points_, pixels);
+  ReserveScratch(&edge_stack_, pixels);
+  ReserveScratch(&centres_, pixels);
+  ReserveScratch(&estimated_, pixels);
   if (!kernel_.empty()) Blur();
   Gradient();
   const int canny_high = static_cast<int>(std::lrint(options_.canny_threshold));

@@ -114,6 +114,15 @@ int ConnectedComponents(const cv::Mat& mask, cv::Mat* labels, std::vector<int>* 
                         std::vector<int>* roots, cv::Mat* stats_storage, cv::Mat* stats) {
   const int rows = mask.rows, cols = mask.cols;
   const int blocks_per_row = (cols + 1) / 2;
+  // At most one provisional label per 2x2 block: reserving that bound keeps the tables from
+  // growing (allocating) on a later, busier mask of a window no larger than this one.
+  const std::size_t max_labels =
+      static_cast<std::size_t>(blocks_per_row) * static_cast<std::size_t>((rows + 1) / 2) + 1;
+  internal::ReserveScratch(parent, max_labels);
+  internal::ReserveScratch(label_stats, max_labels);
+  internal::ReserveScratch(roots, max_labels);
+  internal::ScratchMat(stats_storage, cv::Size(cv::CC_STAT_MAX, static_cast<int>(max_labels)),
+                       CV_32S);
   parent->clear();
   label_stats->clear();
   parent->push_back(0);
@@ -435,6 +444,7 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
   const int n = ConnectedComponents(mask_, &labels_, &parent_, &label_stats_, &roots_,
                                     &stats_storage_, &stats_);
   order_.clear();
+  internal::ReserveScratch(&order_, parent_.capacity());
   const double min_r = options_.min_radius_px / scale;
   const double max_r = options_.max_radius_px / scale;
   for (int i = 1; i < n; ++i) {

@@ -9,6 +9,18 @@
 
 namespace sphere::internal {
 
+void NccMatcher::Reserve(const cv::Size& largest_image, const cv::Size& largest_templ) {
+  const auto w = static_cast<std::size_t>(std::max(largest_image.width, 1));
+  const auto h = static_cast<std::size_t>(std::max(largest_image.height, 1));
+  ScratchMat(&scores_storage_, largest_image, CV_32F);  // the map is never larger
+  ReserveScratch(&image_, w * h);
+  ReserveScratch(&weights_, static_cast<std::size_t>(std::max(largest_templ.area(), 1)));
+  ReserveScratch(&sums_, (w + 1) * (h + 1));
+  ReserveScratch(&squares_, (w + 1) * (h + 1));
+  ReserveScratch(&row_sums_, w);
+  ReserveScratch(&numerator_, w);
+}
+
 void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scores) {
   CV_Assert(image.type() == CV_8UC1 && templ.type() == CV_8UC1);
   CV_Assert(!templ.empty() && templ.cols <= image.cols && templ.rows <= image.rows);
@@ -21,12 +33,12 @@ void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scor
   // template row stay below 2^24 (for templates up to 258 px wide), so float arithmetic is
   // exact there and the whole-template sums, in double, are exact integers.
   const std::size_t w = static_cast<std::size_t>(width);
-  image_.resize(w * height);
+  ResizeScratch(&image_, w * height);
   for (int y = 0; y < height; ++y) {
     const std::uint8_t* row = image.ptr<std::uint8_t>(y);
     std::copy(row, row + width, image_.begin() + static_cast<std::ptrdiff_t>(y * w));
   }
-  weights_.resize(static_cast<std::size_t>(tw) * th);
+  ResizeScratch(&weights_, static_cast<std::size_t>(tw) * th);
   double templ_sum = 0.0, templ_squares = 0.0;
   for (int y = 0; y < th; ++y) {
     const std::uint8_t* row = templ.ptr<std::uint8_t>(y);
@@ -48,8 +60,8 @@ void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scor
 
   // Integral images of the pixels and their squares give every window's mean and variance.
   const std::size_t stride = w + 1;
-  sums_.assign(stride * (height + 1), 0.0);
-  squares_.assign(stride * (height + 1), 0.0);
+  AssignScratch(&sums_, stride * (height + 1), 0.0);
+  AssignScratch(&squares_, stride * (height + 1), 0.0);
   for (int y = 0; y < height; ++y) {
     double row_sum = 0.0, row_squares = 0.0;
     for (int x = 0; x < width; ++x) {
@@ -62,8 +74,8 @@ void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scor
   }
 
   const std::size_t ow = static_cast<std::size_t>(out_w);
-  row_sums_.resize(ow);
-  numerator_.resize(ow);
+  ResizeScratch(&row_sums_, ow);
+  ResizeScratch(&numerator_, ow);
   for (int y = 0; y < out_h; ++y) {
     std::fill(numerator_.begin(), numerator_.end(), 0.0);
     for (int ty = 0; ty < th; ++ty) {

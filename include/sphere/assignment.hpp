@@ -20,6 +20,10 @@ class AssignmentSolver {
   // cost over the largest possible set of allowed pairs. Returns the number of assigned rows.
   int Solve(const std::vector<double>& cost, int rows, int cols, std::vector<int>* row_to_col);
 
+  // Sizes the scratch for problems up to max_rows x max_cols, so that no later Solve within
+  // them allocates (the engine's candidate count varies from frame to frame).
+  void Reserve(int max_rows, int max_cols);
+
  private:
   std::vector<double> padded_;  // square matrix, forbidden pairs replaced by a large finite cost
   std::vector<double> u_, v_, min_to_;

@@ -18,6 +18,10 @@ class NccMatcher {
   // into this matcher's storage, valid until the next call.
   void Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scores);
 
+  // Sizes the scratch for images and templates up to these sizes, so that no later Match
+  // within them allocates.
+  void Reserve(const cv::Size& largest_image, const cv::Size& largest_templ);
+
  private:
   cv::Mat scores_storage_;         // see internal::ScratchMat
   std::vector<float> image_;       // the image as floats, row-major

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -27,6 +28,25 @@ inline cv::Mat ScratchMat(cv::Mat* storage, cv::Size size, int type) {
     storage->create(1, static_cast<int>(grown), CV_8U);
   }
   return cv::Mat(size, type, storage->data);
+}
+
+// The same policy for scratch vectors: `v` holds n elements (assigned `value` with
+// AssignScratch) and reallocates only when n exceeds every earlier size, with the same
+// headroom. std::vector::resize alone would grow to exactly n, and so reallocate again when a
+// window grows by a pixel on the next frame.
+template <typename T>
+void ReserveScratch(std::vector<T>* v, std::size_t n) {
+  if (v->capacity() < n) v->reserve(n + n / 2);
+}
+template <typename T>
+void ResizeScratch(std::vector<T>* v, std::size_t n) {
+  ReserveScratch(v, n);
+  v->resize(n);
+}
+template <typename T, typename Value>
+void AssignScratch(std::vector<T>* v, std::size_t n, const Value& value) {
+  ReserveScratch(v, n);
+  v->assign(n, static_cast<T>(value));
 }
 
 }  // namespace sphere::internal
