@@ -410,30 +410,26 @@ struct Engine::Impl {
     internal::ReserveScratch(&assignment, max_rows);
     internal::ReserveScratch(&lost_tracks, max_rows);
     solver.Reserve(options.max_markers, static_cast<int>(candidates.capacity()));
-    ReserveWindowScratch(frame);
+    // A detector writes at most its max_candidates (the whole-frame one the most).
+    roi_candidates.reserve(static_cast<std::size_t>(full_frame_detector.options().max_candidates));
+    ReserveWindowScratch();
   }
 
   // Issue 7: steady state allocates nothing. Every per-marker step runs on scratch that grows
   // only when a window is larger than any before, and a marker's window grows while it coasts
   // (its uncertainty widens the search up to max_search_half_px): without this, the first
   // occlusion of a run would allocate, on the tracking thread of a live 240 fps capture.
-  // So each window detector is run once here on the largest window (results discarded; a
-  // detector keeps no state from call to call but its scratch), the whole-frame detector on
-  // the frame, and the look matcher is sized for the largest window and look.
-  void ReserveWindowScratch(const cv::Mat& frame) {
+  // So the window detectors and the look matcher are sized here for the largest window and
+  // the largest marker the detectors look for.
+  void ReserveWindowScratch() {
     const double max_r =
         std::max(options.detection.hough.max_radius_px, options.detection.hsv.max_radius_px);
-    const Circle centre{0.5 * (frame_size.width - 1), 0.5 * (frame_size.height - 1), max_r};
-    const cv::Rect largest =
-        SearchWindow(centre.cx, centre.cy, options.max_search_half_px, frame_size);
+    // SearchWindow spans up to 2 half + 2 px.
+    const int side = 2 * static_cast<int>(std::ceil(options.max_search_half_px)) + 2;
+    const cv::Rect largest = cv::Rect(0, 0, side, side) & cv::Rect(cv::Point(0, 0), frame_size);
     if (largest.area() == 0) return;
-    for (MarkerDetector* d : {&detector, &blur_detector}) {
-      d->Detect(frame, largest, std::nullopt, 0.0, &roi_candidates);  // every detector runs
-      d->Detect(frame, largest, centre, centre.r, &roi_candidates);   // the widest margins
-    }
-    full_frame_detector.Detect(frame, cv::Rect(cv::Point(0, 0), frame_size), std::nullopt, 0.0,
-                               &roi_candidates);
-    roi_candidates.clear();
+    detector.Reserve(largest.size(), max_r);
+    blur_detector.Reserve(largest.size(), max_r);
     const int look_side = 2 * static_cast<int>(std::lround(max_r)) + 1;
     look_matcher.Reserve(cv::Size(std::min(frame_size.width, largest.width + look_side),
                                   std::min(frame_size.height, largest.height + look_side)),

@@ -352,6 +352,31 @@ void GradientCircleFinder::Radii(int min_r, int max_r, int threshold) {
   });
 }
 
+void GradientCircleFinder::Reserve(const cv::Size& largest) {
+  const int s = options_.downscale;
+  const auto w = static_cast<std::size_t>(std::max(1, largest.width / s));
+  const auto h = static_cast<std::size_t>(std::max(1, largest.height / s));
+  for (std::vector<std::uint8_t>* v : {&small_, &blurred_}) ReserveScratch(v, w * h);
+  ReserveScratch(&row_blurred_, w * h);
+  ReserveScratch(&dx_, w * h);
+  ReserveScratch(&dy_, w * h);
+  ReserveScratch(&magnitude_, (w + 2) * (h + 2));
+  ReserveScratch(&edge_state_, (w + 2) * (h + 2));
+  ReserveScratch(&edge_stack_, w * h);
+  ReserveScratch(&edge_points_, w * h);
+  ReserveScratch(&centres_, w * h);
+  ReserveScratch(&estimated_, w * h);
+  const auto cells = [&](std::size_t n) {
+    return static_cast<std::size_t>(std::ceil(static_cast<double>(n) / options_.dp)) + 2;
+  };
+  ReserveScratch(&votes_, cells(w) * cells(h));
+  const int min_r = std::max(1, static_cast<int>(std::floor(options_.min_radius_px / s)));
+  const int max_r = std::max(min_r + 2, static_cast<int>(std::ceil(options_.max_radius_px / s)));
+  ReserveScratch(
+      &bin_counts_,
+      static_cast<std::size_t>(std::lround((max_r - min_r) / options_.dp * kBinsPerCell)) + 1);
+}
+
 void GradientCircleFinder::Find(const cv::Mat& gray, std::vector<Found>* circles) {
   if (gray.empty() || gray.type() != CV_8UC1) {
     throw std::invalid_argument("GradientCircleFinder::Find: the image must be non-empty CV_8UC1.");

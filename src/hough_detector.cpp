@@ -85,6 +85,11 @@ HoughDetector::HoughDetector(const Options& options) : options_(options) {
   }
 }
 
+void HoughDetector::Reserve(const cv::Size& largest_roi) {
+  internal::ScratchMat(&gray_storage_, largest_roi, CV_8U);
+  if (finder_) finder_->Reserve(largest_roi);
+}
+
 void HoughDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
                            std::vector<CircleCandidate>* out) {
   internal::CheckFrameAndRoi("HoughDetector::Detect", frame, roi);

@@ -485,6 +485,28 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
   }
 }
 
+void HsvDetector::Reserve(const cv::Size& largest_roi) {
+  const int s = options_.downscale;
+  const cv::Size size(std::max(1, largest_roi.width / s), std::max(1, largest_roi.height / s));
+  if (s > 1) internal::ScratchMat(&small_storage_, size, CV_8UC3);
+  internal::ScratchMat(&hsv_storage_, size, CV_8UC3);
+  for (cv::Mat* storage : {&raw_mask_storage_, &mask_storage_, &tmp_mask_storage_, &morph_storage_,
+                           &sig_mask_storage_}) {
+    internal::ScratchMat(storage, size, CV_8U);
+  }
+  internal::ScratchMat(&labels_storage_, size, CV_32S);
+  // The component tables' bound, as ConnectedComponents reserves it.
+  const std::size_t max_labels = static_cast<std::size_t>((size.width + 1) / 2) *
+                                     static_cast<std::size_t>((size.height + 1) / 2) +
+                                 1;
+  internal::ReserveScratch(&parent_, max_labels);
+  internal::ReserveScratch(&label_stats_, max_labels);
+  internal::ReserveScratch(&roots_, max_labels);
+  internal::ReserveScratch(&order_, max_labels);
+  internal::ScratchMat(&stats_storage_, cv::Size(cv::CC_STAT_MAX, static_cast<int>(max_labels)),
+                       CV_32S);
+}
+
 double HsvDetector::ColourScore(const Circle& circle) const {
   if (raw_mask_.empty() || circle.r <= 0) return 0.0;
   const int s = options_.downscale;

@@ -156,6 +156,16 @@ bool MarkerDetector::RefineCandidate(const CircleCandidate& raw, const cv::Rect&
   return true;
 }
 
+void MarkerDetector::Reserve(const cv::Size& largest_roi, double max_radius_px) {
+  roi_hsv_.Reserve(largest_roi);
+  roi_hough_.Reserve(largest_roi);
+  // PrepareGray's region: the roi plus its margin on each side.
+  const int margin = static_cast<int>(std::ceil(1.5 * max_radius_px)) + 4;
+  internal::ScratchMat(&gray_storage_,
+                       cv::Size(largest_roi.width + 2 * margin, largest_roi.height + 2 * margin),
+                       CV_8U);
+}
+
 void MarkerDetector::PrepareGray(const cv::Mat& frame, const cv::Rect& roi, double max_radius_px) {
   // Gray copy of the roi plus a margin: a disc found near the roi border is refined whole.
   const int margin = static_cast<int>(std::ceil(1.5 * max_radius_px)) + 4;

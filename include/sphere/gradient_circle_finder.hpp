@@ -60,6 +60,9 @@ class GradientCircleFinder {
   // not CV_8UC1.
   void Find(const cv::Mat& gray, std::vector<Found>* circles);
 
+  // Sizes the scratch for images up to `largest`, so that no later Find within it allocates.
+  void Reserve(const cv::Size& largest);
+
   const Options& options() const { return options_; }
 
  private:

@@ -48,6 +48,10 @@ class HoughDetector {
   // empty or unusable frame or an roi not inside the frame.
   void Detect(const cv::Mat& frame, const cv::Rect& roi, std::vector<CircleCandidate>* out);
 
+  // Sizes the per-call scratch for rois up to `largest_roi`, so that no later call within it
+  // allocates (with allocation_free; cv::HoughCircles allocates on every call regardless).
+  void Reserve(const cv::Size& largest_roi);
+
   const Options& options() const { return options_; }
 
  private:

@@ -68,6 +68,10 @@ class HsvDetector {
   // the signature (before morphology). 0 when the disc misses that roi.
   double ColourScore(const Circle& circle) const;
 
+  // Sizes the per-call scratch for rois up to `largest_roi` (8-bit BGR or gray frames), so
+  // that no later call within it allocates.
+  void Reserve(const cv::Size& largest_roi);
+
   const Options& options() const { return options_; }
 
  private:

@@ -61,6 +61,10 @@ class MarkerDetector {
   void Detect(const cv::Mat& frame, const cv::Rect& roi, const std::optional<Circle>& prior,
               double prior_sigma_px, std::vector<CircleCandidate>* out);
 
+  // Sizes the ROI-mode scratch for rois up to `largest_roi` holding markers up to
+  // max_radius_px, so that no later ROI-mode call within them allocates.
+  void Reserve(const cv::Size& largest_roi, double max_radius_px);
+
   const Options& options() const { return options_; }
 
  private:
