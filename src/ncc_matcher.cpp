@@ -9,6 +9,32 @@
 
 namespace sphere::internal {
 
+namespace {
+
+// Side of the square transform holding a width x height image: a power of two (RealFft2d).
+int FftSide(int width, int height) {
+  int n = 4;
+  while (n < width || n < height) n *= 2;
+  return n;
+}
+
+int Log2(int n) {
+  int bits = 0;
+  while ((1 << bits) < n) ++bits;
+  return bits;
+}
+
+}  // namespace
+
+RealFft2d& NccMatcher::FftOfSide(int n) {
+  // Every smaller side too: a later, smaller image then finds its transform built.
+  for (int side = 4; side <= n; side *= 2) {
+    std::optional<RealFft2d>& fft = ffts_[Log2(side)];
+    if (!fft) fft.emplace(side);
+  }
+  return *ffts_[Log2(n)];
+}
+
 void NccMatcher::Reserve(const cv::Size& largest_image, const cv::Size& largest_templ) {
   const auto w = static_cast<std::size_t>(std::max(largest_image.width, 1));
   const auto h = static_cast<std::size_t>(std::max(largest_image.height, 1));
@@ -17,8 +43,111 @@ void NccMatcher::Reserve(const cv::Size& largest_image, const cv::Size& largest_
   ReserveScratch(&weights_, static_cast<std::size_t>(std::max(largest_templ.area(), 1)));
   ReserveScratch(&sums_, (w + 1) * (h + 1));
   ReserveScratch(&squares_, (w + 1) * (h + 1));
-  ReserveScratch(&row_sums_, w);
-  ReserveScratch(&numerator_, w);
+  ReserveScratch(&numerators_, w * h);
+  const int largest_side = FftSide(largest_image.width, largest_image.height);
+  if (largest_side > kMaxFftSide) return;
+  FftOfSide(largest_side);
+  ScratchMat(&padded_image_storage_, cv::Size(largest_side, largest_side), CV_32F);
+  ScratchMat(&padded_templ_storage_, cv::Size(largest_side, largest_side), CV_32F);
+  ScratchMat(&correlation_storage_, cv::Size(largest_side, largest_side), CV_32F);
+  for (cv::Mat* storage : {&image_spectrum_storage_, &templ_spectrum_storage_}) {
+    ScratchMat(storage, cv::Size(largest_side / 2 + 1, largest_side), CV_32FC2);
+  }
+}
+
+void NccMatcher::DirectNumerators(int width, int out_w, int out_h, int tw, int th,
+                                  double templ_mean) {
+  // Pixels and template as floats: products of two gray levels and their sums along one
+  // template row stay below 2^24 (for templates up to 258 px wide), so float arithmetic is
+  // exact there and the whole-template sums, in double, are exact integers.
+  const std::size_t w = static_cast<std::size_t>(width);
+  const std::size_t ow = static_cast<std::size_t>(out_w);
+  for (int y = 0; y < out_h; ++y) {
+    double* numerator = numerators_.data() + y * ow;
+    std::fill(numerator, numerator + ow, 0.0);
+    for (int ty = 0; ty < th; ++ty) {
+      const float* weights = weights_.data() + static_cast<std::size_t>(ty) * tw;
+      const float* pixels = image_.data() + (y + ty) * w;
+      // One template row against kBlock neighbouring shifts at a time, their sums held in
+      // registers across the row (independent sums, which the compiler vectorises); exact,
+      // so the order of the additions does not matter.
+      constexpr std::size_t kBlock = 16;
+      std::size_t x0 = 0;
+      for (; x0 + kBlock <= ow; x0 += kBlock) {
+        float block[kBlock] = {};
+        for (int tx = 0; tx < tw; ++tx) {
+          const float weight = weights[tx];
+          const float* from = pixels + x0 + tx;
+          for (std::size_t k = 0; k < kBlock; ++k) block[k] += weight * from[k];
+        }
+        for (std::size_t k = 0; k < kBlock; ++k) numerator[x0 + k] += block[k];
+      }
+      for (; x0 < ow; ++x0) {
+        float sum = 0.0f;
+        for (int tx = 0; tx < tw; ++tx) sum += weights[tx] * pixels[x0 + tx];
+        numerator[x0] += sum;
+      }
+    }
+    // sum (I - mean I)(T - mean T) = sum I T - mean T sum I, the window sums from sums_.
+    const std::size_t stride = w + 1;
+    const double* s0 = sums_.data() + y * stride;
+    const double* s1 = sums_.data() + (y + th) * stride;
+    for (std::size_t x = 0; x < ow; ++x) {
+      numerator[x] -= templ_mean * (s1[x + tw] - s1[x] - s0[x + tw] + s0[x]);
+    }
+  }
+}
+
+void NccMatcher::FftNumerators(int width, int height, int out_w, int out_h, int tw, int th,
+                               double templ_mean, double image_mean) {
+  // Correlation theorem: the correlation of the template with the image at every shift is
+  // the inverse transform of conj(T) x I, in n log n instead of the template's area per
+  // shift. Both are centred first (the template on its mean, the image on its own): the sum
+  // of T - mean T against I - c is the wanted sum (the centred template sums to 0), and its
+  // terms then cancel little, so single precision keeps ~1e-6 of the score. The image fits
+  // in the n x n transform, so no shift wraps around.
+  const int n = FftSide(width, height);
+  RealFft2d& fft = FftOfSide(n);
+  const cv::Size square(n, n);
+  cv::Mat padded_image = ScratchMat(&padded_image_storage_, square, CV_32F);
+  cv::Mat padded_templ = ScratchMat(&padded_templ_storage_, square, CV_32F);
+  // Zeros beyond the image and the template (the headers are continuous).
+  std::fill(padded_image.ptr<float>(), padded_image.ptr<float>() + n * n, 0.0f);
+  std::fill(padded_templ.ptr<float>(), padded_templ.ptr<float>() + n * n, 0.0f);
+  const auto mean_i = static_cast<float>(image_mean);
+  const auto mean_t = static_cast<float>(templ_mean);
+  for (int y = 0; y < height; ++y) {
+    const float* from = image_.data() + static_cast<std::size_t>(y) * width;
+    float* to = padded_image.ptr<float>(y);
+    for (int x = 0; x < width; ++x) to[x] = from[x] - mean_i;
+  }
+  for (int y = 0; y < th; ++y) {
+    const float* from = weights_.data() + static_cast<std::size_t>(y) * tw;
+    float* to = padded_templ.ptr<float>(y);
+    for (int x = 0; x < tw; ++x) to[x] = from[x] - mean_t;
+  }
+  const cv::Size half(n / 2 + 1, n);
+  cv::Mat image_spectrum = ScratchMat(&image_spectrum_storage_, half, CV_32FC2);
+  cv::Mat templ_spectrum = ScratchMat(&templ_spectrum_storage_, half, CV_32FC2);
+  fft.Forward(padded_image, &image_spectrum);
+  fft.Forward(padded_templ, &templ_spectrum);
+  for (int y = 0; y < n; ++y) {
+    cv::Vec2f* a = image_spectrum.ptr<cv::Vec2f>(y);
+    const cv::Vec2f* b = templ_spectrum.ptr<cv::Vec2f>(y);
+    for (int x = 0; x < half.width; ++x) {
+      // a * conj(b)
+      const float re = a[x][0] * b[x][0] + a[x][1] * b[x][1];
+      const float im = a[x][1] * b[x][0] - a[x][0] * b[x][1];
+      a[x] = cv::Vec2f(re, im);
+    }
+  }
+  cv::Mat correlation = ScratchMat(&correlation_storage_, square, CV_32F);
+  fft.Inverse(image_spectrum, &correlation);
+  const std::size_t ow = static_cast<std::size_t>(out_w);
+  for (int y = 0; y < out_h; ++y) {
+    const float* from = correlation.ptr<float>(y);
+    std::copy(from, from + out_w, numerators_.begin() + static_cast<std::ptrdiff_t>(y * ow));
+  }
 }
 
 void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scores) {
@@ -29,14 +158,16 @@ void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scor
   const int out_w = width - tw + 1, out_h = height - th + 1;
   *scores = ScratchMat(&scores_storage_, cv::Size(out_w, out_h), CV_32F);
 
-  // Pixels and template as floats: products of two gray levels and their sums along one
-  // template row stay below 2^24 (for templates up to 258 px wide), so float arithmetic is
-  // exact there and the whole-template sums, in double, are exact integers.
   const std::size_t w = static_cast<std::size_t>(width);
   ResizeScratch(&image_, w * height);
+  double image_sum = 0.0;
   for (int y = 0; y < height; ++y) {
     const std::uint8_t* row = image.ptr<std::uint8_t>(y);
-    std::copy(row, row + width, image_.begin() + static_cast<std::ptrdiff_t>(y * w));
+    float* to = image_.data() + y * w;
+    for (int x = 0; x < width; ++x) {
+      to[x] = row[x];
+      image_sum += row[x];
+    }
   }
   ResizeScratch(&weights_, static_cast<std::size_t>(tw) * th);
   double templ_sum = 0.0, templ_squares = 0.0;
@@ -52,7 +183,7 @@ void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scor
   const double templ_variance = templ_squares / n - (templ_sum / n) * (templ_sum / n);
   if (templ_variance < DBL_EPSILON) {
     // A flat template matches every window equally: OpenCV's convention.
-    scores->setTo(cv::Scalar::all(1.0));
+    std::fill(scores->ptr<float>(), scores->ptr<float>() + scores->total(), 1.0f);
     return;
   }
   const double templ_norm = std::sqrt(templ_variance * n);  // sqrt of sum (T - mean T)^2
@@ -73,25 +204,23 @@ void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scor
     }
   }
 
+  // The direct sums cost the template's area per shift, the transforms ~3 n^2 log n in all:
+  // small looks are matched directly (and exactly), large ones through the spectrum.
   const std::size_t ow = static_cast<std::size_t>(out_w);
-  ResizeScratch(&row_sums_, ow);
-  ResizeScratch(&numerator_, ow);
+  ResizeScratch(&numerators_, ow * out_h);
+  const int side = FftSide(width, height);
+  const double direct_cost = static_cast<double>(out_w) * out_h * n;
+  const double fft_cost = 3.0 * side * side * Log2(side) * kFftCostPerPoint;
+  if (side > kMaxFftSide || direct_cost <= fft_cost) {
+    DirectNumerators(width, out_w, out_h, tw, th, templ_mean);
+  } else {
+    FftNumerators(width, height, out_w, out_h, tw, th, templ_mean,
+                  image_sum / (static_cast<double>(width) * height));
+  }
+
   for (int y = 0; y < out_h; ++y) {
-    std::fill(numerator_.begin(), numerator_.end(), 0.0);
-    for (int ty = 0; ty < th; ++ty) {
-      std::fill(row_sums_.begin(), row_sums_.end(), 0.0f);
-      const float* weights = weights_.data() + static_cast<std::size_t>(ty) * tw;
-      const float* pixels = image_.data() + (y + ty) * w;
-      // One template row against every shift of this score row: independent sums per shift,
-      // which the compiler vectorises.
-      for (int tx = 0; tx < tw; ++tx) {
-        const float weight = weights[tx];
-        const float* from = pixels + tx;
-        for (std::size_t x = 0; x < ow; ++x) row_sums_[x] += weight * from[x];
-      }
-      for (std::size_t x = 0; x < ow; ++x) numerator_[x] += row_sums_[x];
-    }
     float* out = scores->ptr<float>(y);
+    const double* numerator = numerators_.data() + y * ow;
     const double* s0 = sums_.data() + y * stride;
     const double* s1 = sums_.data() + (y + th) * stride;
     const double* q0 = squares_.data() + y * stride;
@@ -99,18 +228,16 @@ void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scor
     for (std::size_t x = 0; x < ow; ++x) {
       const double window_sum = s1[x + tw] - s1[x] - s0[x + tw] + s0[x];
       const double window_squares = q1[x + tw] - q1[x] - q0[x + tw] + q0[x];
-      // sum (I - mean I)(T - mean T) = sum I T - mean T sum I.
-      const double numerator = numerator_[x] - templ_mean * window_sum;
       const double spread2 = std::max(window_squares - window_sum * window_sum / n, 0.0);
       // A flat window has no shape to correlate with (and rounding would make one up).
       const double denominator = spread2 <= std::min(0.5, 10 * FLT_EPSILON * window_squares)
                                      ? 0.0
                                      : std::sqrt(spread2) * templ_norm;
       double score = 0.0;
-      if (std::abs(numerator) < denominator) {
-        score = numerator / denominator;
-      } else if (std::abs(numerator) < 1.125 * denominator) {
-        score = numerator > 0 ? 1.0 : -1.0;  // rounding just past +-1
+      if (std::abs(numerator[x]) < denominator) {
+        score = numerator[x] / denominator;
+      } else if (std::abs(numerator[x]) < 1.125 * denominator) {
+        score = numerator[x] > 0 ? 1.0 : -1.0;  // rounding just past +-1
       }
       out[x] = static_cast<float>(score);
     }

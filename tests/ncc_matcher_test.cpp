@@ -47,11 +47,12 @@ double ReferenceScore(const cv::Mat& image, const cv::Mat& look, int x, int y) {
   return cross / std::sqrt(var_w * var_t);
 }
 
-// Scores to float precision of the definition. OpenCV correlates by FFT in single precision and
-// subtracts the means afterwards, which costs it up to ~1e-3 on some shifts (printed here for
-// the record); this matcher's sums are exact integers, so it is held to the definition.
+// Scores as the definition gives them. Small looks are correlated directly, with exact integer
+// sums (~3e-8 off the definition, float rounding of the score); large ones through the FFT,
+// on centred data (~2e-5). OpenCV correlates by FFT on uncentred data and subtracts the means
+// afterwards, which costs it up to ~1.4e-3 on some shifts (printed here for the record).
 TEST(NccMatcherTest, ScoresAreTheDefinitionAndAgreeWithOpenCv) {
-  constexpr double kMaxErrorToDefinition = 1e-6;
+  constexpr double kMaxErrorToDefinition = 5e-5;
   constexpr double kMaxMeanDifferenceToOpenCv = 1e-4;
   internal::NccMatcher matcher;
   cv::Mat ours, theirs;
@@ -84,7 +85,7 @@ TEST(NccMatcherTest, ScoresAreTheDefinitionAndAgreeWithOpenCv) {
       cv::Point best;
       cv::minMaxLoc(ours, nullptr, nullptr, nullptr, &best);
       EXPECT_EQ(best, look.tl() - window.tl()) << "side " << side;
-      EXPECT_NEAR(ours.at<float>(best), 1.0f, 1e-6f);
+      EXPECT_NEAR(ours.at<float>(best), 1.0, kMaxErrorToDefinition);
     }
   }
   std::cout << "max |ours - definition| " << worst_ours << "; |ours - OpenCV| max " << worst_opencv

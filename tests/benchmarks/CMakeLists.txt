@@ -14,6 +14,7 @@ sphere_add_benchmark(synthetic_bench SOURCES synthetic_bench.cpp LIBS sphere_syn
 
 # detectors
 sphere_add_benchmark(detector_bench SOURCES detector_bench.cpp LIBS sphere_core)
+sphere_add_benchmark(window_search_bench SOURCES window_search_bench.cpp LIBS sphere_core)
 
 # trackers and filter
 sphere_add_benchmark(tracker_bench SOURCES tracker_bench.cpp LIBS sphere_core opencv_tracking)

@@ -1,11 +1,15 @@
 // Zero-mean normalised cross-correlation of a template at every shift inside an image (what
 // cv::matchTemplate computes with TM_CCOEFF_NORMED), on grow-only member scratch, so that a
-// call per frame allocates nothing once the largest image and template were seen.
+// call per frame allocates nothing once the largest image and template were seen (or
+// reserved).
 #pragma once
 
+#include <optional>
 #include <vector>
 
 #include <opencv2/core.hpp>
+
+#include "sphere/internal/real_fft2d.hpp"
 
 namespace sphere::internal {
 
@@ -15,7 +19,8 @@ class NccMatcher {
   // map of correlations in [-1, 1]: score(x, y) compares `templ` with the image window whose
   // top-left pixel is (x, y). Both images CV_8UC1 (views allowed), templ no larger than image.
   // A flat window scores 0 and a flat template 1 everywhere (as OpenCV). `*scores` is a view
-  // into this matcher's storage, valid until the next call.
+  // into this matcher's storage, valid until the next call. Small templates are correlated
+  // directly (exact to float rounding of the score), large ones through the 2-D FFT (~1e-6).
   void Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scores);
 
   // Sizes the scratch for images and templates up to these sizes, so that no later Match
@@ -23,13 +28,25 @@ class NccMatcher {
   void Reserve(const cv::Size& largest_image, const cv::Size& largest_templ);
 
  private:
-  cv::Mat scores_storage_;         // see internal::ScratchMat
-  std::vector<float> image_;       // the image as floats, row-major
-  std::vector<float> weights_;     // the template minus its mean
-  std::vector<double> sums_;       // (cols + 1) x (rows + 1) integral image of the pixels
-  std::vector<double> squares_;    // and of their squares
-  std::vector<float> row_sums_;    // one template row's correlation at every x of a score row
-  std::vector<double> numerator_;  // the whole template's, one score row
+  static constexpr int kMaxFftSide = 1024;         // RealFft2d's largest; beyond it, direct sums
+  static constexpr double kFftCostPerPoint = 2.0;  // direct multiply-adds per transform point
+                                                   // and log2 level, measured on this machine
+
+  RealFft2d& FftOfSide(int n);
+  // numerators_ (out_w x out_h) = sum over the template of (T - mean T) I at each shift.
+  void DirectNumerators(int width, int out_w, int out_h, int tw, int th, double templ_mean);
+  void FftNumerators(int width, int height, int out_w, int out_h, int tw, int th, double templ_mean,
+                     double image_mean);
+
+  cv::Mat scores_storage_;             // see internal::ScratchMat
+  std::vector<float> image_;           // the image as floats, row-major
+  std::vector<float> weights_;         // the template as floats
+  std::vector<double> sums_;           // (cols + 1) x (rows + 1) integral image of the pixels
+  std::vector<double> squares_;        // and of their squares
+  std::vector<double> numerators_;     // out_w x out_h, see DirectNumerators
+  std::optional<RealFft2d> ffts_[11];  // by log2 of the side, built on first use (or Reserve)
+  cv::Mat padded_image_storage_, padded_templ_storage_, correlation_storage_;
+  cv::Mat image_spectrum_storage_, templ_spectrum_storage_;
 };
 
 }  // namespace sphere::internal
