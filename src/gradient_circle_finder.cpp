@@ -121,34 +121,42 @@ void GradientCircleFinder::Downscale(const cv::Mat& gray) {
 
 void GradientCircleFinder::Blur() {
   // Separable, replicated border; exact integer arithmetic (8 fraction bits per pass), rounded
-  // to the nearest gray level once at the end.
+  // to the nearest gray level once at the end. Each pass adds one tap at a time over a whole
+  // row (independent sums, which the compiler vectorises), so a row is padded with its
+  // replicated border first.
   const int size = static_cast<int>(kernel_.size());
   const int half = size / 2;
   const std::size_t w = static_cast<std::size_t>(width_);
   ResizeScratch(&row_blurred_, w * height_);
+  ResizeScratch(&padded_row_, w + 2 * half);
+  ResizeScratch(&row_sums_, w);
+  std::int32_t* padded = padded_row_.data();
+  std::int32_t* sums = row_sums_.data();
   for (int y = 0; y < height_; ++y) {
     const std::uint8_t* in = source_ + y * source_step_;
-    std::uint16_t* out = row_blurred_.data() + y * w;
-    for (int x = 0; x < width_; ++x) {
-      std::int32_t sum = 0;
-      for (int k = 0; k < size; ++k) {
-        const int xx = std::clamp(x + k - half, 0, width_ - 1);
-        sum += kernel_[k] * in[xx];
-      }
-      out[x] = static_cast<std::uint16_t>(sum);
+    for (int x = -half; x < width_ + half; ++x) padded[x + half] = in[std::clamp(x, 0, width_ - 1)];
+    std::fill(sums, sums + w, 0);
+    for (int k = 0; k < size; ++k) {
+      const std::int32_t tap = kernel_[k];
+      const std::int32_t* from = padded + k;
+      for (std::size_t x = 0; x < w; ++x) sums[x] += tap * from[x];
     }
+    std::uint16_t* out = row_blurred_.data() + y * w;
+    for (std::size_t x = 0; x < w; ++x) out[x] = static_cast<std::uint16_t>(sums[x]);
   }
   ResizeScratch(&blurred_, w * height_);
   constexpr std::int32_t kHalfUnit = 1 << (2 * kKernelFractionBits - 1);
   for (int y = 0; y < height_; ++y) {
+    std::fill(sums, sums + w, 0);
+    for (int k = 0; k < size; ++k) {
+      const std::int32_t tap = kernel_[k];
+      const std::uint16_t* from =
+          row_blurred_.data() + std::clamp(y + k - half, 0, height_ - 1) * w;
+      for (std::size_t x = 0; x < w; ++x) sums[x] += tap * from[x];
+    }
     std::uint8_t* out = blurred_.data() + y * w;
-    for (int x = 0; x < width_; ++x) {
-      std::int32_t sum = 0;
-      for (int k = 0; k < size; ++k) {
-        const int yy = std::clamp(y + k - half, 0, height_ - 1);
-        sum += kernel_[k] * row_blurred_[yy * w + x];
-      }
-      out[x] = static_cast<std::uint8_t>((sum + kHalfUnit) >> (2 * kKernelFractionBits));
+    for (std::size_t x = 0; x < w; ++x) {
+      out[x] = static_cast<std::uint8_t>((sums[x] + kHalfUnit) >> (2 * kKernelFractionBits));
     }
   }
   source_ = blurred_.data();
@@ -358,6 +366,8 @@ void GradientCircleFinder::Reserve(const cv::Size& largest) {
   const auto h = static_cast<std::size_t>(std::max(1, largest.height / s));
   for (std::vector<std::uint8_t>* v : {&small_, &blurred_}) ReserveScratch(v, w * h);
   ReserveScratch(&row_blurred_, w * h);
+  ReserveScratch(&padded_row_, w + kernel_.size());
+  ReserveScratch(&row_sums_, w);
   ReserveScratch(&dx_, w * h);
   ReserveScratch(&dy_, w * h);
   ReserveScratch(&magnitude_, (w + 2) * (h + 2));

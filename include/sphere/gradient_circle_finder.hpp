@@ -80,7 +80,8 @@ class GradientCircleFinder {
   const std::uint8_t* source_ = nullptr;
   std::size_t source_step_ = 0;
   std::vector<std::uint8_t> small_, blurred_;
-  std::vector<std::uint16_t> row_blurred_;  // horizontal blur pass, 8 fraction bits
+  std::vector<std::uint16_t> row_blurred_;           // horizontal blur pass, 8 fraction bits
+  std::vector<std::int32_t> padded_row_, row_sums_;  // one row of a blur pass
   std::vector<std::int16_t> dx_, dy_;
   std::vector<std::int32_t> magnitude_;   // (width + 2) x (height + 2), zero border
   std::vector<std::uint8_t> edge_state_;  // same layout, see Edges
