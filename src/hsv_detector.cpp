@@ -327,6 +327,14 @@ void HsvDetector::Options::Validate() const {
   if (max_candidates < 1 || max_candidates > 10000) {
     ThrowOption("HsvDetector::Options.max_candidates", max_candidates, "must be in 1..10000");
   }
+  if (!(split_max_ring_share >= 0 && split_max_ring_share <= 1)) {
+    ThrowOption("HsvDetector::Options.split_max_ring_share", split_max_ring_share,
+                "must be in 0..1");
+  }
+  if (!(split_erosion_share >= 0.1 && split_erosion_share <= 0.95)) {
+    ThrowOption("HsvDetector::Options.split_erosion_share", split_erosion_share,
+                "must be in 0.1..0.95");
+  }
 }
 
 HsvDetector::HsvDetector(const Options& options) : options_(options) {
@@ -397,8 +405,10 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
                          std::vector<CircleCandidate>* out) {
   internal::CheckFrameAndRoi("HsvDetector::Detect", frame, roi);
   ComputeMask(frame, roi);
+  split_.clear();
   if (options_.extra_signatures.empty()) {
     ComponentsOf(raw_mask_, roi, out);
+    out->insert(out->end(), split_.begin(), split_.end());
     return;
   }
   // Each signature on its own: a marker of one colour touching a surface of another's colour
@@ -414,6 +424,9 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     }
     ComponentsOf(sig_mask_, roi, out);
   }
+  // Discs split out of merged components after every signature's whole ones: they are the
+  // weaker evidence, and a caller refining only the first candidates should reach those first.
+  out->insert(out->end(), split_.begin(), split_.end());
 }
 
 void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
@@ -435,16 +448,20 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
   const int n = ConnectedComponents(mask_, &labels_, &parent_, &label_stats_, &roots_,
                                     &stats_storage_, &stats_);
   order_.clear();
+  merged_.clear();
   const double min_r = options_.min_radius_px / scale;
   const double max_r = options_.max_radius_px / scale;
   for (int i = 1; i < n; ++i) {
     const int w = stats_.at<int>(i, cv::CC_STAT_WIDTH);
     const int h = stats_.at<int>(i, cv::CC_STAT_HEIGHT);
     const double r = 0.5 * std::max(w, h);
-    if (r < min_r || r > max_r) continue;
+    if (r < min_r) continue;
     const double area = stats_.at<int>(i, cv::CC_STAT_AREA);
     const double fill = area / (CV_PI * r * r);
-    if (fill < options_.min_fill_ratio) continue;
+    if (r > max_r || fill < options_.min_fill_ratio) {
+      if (options_.split_merged_components && area >= CV_PI * min_r * min_r) merged_.push_back(i);
+      continue;
+    }
     order_.push_back(i);
   }
   std::sort(order_.begin(), order_.end(), [&](int a, int b) {
@@ -470,6 +487,101 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
     c.circle.cy = roi.y + scale * (y + 0.5 * (h - 1)) + 0.5 * (scale - 1);
     c.circle.r = scale * r_small;
     c.fill_ratio = std::min(1.0, area / (CV_PI * r_box * r_box));
+    c.colour_score = ColourScore(c.circle);
+    out->push_back(c);
+  }
+  // Largest merged components first, as for the whole ones.
+  std::sort(merged_.begin(), merged_.end(), [&](int a, int b) {
+    return stats_.at<int>(a, cv::CC_STAT_AREA) > stats_.at<int>(b, cv::CC_STAT_AREA);
+  });
+  for (int i : merged_) DiscsInMergedComponent(i, roi, &split_);
+}
+
+// Erosion by a disc of radius e keeps exactly the points whose distance to the background is
+// at least e: a disc of radius r >= e shrinks to a concentric disc of radius r - e, while a
+// strip narrower than 2 e, or a speckled region whose gaps are closer than e, vanishes. The
+// cores left are measured like whole components, with e added back to their radius.
+void HsvDetector::DiscsInMergedComponent(int label, const cv::Rect& roi,
+                                         std::vector<CircleCandidate>* out) {
+  // The ring just outside the rim, in radii (wide enough to reach past a blurred rim).
+  constexpr double kRingInner = 1.25, kRingOuter = 1.6;
+  const int scale = options_.downscale;
+  const double min_r = options_.min_radius_px / scale;
+  const double max_r = options_.max_radius_px / scale;
+  const double erosion = std::max(1.0, options_.split_erosion_share * min_r);
+  // Chamfer 3-4 distances (Borgefors 1986): 3 per axial step, 4 per diagonal one.
+  const int threshold = static_cast<int>(std::lround(3.0 * erosion));
+  const int root = roots_[static_cast<std::size_t>(label - 1)];
+  const int bx = stats_.at<int>(label, cv::CC_STAT_LEFT);
+  const int by = stats_.at<int>(label, cv::CC_STAT_TOP);
+  const int bw = stats_.at<int>(label, cv::CC_STAT_WIDTH);
+  const int bh = stats_.at<int>(label, cv::CC_STAT_HEIGHT);
+  const cv::Size size(bw, bh);
+  distance_ = internal::ScratchMat(&distance_storage_, size, CV_32S);
+  constexpr int kFar = 1 << 28;
+  // Forward pass; pixels outside the box and of other components are background.
+  for (int y = 0; y < bh; ++y) {
+    const int* l = labels_.ptr<int>(by + y) + bx;
+    int* d = distance_.ptr<int>(y);
+    const int* up = y > 0 ? distance_.ptr<int>(y - 1) : nullptr;
+    for (int x = 0; x < bw; ++x) {
+      if (l[x] == 0 || parent_[static_cast<std::size_t>(l[x])] != root) {
+        d[x] = 0;
+        continue;
+      }
+      int v = kFar;
+      v = std::min(v, (x > 0 ? d[x - 1] : 0) + 3);
+      v = std::min(v, (up != nullptr ? up[x] : 0) + 3);
+      v = std::min(v, (up != nullptr && x > 0 ? up[x - 1] : 0) + 4);
+      v = std::min(v, (up != nullptr && x + 1 < bw ? up[x + 1] : 0) + 4);
+      d[x] = v;
+    }
+  }
+  core_mask_ = internal::ScratchMat(&core_mask_storage_, size, CV_8U);
+  for (int y = bh - 1; y >= 0; --y) {
+    int* d = distance_.ptr<int>(y);
+    const int* down = y + 1 < bh ? distance_.ptr<int>(y + 1) : nullptr;
+    std::uint8_t* m = core_mask_.ptr<std::uint8_t>(y);
+    for (int x = bw - 1; x >= 0; --x) {
+      if (d[x] != 0) {
+        int v = d[x];
+        v = std::min(v, (x + 1 < bw ? d[x + 1] : 0) + 3);
+        v = std::min(v, (down != nullptr ? down[x] : 0) + 3);
+        v = std::min(v, (down != nullptr && x + 1 < bw ? down[x + 1] : 0) + 4);
+        v = std::min(v, (down != nullptr && x > 0 ? down[x - 1] : 0) + 4);
+        d[x] = v;
+      }
+      m[x] = d[x] >= threshold ? 255 : 0;
+    }
+  }
+  core_labels_ = internal::ScratchMat(&core_labels_storage_, size, CV_32S);
+  const int n = ConnectedComponents(core_mask_, &core_labels_, &core_parent_, &core_label_stats_,
+                                    &core_roots_, &core_stats_storage_, &core_stats_);
+  for (int i = 1; i < n; ++i) {
+    const int x = core_stats_.at<int>(i, cv::CC_STAT_LEFT);
+    const int y = core_stats_.at<int>(i, cv::CC_STAT_TOP);
+    const int w = core_stats_.at<int>(i, cv::CC_STAT_WIDTH);
+    const int h = core_stats_.at<int>(i, cv::CC_STAT_HEIGHT);
+    const double r_core = 0.5 * std::max(w, h);
+    const double r = r_core + erosion;
+    if (r < min_r || r > max_r) continue;
+    const double area = core_stats_.at<int>(i, cv::CC_STAT_AREA);
+    if (area < options_.min_fill_ratio * CV_PI * r_core * r_core) continue;
+    CircleCandidate c;
+    c.circle.cx = roi.x + scale * (bx + x + 0.5 * (w - 1)) + 0.5 * (scale - 1);
+    c.circle.cy = roi.y + scale * (by + y + 0.5 * (h - 1)) + 0.5 * (scale - 1);
+    c.circle.r = scale * r;
+    // A marker is an object in front of the surface it touches: outside its rim the
+    // signature holds on a small part of the ring only (where the sleeve or rim joins), while
+    // a core eroded out of a larger surface of that colour (a table, a wall) is surrounded by
+    // more of it.
+    const double inner = ColourScore(Circle{c.circle.cx, c.circle.cy, kRingInner * c.circle.r});
+    const double outer = ColourScore(Circle{c.circle.cx, c.circle.cy, kRingOuter * c.circle.r});
+    const double ring_share = (outer * kRingOuter * kRingOuter - inner * kRingInner * kRingInner) /
+                              (kRingOuter * kRingOuter - kRingInner * kRingInner);
+    if (ring_share > options_.split_max_ring_share) continue;
+    if (out->size() >= static_cast<std::size_t>(options_.max_candidates)) return;
+    c.fill_ratio = std::min(1.0, area / (CV_PI * r_core * r_core));
     c.colour_score = ColourScore(c.circle);
     out->push_back(c);
   }

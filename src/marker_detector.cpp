@@ -79,9 +79,20 @@ namespace {
 // Share of the prior disc's area that the window's signature mask must reach for the colour
 // term to count (see Detect).
 constexpr double kMinColourEvidence = 0.2;
+// Full frame: a fit from a mask blob smaller than this share of the blob's radius is retried
+// from the blob's radius times kWideSeedRadiusRatio (see Detect).
+constexpr double kMinFitToMaskRadius = 0.85;
+constexpr double kWideSeedRadiusRatio = 1.3;
 
 HsvDetector::Options Shrunk(HsvDetector::Options o, int factor) {
   o.downscale = std::max(o.downscale, factor);
+  return o;
+}
+// In a search window the refinement seeded from the tracker's prior already finds a marker
+// merged with its surroundings (an earlier split variant cost the approach preset P@1 there):
+// splitting merged components is for the full-frame search, which has no prior.
+HsvDetector::Options WithoutSplitting(HsvDetector::Options o) {
+  o.split_merged_components = false;
   return o;
 }
 HoughDetector::Options Shrunk(HoughDetector::Options o, int factor) {
@@ -96,7 +107,7 @@ const MarkerDetector::Options& Validated(const MarkerDetector::Options& o) {
 
 MarkerDetector::MarkerDetector(const Options& options)
     : options_(Validated(options)),
-      roi_hsv_(options_.hsv),
+      roi_hsv_(WithoutSplitting(options_.hsv)),
       full_hsv_(Shrunk(options_.hsv, options_.full_frame_downscale)),
       roi_hough_(options_.hough),
       full_hough_(Shrunk(options_.hough, options_.full_frame_downscale)),
@@ -214,7 +225,7 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     }
   }
   // Refines raw_[first..] into refined_; returns the best score reached.
-  auto refine_from = [&](std::size_t first) {
+  auto refine_from = [&](std::size_t first, bool from_mask) {
     double best = 0.0;
     const std::size_t limit = static_cast<std::size_t>(options_.max_refined);
     if (raw_.size() > limit) raw_.resize(limit);
@@ -239,8 +250,29 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       } else if (have_prior && std::abs(raw.circle.r - prior->r) < 0.3 * prior->r) {
         rs = radius_sigma;
       }
-      if (!RefineCandidate(seed, gray_region_, rs, 0.0, use_hsv ? &hsv : nullptr, prior,
-                           prior_sigma_px, &c)) {
+      bool ok = RefineCandidate(seed, gray_region_, rs, 0.0, use_hsv ? &hsv : nullptr, prior,
+                                prior_sigma_px, &c);
+      // Full frame, no size prior: the mask of a shaded sphere lies inside its outline (the
+      // dark limb falls outside the signature), so a fit well inside the mask's disc has
+      // locked onto a rim inside the marker (the terminator, the highlight). Measured in the
+      // six-marker scene: fits at 0.7..0.8 of the mask's radius, 3..6 px off. Refined again
+      // from outside the true rim, the better-scoring fit is kept.
+      const Circle& blob = raw.circle;
+      const bool blob_inside = blob.cx - blob.r >= 0 && blob.cy - blob.r >= 0 &&
+                               blob.cx + blob.r <= frame.cols - 1 &&
+                               blob.cy + blob.r <= frame.rows - 1;
+      if (from_mask && full && rs <= 0 && blob_inside &&
+          (!ok || c.circle.r < kMinFitToMaskRadius * blob.r)) {
+        CircleCandidate wide_seed = seed, wide;
+        wide_seed.circle.r *= kWideSeedRadiusRatio;
+        if (RefineCandidate(wide_seed, gray_region_, 0.0, 0.0, use_hsv ? &hsv : nullptr, prior,
+                            prior_sigma_px, &wide) &&
+            wide.circle.r >= kMinFitToMaskRadius * blob.r && (!ok || wide.score > c.score)) {
+          c = wide;
+          ok = true;
+        }
+      }
+      if (!ok) {
         // A colour blob without a clean rim (motion blur, a partly hidden marker) is still a
         // detection, only a coarse one: kept unrefined, scored without the edge term's help.
         if (!options_.keep_unrefined || raw.fill_ratio <= 0) continue;
@@ -260,7 +292,7 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   for (const CircleCandidate& c : refined_) best_score = std::max(best_score, c.score);
   if (use_hsv) {
     hsv.Detect(frame, roi, &raw_);
-    best_score = std::max(best_score, refine_from(0));
+    best_score = std::max(best_score, refine_from(0, true));
   }
   // ROI mode: Hough costs more than the mask and its refinements together; once a mask
   // candidate scores as well as an accepted prior fit, it has nothing left to add.
@@ -282,7 +314,7 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     raw_.erase(
         std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(), duplicate),
         raw_.end());
-    refine_from(first);
+    refine_from(first, false);
   }
   std::sort(refined_.begin(), refined_.end(),
             [](const CircleCandidate& a, const CircleCandidate& b) { return a.score > b.score; });

@@ -50,13 +50,23 @@ class HsvDetector {
     double min_fill_ratio = 0.5;   // 0..1, component area / (pi r^2) below this is rejected
     int downscale = 1;             // 1..8, the ROI is shrunk by this factor before masking
     int max_candidates = 32;       // 1..10000, largest components kept
+    // A component rejected as a whole (larger than max_radius_px or too ragged) is eroded by
+    // a disc of split_erosion_share * min_radius_px and its cores searched for discs: a solid
+    // marker survives the erosion, while the speckled or thin surface of similar colour it
+    // touches (a sleeve in low light, a rim) falls apart. A core is kept as a disc when it
+    // passes the radius and fill tests (radius = core + erosion) and at most
+    // split_max_ring_share of the ring 1.25..1.6 r around it matches the signature.
+    bool split_merged_components = true;  // MarkerDetector: full-frame mode only
+    double split_erosion_share = 0.6;     // 0.1..0.95, share of min_radius_px eroded
+    double split_max_ring_share = 0.4;    // 0..1
     void Validate() const;
   };
 
   explicit HsvDetector(const Options& options);
 
   // Appends candidates found in `roi` of `frame` (gray, BGR or BGRA; see frame_format.hpp) to
-  // `out`, in frame coordinates, largest first. colour_score and fill_ratio are set.
+  // `out`, in frame coordinates, largest first, then the discs split out of merged components
+  // (see split_merged_components). colour_score and fill_ratio are set.
   // Throws std::invalid_argument for an empty or unusable frame or an roi not inside the frame.
   void Detect(const cv::Mat& frame, const cv::Rect& roi, std::vector<CircleCandidate>* out);
 
@@ -72,6 +82,8 @@ class HsvDetector {
 
  private:
   void ComponentsOf(const cv::Mat& raw, const cv::Rect& roi, std::vector<CircleCandidate>* out);
+  // Discs in the eroded component `label` of the last ComponentsOf (see split_merged_components).
+  void DiscsInMergedComponent(int label, const cv::Rect& roi, std::vector<CircleCandidate>* out);
 
   Options options_;
   cv::Rect roi_;
@@ -85,6 +97,14 @@ class HsvDetector {
   std::vector<cv::Point> kernel_offsets_;        // non-zero cells of kernel_, from its centre
   std::vector<int> order_, parent_, roots_;      // components: union-find parents, their roots
   std::vector<std::array<int, 6>> label_stats_;  // box, area, first 2x2 block per label
+  // Splitting merged components: the rejected ones, a chamfer distance map of one of them and
+  // the components of its eroded core (own buffers: labels_/stats_ are still being read).
+  std::vector<int> merged_;
+  std::vector<CircleCandidate> split_;  // discs found in them, appended after all components
+  cv::Mat distance_, core_mask_, core_labels_, core_stats_;
+  cv::Mat distance_storage_, core_mask_storage_, core_labels_storage_, core_stats_storage_;
+  std::vector<int> core_parent_, core_roots_;
+  std::vector<std::array<int, 6>> core_label_stats_;
 };
 
 }  // namespace sphere
