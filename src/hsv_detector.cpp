@@ -562,11 +562,13 @@ void HsvDetector::DiscsInMergedComponent(int label, const cv::Rect& roi,
     const int y = core_stats_.at<int>(i, cv::CC_STAT_TOP);
     const int w = core_stats_.at<int>(i, cv::CC_STAT_WIDTH);
     const int h = core_stats_.at<int>(i, cv::CC_STAT_HEIGHT);
-    const double r_core = 0.5 * std::max(w, h);
-    const double r = r_core + erosion;
-    if (r < min_r || r > max_r) continue;
+    const double r_box = 0.5 * std::max(w, h);
     const double area = core_stats_.at<int>(i, cv::CC_STAT_AREA);
-    if (area < options_.min_fill_ratio * CV_PI * r_core * r_core) continue;
+    if (area < options_.min_fill_ratio * CV_PI * r_box * r_box) continue;
+    // Area-equivalent radius of the core plus the erosion: the core's box would include the
+    // stub left where the surface joined the disc.
+    const double r = std::sqrt(area / CV_PI) + erosion;
+    if (r < min_r || r > max_r) continue;
     CircleCandidate c;
     c.circle.cx = roi.x + scale * (bx + x + 0.5 * (w - 1)) + 0.5 * (scale - 1);
     c.circle.cy = roi.y + scale * (by + y + 0.5 * (h - 1)) + 0.5 * (scale - 1);
@@ -581,7 +583,7 @@ void HsvDetector::DiscsInMergedComponent(int label, const cv::Rect& roi,
                               (kRingOuter * kRingOuter - kRingInner * kRingInner);
     if (ring_share > options_.split_max_ring_share) continue;
     if (out->size() >= static_cast<std::size_t>(options_.max_candidates)) return;
-    c.fill_ratio = std::min(1.0, area / (CV_PI * r_core * r_core));
+    c.fill_ratio = std::min(1.0, area / (CV_PI * r_box * r_box));
     c.colour_score = ColourScore(c.circle);
     out->push_back(c);
   }

@@ -1,6 +1,8 @@
 #include "sphere/hsv_detector.hpp"
 
 #include <cmath>
+#include <string>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -61,6 +63,66 @@ TEST(HsvDetectorTest, RejectsBadOptionsAtConstruction) {
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("min_fill_ratio"), std::string::npos) << e.what();
   }
+}
+
+TEST(HsvDetectorTest, RejectsBadSplitOptionsNamingTheField) {
+  for (auto [field, set] :
+       {std::pair<const char*, void (*)(HsvDetector::Options*)>{
+            "split_erosion_share", [](HsvDetector::Options* o) { o->split_erosion_share = 1.5; }},
+        {"split_max_ring_share",
+         [](HsvDetector::Options* o) { o->split_max_ring_share = -0.1; }}}) {
+    HsvDetector::Options o;
+    set(&o);
+    try {
+      HsvDetector d(o);
+      ADD_FAILURE() << field << ": no throw";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    }
+  }
+}
+
+// A marker touching a thin surface of its own colour (a rim, a strap) merges with it into one
+// ragged component; the erosion split finds the disc again. A marker on a wide surface of its
+// colour is not separable by colour: nothing is proposed there.
+TEST(HsvDetectorTest, SplitFindsADiscMergedWithAThinStripOnly) {
+  constexpr double kMaxCentreErrorPx = 1.5;
+  constexpr double kMaxRadiusErrorPx = 2.0;
+  const Circle truth{150.4, 80.3, 12.0};
+  const cv::Scalar orange(40, 120, 230), gray(90, 90, 90);
+  cv::Mat img = DiscImage({260, 160}, truth, orange, gray);
+  cv::line(img, cv::Point(10, 60), cv::Point(250, 100), orange, 5);  // 5 px strip through it
+  HsvDetector::Options o;
+  o.signature = HsvSignature{5, 25, 120, 255, 120, 255};
+  o.min_radius_px = 8;
+  o.max_radius_px = 30;
+  std::vector<CircleCandidate> out;
+  auto near_truth = [&](const std::vector<CircleCandidate>& found) {
+    int n = 0;
+    for (const CircleCandidate& c : found) {
+      if (std::hypot(c.circle.cx - truth.cx, c.circle.cy - truth.cy) <= kMaxCentreErrorPx &&
+          std::abs(c.circle.r - truth.r) <= kMaxRadiusErrorPx) {
+        ++n;
+      }
+    }
+    return n;
+  };
+  HsvDetector splitting(o);
+  splitting.Detect(img, cv::Rect(0, 0, img.cols, img.rows), &out);
+  EXPECT_EQ(near_truth(out), 1);
+  EXPECT_EQ(out.size(), 1u);  // the strip itself gives nothing
+  o.split_merged_components = false;
+  HsvDetector whole_only(o);
+  out.clear();
+  whole_only.Detect(img, cv::Rect(0, 0, img.cols, img.rows), &out);
+  EXPECT_EQ(near_truth(out), 0);
+
+  // The same disc at the edge of a wide orange surface.
+  cv::Mat wide = DiscImage({260, 160}, truth, orange, gray);
+  cv::rectangle(wide, cv::Rect(20, 10, 200, 75), orange, cv::FILLED);
+  out.clear();
+  splitting.Detect(wide, cv::Rect(0, 0, wide.cols, wide.rows), &out);
+  EXPECT_TRUE(out.empty());
 }
 
 TEST(HsvDetectorTest, RejectsEmptyFrameAndRoiOutside) {
