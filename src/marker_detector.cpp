@@ -255,8 +255,8 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       // Full frame, no size prior: the mask of a shaded sphere lies inside its outline (the
       // dark limb falls outside the signature), so a fit well inside the mask's disc has
       // locked onto a rim inside the marker (the terminator, the highlight). Measured in the
-      // six-marker scene: fits at 0.7..0.8 of the mask's radius, 3..6 px off. Refined again
-      // from outside the true rim, the better-scoring fit is kept.
+      // six-marker scene: fits at 0.7..0.8 of the mask's radius, 3..6 px off. It is refined
+      // again from outside the true rim.
       const Circle& blob = raw.circle;
       const bool blob_inside = blob.cx - blob.r >= 0 && blob.cy - blob.r >= 0 &&
                                blob.cx + blob.r <= frame.cols - 1 &&
@@ -265,12 +265,11 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
           (!ok || c.circle.r < kMinFitToMaskRadius * blob.r)) {
         CircleCandidate wide_seed = seed, wide;
         wide_seed.circle.r *= kWideSeedRadiusRatio;
-        if (RefineCandidate(wide_seed, gray_region_, 0.0, 0.0, use_hsv ? &hsv : nullptr, prior,
-                            prior_sigma_px, &wide) &&
-            wide.circle.r >= kMinFitToMaskRadius * blob.r && (!ok || wide.score > c.score)) {
-          c = wide;
-          ok = true;
-        }
+        ok = RefineCandidate(wide_seed, gray_region_, 0.0, 0.0, use_hsv ? &hsv : nullptr, prior,
+                             prior_sigma_px, &wide) &&
+             wide.circle.r >= kMinFitToMaskRadius * blob.r;
+        // Without a fit that agrees with the mask, the blob is kept as it is (below).
+        if (ok) c = wide;
       }
       if (!ok) {
         // A colour blob without a clean rim (motion blur, a partly hidden marker) is still a
