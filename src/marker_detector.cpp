@@ -261,8 +261,10 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       const bool blob_inside = blob.cx - blob.r >= 0 && blob.cy - blob.r >= 0 &&
                                blob.cx + blob.r <= frame.cols - 1 &&
                                blob.cy + blob.r <= frame.rows - 1;
-      if (from_mask && full && rs <= 0 && blob_inside &&
-          (!ok || c.circle.r < kMinFitToMaskRadius * blob.r)) {
+      // (A blob whose fit failed is not retried: in clutter most are not markers, and a
+      // second refinement of each doubled the full-frame time in detector_bench.)
+      if (from_mask && full && rs <= 0 && blob_inside && ok &&
+          c.circle.r < kMinFitToMaskRadius * blob.r) {
         CircleCandidate wide_seed = seed, wide;
         wide_seed.circle.r *= kWideSeedRadiusRatio;
         ok = RefineCandidate(wide_seed, gray_region_, 0.0, 0.0, use_hsv ? &hsv : nullptr, prior,
