@@ -1,7 +1,9 @@
 #include "sphere/circle_refinement.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <utility>
 
 #include <Eigen/Dense>
 
@@ -61,16 +63,22 @@ void CircleRefiner::Options::Validate() const {
   if (!(min_edge_support >= 0 && min_edge_support <= 1)) {
     ThrowOption(f("min_edge_support").c_str(), min_edge_support, "must be in 0..1");
   }
+  if (!(max_normal_angle_deg >= 5 && max_normal_angle_deg <= 90)) {
+    ThrowOption(f("max_normal_angle_deg").c_str(), max_normal_angle_deg, "must be in 5..90");
+  }
 }
 
 CircleRefiner::CircleRefiner(const Options& options) : options_(options) {
   options_.Validate();
+  min_normal_cos_ = std::cos(options_.max_normal_angle_deg * CV_PI / 180.0);
   rays_.resize(static_cast<std::size_t>(options_.radial_samples));
   for (int i = 0; i < options_.radial_samples; ++i) {
     const double angle = 2.0 * CV_PI * (i + 0.5) / options_.radial_samples;
     directions_.emplace_back(std::cos(angle), std::sin(angle));
   }
   scratch_.reserve(rays_.size() * kMaxEdges);
+  eligible_.reserve(rays_.size());
+  sectors_.assign(rays_.size(), 1.0);
   widths_.reserve(rays_.size());
   BuildLimbTables();  // now, not in the first frame's budget
   profile_.reserve(256);
@@ -410,6 +418,38 @@ bool CircleRefiner::LimbModelEdge(const cv::Mat& gray, double cx, double cy, dou
   return true;
 }
 
+void CircleRefiner::EdgeNormal(const cv::Mat& gray, EdgePoint* e) {
+  // Sobel (1, 2, 1) x (-1, 0, 1) through bilinear samples 1 px apart: smooths the codec's and
+  // the sensor's noise across the edge direction it measures.
+  double v[3][3];
+  for (int j = 0; j < 3; ++j) {
+    for (int i = 0; i < 3; ++i) {
+      if (!Sample(gray, e->x + i - 1, e->y + j - 1, &v[j][i])) {
+        e->gx = e->gy = 0;
+        return;
+      }
+    }
+  }
+  const double gx = (v[0][2] - v[0][0]) + 2 * (v[1][2] - v[1][0]) + (v[2][2] - v[2][0]);
+  const double gy = (v[2][0] - v[0][0]) + 2 * (v[2][1] - v[0][1]) + (v[2][2] - v[0][2]);
+  const double norm = Dist(gx, gy);
+  if (norm < 1e-6) {
+    e->gx = e->gy = 0;
+    return;
+  }
+  e->gx = gx / norm;
+  e->gy = gy / norm;
+}
+
+bool CircleRefiner::AlongNormal(const EdgePoint& e, const Circle& c) const {
+  if (e.gx == 0 && e.gy == 0) return true;
+  const double ex = e.x - c.cx, ey = e.y - c.cy;
+  const double d = Dist(ex, ey);
+  if (d < 1e-9) return false;
+  // Either sign: the dark limb of a shaded sphere can be darker than its background.
+  return std::abs(e.gx * ex + e.gy * ey) >= min_normal_cos_ * d;
+}
+
 namespace {
 // Circle through three points; false when they are (nearly) collinear.
 bool CircleThrough(double x1, double y1, double x2, double y2, double x3, double y3, Circle* c) {
@@ -422,6 +462,9 @@ bool CircleThrough(double x1, double y1, double x2, double y2, double x3, double
   return true;
 }
 
+// The refinement's contract: a seed within ~30 % of the radius; 1.5 leaves a margin.
+constexpr double kMaxSeedRadiusRatio = 1.5;
+
 bool Plausible(const Circle& c, const Circle& initial) {
   return c.r >= 0.4 * initial.r && c.r <= 2.0 * initial.r + 2.0 &&
          Dist(c.cx - initial.cx, c.cy - initial.cy) <= initial.r + 2.0;
@@ -429,55 +472,187 @@ bool Plausible(const Circle& c, const Circle& initial) {
 }  // namespace
 
 Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initial,
-                                     double tolerance_px) {
+                                     double radius_sigma_px, double tolerance_px) {
   // MSAC-style consensus (Torr and Zisserman 2000): the circle whose truncated quadratic cost
   // over all rays' edge hypotheses is lowest. Why: a shadow or an occluder beside the marker
   // can make edges on one side that a least-squares fit happily bends toward; the true rim is
   // the circle that many rays agree on to a fraction of a pixel.
+  //
+  // The cost is taken over angular sectors of the hypothesis, not over rays: rays fan out from
+  // the seed, so where the seed sits near an occluder's edge many rays hit a short stretch of
+  // it, and a small circle tangent to that stretch would collect as many votes as the rim.
+  // Per sector, the edge support ("the share of angles with a consistent edge").
+  const int sectors = static_cast<int>(sectors_.size());
   auto cost = [&](const Circle& c) {
-    double total = 0;
+    std::fill(sectors_.begin(), sectors_.end(), 1.0);
     for (const Ray& ray : rays_) {
-      double best = 1.0;
       for (int j = 0; j < ray.count; ++j) {
-        const double res =
-            (Dist(ray.edges[j].x - c.cx, ray.edges[j].y - c.cy) - c.r) / tolerance_px;
-        best = std::min(best, res * res);
+        const EdgePoint& e = ray.edges[j];
+        if (!AlongNormal(e, c)) continue;
+        const double ex = e.x - c.cx, ey = e.y - c.cy;
+        const double res = (Dist(ex, ey) - c.r) / tolerance_px;
+        const double q = res * res;
+        if (q >= 1.0) continue;
+        // Diamond angle in [0, 4): monotonic in the polar angle, without atan2.
+        const double ax = std::abs(ex), ay = std::abs(ey);
+        const double sum = ax + ay;
+        if (sum < 1e-12) continue;
+        double a = 0;
+        if (ey >= 0) {
+          a = ex >= 0 ? ey / sum : 1.0 + ax / sum;
+        } else {
+          a = ex < 0 ? 2.0 + ay / sum : 3.0 + ax / sum;
+        }
+        const int k = std::min(sectors - 1, static_cast<int>(a * 0.25 * sectors));
+        double& slot = sectors_[static_cast<std::size_t>(k)];
+        slot = std::min(slot, q);
       }
-      total += best;
     }
+    double total = 0;
+    for (const double v : sectors_) total += v;
     return total;
   };
   Circle best = current;
   double best_cost = cost(current);
-  const int n = static_cast<int>(rays_.size());
-  // Deterministic triplets spread over the circle (a fixed LCG, so results are repeatable).
+  // Triplets are drawn from the rays whose hypotheses could be on a rim around the current
+  // centre: within the seed's centre error (up to ~0.5 r, so ~30 deg) plus noise of the ray.
+  // Why: on a partly occluded marker the occluder's straight edge gives the strongest
+  // hypothesis on many rays; drawn blindly, few triplets would land on the visible arc.
+  constexpr double kMinSeedAlignment = 0.7;  // cos 45 deg
+  auto plausible_edge = [&](std::size_t ray_index, int j) {
+    const EdgePoint& e = rays_[ray_index].edges[j];
+    if (e.gx == 0 && e.gy == 0) return true;
+    const cv::Point2d& d = directions_[ray_index];
+    return std::abs(e.gx * d.x + e.gy * d.y) >= kMinSeedAlignment;
+  };
+  eligible_.clear();
+  for (std::size_t i = 0; i < rays_.size(); ++i) {
+    for (int j = 0; j < rays_[i].count; ++j) {
+      if (plausible_edge(i, j)) {
+        eligible_.push_back(static_cast<int>(i));
+        break;
+      }
+    }
+  }
+  const int n = static_cast<int>(eligible_.size());
+  if (n < 3) return best;
+  // Deterministic triplets spread over the rays (a fixed LCG, so results are repeatable).
   std::uint32_t state = 12345u;
   auto next = [&]() {
     state = state * 1664525u + 1013904223u;
     return static_cast<int>((state >> 8) % static_cast<std::uint32_t>(n));
   };
+  auto pick = [&](const Ray& ray, std::size_t ray_index) {
+    // A random plausible hypothesis of the ray (one exists: the ray is eligible).
+    int chosen = 0, seen = 0;
+    for (int j = 0; j < ray.count; ++j) {
+      if (!plausible_edge(ray_index, j)) continue;
+      ++seen;
+      if (next() % seen == 0) chosen = j;
+    }
+    return chosen;
+  };
+  // Proposals keep to the refinement's contract on the radius (the seed within ~30 % of it, or
+  // 3 sigma of a given prior). Why: a partly hidden shaded sphere shows a smaller closed-looking
+  // contour inside its rim (the lit region, bounded by the terminator and the occluder), which
+  // many rays support as well as the visible rim does; it is the wrong size, not a worse fit.
+  const double max_ratio = radius_sigma_px > 0 ? std::clamp(1.0 + 3.0 * radius_sigma_px / initial.r,
+                                                            1.1, kMaxSeedRadiusRatio)
+                                               : kMaxSeedRadiusRatio;
+  auto within_contract = [&](const Circle& h) {
+    return Plausible(h, initial) && h.r * max_ratio >= initial.r && h.r <= max_ratio * initial.r;
+  };
   constexpr int kTriplets = 24;
+  constexpr double kLocalFitShare = 1.5;  // hypotheses this close to the best get refitted
+  std::array<std::pair<Circle, double>, kTriplets> tried;
+  int tried_count = 0;
   for (int t = 0; t < kTriplets; ++t) {
     const int i = next();
     const int j = (i + n / 6 + next() % std::max(1, n / 3)) % n;
     const int k = (j + n / 6 + next() % std::max(1, n / 3)) % n;
-    const Ray &a = rays_[static_cast<std::size_t>(i)], &b = rays_[static_cast<std::size_t>(j)],
-              &c = rays_[static_cast<std::size_t>(k)];
-    if (a.count == 0 || b.count == 0 || c.count == 0) continue;
-    const int ea = next() % a.count, eb = next() % b.count, ec = next() % c.count;
+    if (i == j || j == k || i == k) continue;
+    const auto ia = static_cast<std::size_t>(eligible_[static_cast<std::size_t>(i)]);
+    const auto ib = static_cast<std::size_t>(eligible_[static_cast<std::size_t>(j)]);
+    const auto ic = static_cast<std::size_t>(eligible_[static_cast<std::size_t>(k)]);
+    const Ray &a = rays_[ia], &b = rays_[ib], &c = rays_[ic];
+    const int ea = pick(a, ia), eb = pick(b, ib), ec = pick(c, ic);
     Circle h;
     if (!CircleThrough(a.edges[ea].x, a.edges[ea].y, b.edges[eb].x, b.edges[eb].y, c.edges[ec].x,
                        c.edges[ec].y, &h) ||
-        !Plausible(h, initial)) {
+        !within_contract(h)) {
       continue;
     }
-    const double hc = cost(h);
+    double hc = cost(h);
+    // Local optimisation (LO-RANSAC, Chum, Matas and Kittler 2003): a circle through three
+    // noisy points of a short arc can be pixels off in r and miss most of its own rim; refit
+    // to the points it explains it lands on the rim those points belong to.
+    if (hc < kLocalFitShare * best_cost) {
+      Circle refit;
+      for (int round = 0; round < 2 && KasaFit(h, 2.0 * tolerance_px, &refit); ++round) {
+        if (!within_contract(refit)) break;
+        const double rc = cost(refit);
+        if (rc >= hc) break;
+        hc = rc;
+        h = refit;
+      }
+    }
+    tried[static_cast<std::size_t>(tried_count++)] = {h, hc};
     if (hc < best_cost) {
       best_cost = hc;
       best = h;
     }
   }
+  // A sphere's silhouette encloses every edge of its own shading (terminator, highlight, the
+  // lit region cut by an occluder): of two well supported circles, one inside the other, the
+  // outer one is the rim. Why: on a partly hidden small sphere the lit region's boundary can
+  // explain the rays as well as the visible rim does, and the consensus alone cannot tell.
+  constexpr double kEnclosingCostSlack = 1.2;  // the outer circle may cost this much more
+  constexpr double kMinEnclosingRatio = 1.15;  // and must be at least this much larger
+  const Circle inner = best;
+  double enclosing_cost = kEnclosingCostSlack * best_cost;
+  for (int t = 0; t < tried_count; ++t) {
+    const auto& [h, hc] = tried[static_cast<std::size_t>(t)];
+    if (hc > enclosing_cost || h.r < kMinEnclosingRatio * inner.r) continue;
+    if (Dist(h.cx - inner.cx, h.cy - inner.cy) + inner.r > h.r + tolerance_px) continue;
+    enclosing_cost = hc;
+    best = h;
+  }
   return best;
+}
+
+bool CircleRefiner::KasaFit(const Circle& around, double tolerance_px, Circle* out) const {
+  // Algebraic fit (Kasa 1976): x^2 + y^2 + D x + E y + F = 0 by linear least squares over each
+  // ray's hypothesis nearest `around`, within tolerance_px and along its normal. Coordinates
+  // relative to `around`'s centre keep the normal equations well conditioned.
+  Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d atb = Eigen::Vector3d::Zero();
+  int used = 0;
+  for (const Ray& ray : rays_) {
+    const EdgePoint* nearest = nullptr;
+    double best = tolerance_px;
+    for (int j = 0; j < ray.count; ++j) {
+      const EdgePoint& e = ray.edges[j];
+      const double res = std::abs(Dist(e.x - around.cx, e.y - around.cy) - around.r);
+      if (res < best && AlongNormal(e, around)) {
+        best = res;
+        nearest = &e;
+      }
+    }
+    if (nearest == nullptr) continue;
+    const double x = nearest->x - around.cx, y = nearest->y - around.cy;
+    const Eigen::Vector3d row(x, y, 1.0);
+    ata.noalias() += row * row.transpose();
+    atb.noalias() += -(x * x + y * y) * row;
+    ++used;
+  }
+  if (used < 5) return false;
+  const Eigen::Vector3d sol = ata.ldlt().solve(atb);
+  if (!sol.allFinite()) return false;
+  const double ux = -0.5 * sol(0), uy = -0.5 * sol(1);
+  const double r2 = ux * ux + uy * uy - sol(2);
+  if (!(r2 > 0)) return false;
+  *out = Circle{around.cx + ux, around.cy + uy, std::sqrt(r2)};
+  return true;
 }
 
 bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Circle* circle,
@@ -489,6 +664,9 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
       ray.active = -1;
       double best = 1e300;
       for (int j = 0; j < ray.count; ++j) {
+        // An occluder's straight edge crosses the rays near the rim at the ends of the visible
+        // arc; its gradient is across the occluder's edge, not along the circle's normal.
+        if (!AlongNormal(ray.edges[j], cc)) continue;
         const double res = std::abs(Dist(ray.edges[j].x - cc.cx, ray.edges[j].y - cc.cy) - cc.r);
         if (res < best) {
           best = res;
@@ -595,6 +773,7 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
   bool converged = false;
   min_contrast_ = 0.5 * options_.min_edge_contrast;  // first pass: gather, then adapt
   double rms = 0;
+  const bool check_normals = options_.max_normal_angle_deg < 90;
   for (int pass = 0; pass < options_.passes; ++pass) {
     const bool last = pass == options_.passes - 1;
     const bool model = last && options_.edge_locator == EdgeLocator::kShadedProfile;
@@ -639,6 +818,9 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
       } else if (SampleRay(gray, c.cx, c.cy, dx, dy, band_lo, band_hi)) {
         GradientPeaks(c.cx, c.cy, dx, dy, band_lo, last ? 1 : kMaxEdges, &ray);
       }
+      if (check_normals) {
+        for (int j = 0; j < ray.count; ++j) EdgeNormal(gray, &ray.edges[j]);
+      }
       with_edges += ray.count > 0;
     }
     if (with_edges < 5) return false;
@@ -665,12 +847,13 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
         e.x = c.cx + rho * dx;
         e.y = c.cy + rho * dy;
         e.contrast = contrast;
+        if (check_normals) EdgeNormal(gray, &e);
       }
     }
     Circle fitted = c;
     if (pass < 1) {
       const double tolerance = pass == 0 ? std::max(1.0, 0.06 * c.r) : std::max(0.6, 0.03 * c.r);
-      fitted = ConsensusStart(c, initial, tolerance);
+      fitted = ConsensusStart(c, initial, radius_sigma_px, tolerance);
     }
     if (!FitCircle(initial, radius_sigma_px, &fitted, &rms, &converged)) return false;
     c = fitted;
@@ -699,6 +882,7 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
     if (ray.active < 0) continue;
     const EdgePoint& p = ray.edges[ray.active];
     if (std::abs(Dist(p.x - c.cx, p.y - c.cy) - c.r) > inlier_px_ + 0.1) continue;
+    if (!AlongNormal(p, c)) continue;
     ++support;
     contrast_sum += std::abs(p.contrast);
   }

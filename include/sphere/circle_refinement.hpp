@@ -55,13 +55,16 @@ class CircleRefiner {
     double psf_sigma_px = 0.8;           // px, 0..5, expected blur; sets the model's step width and
                                          // corrects the blurred disc's inward 50 % contour shift
     bool limb_model = false;  // kShadedProfile: refine each crossing with the blurred limb model
-    double max_edge_sigma_px = 1.5;  // px, (0, 10]: a wider transition (Gaussian sigma) is
-                                     // shading or a soft shadow, not the rim (final pass)
-    double min_edge_contrast = 6;    // gray levels, >= 0, weaker steps are not edges
-    int passes = 3;                  // 2..6, band-narrowing passes (the last uses edge_locator)
-    int max_iterations = 10;         // 1..100, IRLS iterations per fit
-    double min_inlier_px = 0.6;      // px, > 0, floor of the robust scale for inliers
-    double min_edge_support = 0.3;   // 0..1, Refine fails below this share of supporting rays
+    double max_edge_sigma_px = 1.5;    // px, (0, 10]: a wider transition (Gaussian sigma) is
+                                       // shading or a soft shadow, not the rim (final pass)
+    double min_edge_contrast = 6;      // gray levels, >= 0, weaker steps are not edges
+    int passes = 3;                    // 2..6, band-narrowing passes (the last uses edge_locator)
+    int max_iterations = 10;           // 1..100, IRLS iterations per fit
+    double min_inlier_px = 0.6;        // px, > 0, floor of the robust scale for inliers
+    double min_edge_support = 0.3;     // 0..1, Refine fails below this share of supporting rays
+    double max_normal_angle_deg = 30;  // deg, 5..90: an edge whose image gradient is further
+                                       // than this from the circle's normal is not on its rim
+                                       // (an occluder's edge crossing the ray); 90: no check
     void Validate() const;
   };
 
@@ -98,8 +101,9 @@ class CircleRefiner {
  private:
   struct EdgePoint {
     double x = 0, y = 0;
-    double weight = 0;    // relative confidence, > 0
-    double contrast = 0;  // gray levels, signed step inside minus outside
+    double weight = 0;      // relative confidence, > 0
+    double contrast = 0;    // gray levels, signed step inside minus outside
+    double gx = 0, gy = 0;  // unit image gradient at the point; (0, 0) when too weak to tell
   };
   // Up to kMaxEdges edge hypotheses on one ray; the fit uses the one nearest the circle.
   static constexpr int kMaxEdges = 3;
@@ -124,7 +128,14 @@ class CircleRefiner {
   static void BuildLimbTables();
   double LimbModelCost(double edge_t, double sigma_px, double t0, double* contrast) const;
   // Consensus start (best of the current circle and circles through ray triplets).
-  Circle ConsensusStart(const Circle& current, const Circle& initial, double tolerance_px);
+  Circle ConsensusStart(const Circle& current, const Circle& initial, double radius_sigma_px,
+                        double tolerance_px);
+  // Algebraic circle through each ray's edge nearest `around` (within tolerance_px).
+  bool KasaFit(const Circle& around, double tolerance_px, Circle* out) const;
+  // Sets e->gx, e->gy from a Sobel gradient of `gray` at the point.
+  static void EdgeNormal(const cv::Mat& gray, EdgePoint* e);
+  // The edge's gradient is within max_normal_angle_deg of the normal of `c` (either sign).
+  bool AlongNormal(const EdgePoint& e, const Circle& c) const;
   bool FitCircle(const Circle& initial, double radius_sigma_px, Circle* circle, double* rms,
                  bool* converged);
 
@@ -135,8 +146,11 @@ class CircleRefiner {
   double ray_step_px_ = 0.5;             // sample spacing of the current pass
   double min_contrast_ = 6;              // edge contrast floor of the current pass
   std::vector<double> scratch_, widths_;
-  double inlier_px_ = 0;        // inlier threshold of the last FitCircle
-  double last_sigma_px_ = 0.8;  // blur estimated by the last model pass
+  std::vector<int> eligible_;    // rays the consensus draws triplets from
+  std::vector<double> sectors_;  // consensus cost per angular sector of a hypothesis
+  double inlier_px_ = 0;         // inlier threshold of the last FitCircle
+  double last_sigma_px_ = 0.8;   // blur estimated by the last model pass
+  double min_normal_cos_ = 0;    // cos(max_normal_angle_deg)
 };
 
 }  // namespace sphere
