@@ -472,7 +472,59 @@ bool Plausible(const Circle& c, const Circle& initial) {
 }  // namespace
 
 Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initial,
-                                     double radius_sigma_px, double tolerance_px) {
+                                     double tolerance_px) {
+  // MSAC-style consensus (Torr and Zisserman 2000): the circle whose truncated quadratic cost
+  // over all rays' edge hypotheses is lowest. Why: a shadow or an occluder beside the marker
+  // can make edges on one side that a least-squares fit happily bends toward; the true rim is
+  // the circle that many rays agree on to a fraction of a pixel.
+  auto cost = [&](const Circle& c) {
+    double total = 0;
+    for (const Ray& ray : rays_) {
+      double best = 1.0;
+      for (int j = 0; j < ray.count; ++j) {
+        const double res =
+            (Dist(ray.edges[j].x - c.cx, ray.edges[j].y - c.cy) - c.r) / tolerance_px;
+        best = std::min(best, res * res);
+      }
+      total += best;
+    }
+    return total;
+  };
+  Circle best = current;
+  double best_cost = cost(current);
+  const int n = static_cast<int>(rays_.size());
+  // Deterministic triplets spread over the circle (a fixed LCG, so results are repeatable).
+  std::uint32_t state = 12345u;
+  auto next = [&]() {
+    state = state * 1664525u + 1013904223u;
+    return static_cast<int>((state >> 8) % static_cast<std::uint32_t>(n));
+  };
+  constexpr int kTriplets = 24;
+  for (int t = 0; t < kTriplets; ++t) {
+    const int i = next();
+    const int j = (i + n / 6 + next() % std::max(1, n / 3)) % n;
+    const int k = (j + n / 6 + next() % std::max(1, n / 3)) % n;
+    const Ray &a = rays_[static_cast<std::size_t>(i)], &b = rays_[static_cast<std::size_t>(j)],
+              &c = rays_[static_cast<std::size_t>(k)];
+    if (a.count == 0 || b.count == 0 || c.count == 0) continue;
+    const int ea = next() % a.count, eb = next() % b.count, ec = next() % c.count;
+    Circle h;
+    if (!CircleThrough(a.edges[ea].x, a.edges[ea].y, b.edges[eb].x, b.edges[eb].y, c.edges[ec].x,
+                       c.edges[ec].y, &h) ||
+        !Plausible(h, initial)) {
+      continue;
+    }
+    const double hc = cost(h);
+    if (hc < best_cost) {
+      best_cost = hc;
+      best = h;
+    }
+  }
+  return best;
+}
+
+Circle CircleRefiner::ArcConsensusStart(const Circle& current, const Circle& initial,
+                                        double tolerance_px) {
   // MSAC-style consensus (Torr and Zisserman 2000): the circle whose truncated quadratic cost
   // over all rays' edge hypotheses is lowest. Why: a shadow or an occluder beside the marker
   // can make edges on one side that a least-squares fit happily bends toward; the true rim is
@@ -552,15 +604,13 @@ Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initia
     }
     return chosen;
   };
-  // Proposals keep to the refinement's contract on the radius (the seed within ~30 % of it, or
-  // 3 sigma of a given prior). Why: a partly hidden shaded sphere shows a smaller closed-looking
-  // contour inside its rim (the lit region, bounded by the terminator and the occluder), which
-  // many rays support as well as the visible rim does; it is the wrong size, not a worse fit.
-  const double max_ratio = radius_sigma_px > 0 ? std::clamp(1.0 + 3.0 * radius_sigma_px / initial.r,
-                                                            1.1, kMaxSeedRadiusRatio)
-                                               : kMaxSeedRadiusRatio;
+  // Proposals keep to the refinement's contract on the radius (the seed within ~30 % of it). Why: a
+  // partly hidden shaded sphere shows a smaller closed-looking contour inside its rim (the lit
+  // region, bounded by the terminator and the occluder), which many rays support as well as the
+  // visible rim does; it is the wrong size, not a worse fit.
   auto within_contract = [&](const Circle& h) {
-    return Plausible(h, initial) && h.r * max_ratio >= initial.r && h.r <= max_ratio * initial.r;
+    return Plausible(h, initial) && h.r * kMaxSeedRadiusRatio >= initial.r &&
+           h.r <= kMaxSeedRadiusRatio * initial.r;
   };
   constexpr int kTriplets = 24;
   constexpr double kLocalFitShare = 1.5;  // hypotheses this close to the best get refitted
@@ -773,7 +823,14 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
   bool converged = false;
   min_contrast_ = 0.5 * options_.min_edge_contrast;  // first pass: gather, then adapt
   double rms = 0;
-  const bool check_normals = options_.max_normal_angle_deg < 90;
+  // Without a radius prior the seed is a raw candidate (a mask blob, a Hough circle, a lost
+  // marker's last position) and its arc may be all that is visible: edges are checked against
+  // the circle's normal and the start comes from the arc consensus. With a prior (a tracked
+  // marker) the prior fixes the scale and the plain consensus is kept. Why: measured on the
+  // engine presets, the arc machinery under a prior moved approach and exits by -0.03/-0.04
+  // P@1 (and occlusion by +0.04); until that is understood the tracked path stays as it was.
+  const bool arc_mode = !(radius_sigma_px > 0);
+  const bool check_normals = arc_mode && options_.max_normal_angle_deg < 90;
   for (int pass = 0; pass < options_.passes; ++pass) {
     const bool last = pass == options_.passes - 1;
     const bool model = last && options_.edge_locator == EdgeLocator::kShadedProfile;
@@ -853,7 +910,8 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
     Circle fitted = c;
     if (pass < 1) {
       const double tolerance = pass == 0 ? std::max(1.0, 0.06 * c.r) : std::max(0.6, 0.03 * c.r);
-      fitted = ConsensusStart(c, initial, radius_sigma_px, tolerance);
+      fitted = arc_mode ? ArcConsensusStart(c, initial, tolerance)
+                        : ConsensusStart(c, initial, tolerance);
     }
     if (!FitCircle(initial, radius_sigma_px, &fitted, &rms, &converged)) return false;
     c = fitted;

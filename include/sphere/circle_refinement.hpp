@@ -128,8 +128,10 @@ class CircleRefiner {
   static void BuildLimbTables();
   double LimbModelCost(double edge_t, double sigma_px, double t0, double* contrast) const;
   // Consensus start (best of the current circle and circles through ray triplets).
-  Circle ConsensusStart(const Circle& current, const Circle& initial, double radius_sigma_px,
-                        double tolerance_px);
+  Circle ConsensusStart(const Circle& current, const Circle& initial, double tolerance_px);
+  // As ConsensusStart, for a seed whose visible arc may be short (see Refine): plausible
+  // hypotheses only, refitted, scored per angular sector, enclosing circles preferred.
+  Circle ArcConsensusStart(const Circle& current, const Circle& initial, double tolerance_px);
   // Algebraic circle through each ray's edge nearest `around` (within tolerance_px).
   bool KasaFit(const Circle& around, double tolerance_px, Circle* out) const;
   // Sets e->gx, e->gy from a Sobel gradient of `gray` at the point.
