@@ -189,6 +189,9 @@ TEST(CircleRefinerTest, RejectsBadOptions) {
   o = {};
   o.psf_sigma_px = -1;
   EXPECT_THROW(CircleRefiner{o}, std::invalid_argument);
+  o = {};
+  o.max_normal_angle_deg = 2;
+  EXPECT_THROW(CircleRefiner{o}, std::invalid_argument);
 }
 
 TEST(CircleRefinerTest, EdgeLocatorSpellingRoundTrips) {
