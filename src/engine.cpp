@@ -76,6 +76,61 @@ cv::Rect SearchWindow(double cx, double cy, double half, const cv::Size& size) {
   return {x0, y0, x1 - x0, y1 - y0};
 }
 
+// Rays on which a candidate's rim step is sampled for acquisition (RimStepOf).
+constexpr int kRimRays = 32;
+// Share of the rim rays a ball steps the same way on (brighter or darker than its
+// surround). Below it a candidate is not a ball's whole rim and does not set the reference
+// contrast; measured on the athlete sample, balls give 0.75..1, circles assembled from a
+// wheel's spokes and rim 0.35..0.65.
+constexpr double kMinBallPolarity = 0.7;
+// A circle inside a ball's disc and up to this many times smaller is a part of that ball
+// (its highlight, its terminator), not another marker: markers do not overlap in view.
+constexpr double kMaxPartRadiusRatio = 2.5;
+
+// Bilinear sample of an 8-bit gray image, or -1 outside it.
+double SampleGray(const cv::Mat& gray, double x, double y) {
+  const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
+  if (x0 < 0 || y0 < 0 || x0 + 1 >= gray.cols || y0 + 1 >= gray.rows) return -1.0;
+  const double fx = x - x0, fy = y - y0;
+  const unsigned char* r0 = gray.ptr<unsigned char>(y0);
+  const unsigned char* r1 = gray.ptr<unsigned char>(y0 + 1);
+  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x0 + 1]) +
+         fy * ((1 - fx) * r1[x0] + fx * r1[x0 + 1]);
+}
+
+// The step across a circle's rim on kRimRays rays: the disc sampled at 0.55 and 0.7 r, its
+// surround at 1.3 and 1.5 r (clear of the blurred rim itself). Why: a ball is a disc of its
+// own brightness, so its rim steps the same way (brighter, or darker, than what is around it)
+// almost all the way round, whatever the light direction; a circle that Hough assembles from
+// other edges (spokes, a wheel's rim, the outline of crossing limbs) steps up on some rays and
+// down on others.
+struct RimStep {
+  double polarity = 0.0;       // 0..1, share of rays stepping the majority's way by a true edge
+  double contrast_gray = 0.0;  // gray levels, mean |inside - outside| over the rays
+};
+RimStep RimStepOf(const cv::Mat& gray, const Circle& c, double min_step_gray) {
+  int up = 0, down = 0, rays = 0;
+  double contrast = 0.0;
+  for (int k = 0; k < kRimRays; ++k) {
+    const double a = 2.0 * CV_PI * k / kRimRays, ca = std::cos(a), sa = std::sin(a);
+    const double in1 = SampleGray(gray, c.cx + 0.55 * c.r * ca, c.cy + 0.55 * c.r * sa);
+    const double in2 = SampleGray(gray, c.cx + 0.7 * c.r * ca, c.cy + 0.7 * c.r * sa);
+    const double out1 = SampleGray(gray, c.cx + 1.3 * c.r * ca, c.cy + 1.3 * c.r * sa);
+    const double out2 = SampleGray(gray, c.cx + 1.5 * c.r * ca, c.cy + 1.5 * c.r * sa);
+    if (in1 < 0 || in2 < 0 || out1 < 0 || out2 < 0) continue;
+    const double step = 0.5 * (in1 + in2) - 0.5 * (out1 + out2);
+    ++rays;
+    contrast += std::abs(step);
+    if (step >= min_step_gray) ++up;
+    if (step <= -min_step_gray) ++down;
+  }
+  RimStep r;
+  if (rays == 0) return r;
+  r.polarity = static_cast<double>(std::max(up, down)) / rays;
+  r.contrast_gray = contrast / rays;
+  return r;
+}
+
 }  // namespace
 
 void Engine::Options::Validate() const {
@@ -139,6 +194,12 @@ void Engine::Options::Validate() const {
         Describe("acquisition_interval_s", acquisition_interval_s, "> 0 s"));
   if (acquisition_tile_px < 32)
     throw std::invalid_argument(Describe("acquisition_tile_px", acquisition_tile_px, ">= 32 px"));
+  if (!(acquisition_contrast_ratio >= 0 && acquisition_contrast_ratio <= 1))
+    throw std::invalid_argument(
+        Describe("acquisition_contrast_ratio", acquisition_contrast_ratio, "in 0..1"));
+  if (!(acquisition_radius_log_sigma > 0))
+    throw std::invalid_argument(
+        Describe("acquisition_radius_log_sigma", acquisition_radius_log_sigma, "> 0"));
   if (!(min_separation_radii > 0))
     throw std::invalid_argument(Describe("min_separation_radii", min_separation_radii, "> 0"));
 }
@@ -185,13 +246,28 @@ struct Engine::Impl {
   struct Candidate {
     CircleCandidate detection;
     int found_by = -1;
+    double acquisition_score = 0.0;  // 0..1, RankForAcquisition's ranking
+    double rim_contrast_gray = 0.0;  // gray levels, RimStepOf's contrast (acquisition)
   };
 
   explicit Impl(const Options& o)
       : options(o),
         detector(o.detection),
         blur_detector(BlurOptions(o)),
-        full_frame_detector(FullFrameOptions(o)) {}
+        full_frame_detector(FullFrameOptions(o)),
+        acquisition_detector(AcquisitionOptions(o)) {}
+
+  // Acquisition tiles hold clutter: a wheel's spokes and rim give Hough dozens of circles
+  // with more votes than a small ball beside them (on the athlete sample the sixth marker,
+  // next to the wheel, ranked ~45th of 60 in its tile and the ROI detector's 32 never
+  // proposed it). Every circle of a tile is refined; ranking is left to RankForAcquisition.
+  static MarkerDetector::Options AcquisitionOptions(const Options& o) {
+    MarkerDetector::Options d = o.detection;
+    d.hough.max_candidates = std::max(d.hough.max_candidates, 128);
+    d.max_refined = std::max(d.max_refined, 128);
+    d.max_candidates = std::max(d.max_candidates, 16);
+    return d;
+  }
 
   // Fast markers: rims smeared into ramps are edges too, and their profiles must hold them.
   static MarkerDetector::Options BlurOptions(const Options& o) {
@@ -221,9 +297,10 @@ struct Engine::Impl {
   }
 
   Options options;
-  MarkerDetector detector;             // search windows
-  MarkerDetector blur_detector;        // search windows of fast (motion-blurred) markers
-  MarkerDetector full_frame_detector;  // acquisition and re-acquisition over the whole frame
+  MarkerDetector detector;              // search windows
+  MarkerDetector blur_detector;         // search windows of fast (motion-blurred) markers
+  MarkerDetector full_frame_detector;   // acquisition and re-acquisition over the whole frame
+  MarkerDetector acquisition_detector;  // Acquire's tiles
   std::vector<Track> tracks;
   cv::Size frame_size;
   int frame_type = -1;
@@ -243,8 +320,10 @@ struct Engine::Impl {
   std::vector<double> cost;
   std::vector<int> assignment;
   std::vector<int> lost_tracks;
-  std::vector<char> taken;  // candidates assigned to a followed marker this frame
-  cv::Mat match_scores;     // MatchLastLook's correlation map
+  std::vector<char> taken;          // candidates assigned to a followed marker this frame
+  std::vector<double> set_radii;    // RankForAcquisition's marker radii
+  std::vector<Circle> set_circles;  // RankForAcquisition's best separate candidates
+  cv::Mat match_scores;             // MatchLastLook's correlation map
   AssignmentSolver solver;
 
   // `expected_r` is the marker's filtered radius. A detection much smaller or larger is most
@@ -463,9 +542,92 @@ struct Engine::Impl {
       for (int x = 0; x < frame_size.width; x += step) {
         const cv::Rect window =
             cv::Rect(x, y, tile, tile) & cv::Rect(0, 0, frame_size.width, frame_size.height);
-        DetectIn(&detector, frame, window, std::nullopt, 0.0, -1);
+        DetectIn(&acquisition_detector, frame, window, std::nullopt, 0.0, -1);
       }
     }
+  }
+
+  // Ranks `candidates` for automatic acquisition, best first, and drops those that cannot be
+  // a marker. One frame's detection score says how well a circle fits edges; a wheel's
+  // spokes, a hub or a limb's outline fit circles too. What a lab's markers share, and those
+  // do not: a ball's whole rim steps one way (RimStepOf), markers are made to stand out (a
+  // candidate much fainter than the clearest ball is more likely background), and one kind
+  // of marker on one body shows a consistent size. `wanted` is how many markers are sought.
+  void RankForAcquisition(int wanted) {
+    const double min_step = options.detection.refinement.min_edge_contrast;
+    for (Candidate& c : candidates) {
+      c.acquisition_score = 0.0;
+      // A ball has a rim: a colour blob without one is no start for a track.
+      if (!c.detection.refined) continue;
+      const RimStep step = RimStepOf(gray, c.detection.circle, min_step);
+      c.acquisition_score = c.detection.score * step.polarity;
+      c.rim_contrast_gray = step.contrast_gray;
+      if (step.polarity < kMinBallPolarity) c.acquisition_score = -c.acquisition_score;
+    }
+    // Parts of a ball (its highlight, its terminator) are not markers.
+    for (Candidate& part : candidates) {
+      if (part.acquisition_score == 0.0) continue;
+      for (const Candidate& ball : candidates) {
+        if (&ball == &part || ball.acquisition_score <= 0.0) continue;
+        const Circle& b = ball.detection.circle;
+        const Circle& p = part.detection.circle;
+        if (b.r <= p.r || b.r > kMaxPartRadiusRatio * p.r) continue;
+        if (Distance(b, p) + p.r <= 1.15 * b.r) {
+          part.acquisition_score = 0.0;
+          break;
+        }
+      }
+    }
+    double clearest_gray = 0.0;
+    for (const Candidate& c : candidates) {
+      if (c.acquisition_score > 0.0 && c.detection.score >= options.min_reacquire_score)
+        clearest_gray = std::max(clearest_gray, c.rim_contrast_gray);
+    }
+    const double contrast_floor = options.acquisition_contrast_ratio * clearest_gray;
+    for (Candidate& c : candidates) {
+      c.acquisition_score = std::abs(c.acquisition_score);
+      if (contrast_floor > 0.0 && c.rim_contrast_gray < contrast_floor)
+        c.acquisition_score *= c.rim_contrast_gray / contrast_floor;
+    }
+    // The set's radius: the markers already followed, or else the median of the best
+    // candidates (each counted once).
+    set_radii.clear();
+    for (const Track& t : tracks) set_radii.push_back(t.marker_r);
+    if (set_radii.empty()) {
+      std::stable_sort(candidates.begin(), candidates.end(),
+                       [](const Candidate& a, const Candidate& b) {
+                         return a.acquisition_score > b.acquisition_score;
+                       });
+      set_circles.clear();
+      for (const Candidate& c : candidates) {
+        if (static_cast<int>(set_circles.size()) >= wanted || c.acquisition_score <= 0.0) break;
+        bool separate = true;
+        for (const Circle& o : set_circles) {
+          if (Distance(o, c.detection.circle) <
+              options.min_separation_radii * std::max(o.r, c.detection.circle.r))
+            separate = false;
+        }
+        if (!separate) continue;
+        set_circles.push_back(c.detection.circle);
+        set_radii.push_back(c.detection.circle.r);
+      }
+    }
+    if (!set_radii.empty()) {
+      const auto middle = set_radii.begin() + static_cast<std::ptrdiff_t>(set_radii.size() / 2);
+      std::nth_element(set_radii.begin(), middle, set_radii.end());
+      const double set_r = std::max(*middle, 0.5);
+      for (Candidate& c : candidates) {
+        const double z = std::log(std::max(c.detection.circle.r, 0.5) / set_r) /
+                         options.acquisition_radius_log_sigma;
+        c.acquisition_score *= std::exp(-0.5 * z * z);
+      }
+    }
+    std::stable_sort(candidates.begin(), candidates.end(),
+                     [](const Candidate& a, const Candidate& b) {
+                       return a.acquisition_score > b.acquisition_score;
+                     });
+    while (!candidates.empty() && !(candidates.back().acquisition_score > 0.0))
+      candidates.pop_back();
   }
 
   // Markers asked for but not found yet (not in view on the first frame, say) are searched
@@ -476,13 +638,10 @@ struct Engine::Impl {
     last_acquisition_s = time_s;
     candidates.clear();
     TiledCandidates(frame);
-    std::stable_sort(candidates.begin(), candidates.end(),
-                     [](const Candidate& a, const Candidate& b) {
-                       return a.detection.score > b.detection.score;
-                     });
+    RankForAcquisition(acquisition_target - static_cast<int>(tracks.size()));
     for (const Candidate& c : candidates) {
       if (static_cast<int>(tracks.size()) >= acquisition_target) break;
-      if (c.detection.score < options.min_reacquire_score) break;
+      if (c.detection.score < options.min_reacquire_score) continue;
       if (NearActiveTrack(c.detection.circle) || NearLostTrack(c.detection.circle, time_s))
         continue;
       int id = 0;
@@ -1086,14 +1245,11 @@ int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
   m.BeginSequence(frame, time_s, first_frame_index);
   m.candidates.clear();
   m.TiledCandidates(frame);
-  std::stable_sort(m.candidates.begin(), m.candidates.end(),
-                   [](const Impl::Candidate& a, const Impl::Candidate& b) {
-                     return a.detection.score > b.detection.score;
-                   });
+  m.RankForAcquisition(count);
   int found = 0;
   for (const Impl::Candidate& c : m.candidates) {
     if (found == count) break;
-    if (c.detection.score < m.options.min_reacquire_score) break;
+    if (c.detection.score < m.options.min_reacquire_score) continue;
     if (m.NearActiveTrack(c.detection.circle)) continue;
     m.tracks.emplace_back(found, m.options);
     m.StartTrack(&m.tracks.back(), c.detection.circle, time_s, c.detection.score);

@@ -37,6 +37,8 @@ void VisitEngineOptions(Visitor& v, Engine::Options* o) {
   v.Field("engine.min_separation_radii", &o->min_separation_radii);
   v.Field("engine.acquisition_tile_px", &o->acquisition_tile_px);
   v.Field("engine.acquisition_interval_s", &o->acquisition_interval_s);
+  v.Field("engine.acquisition_contrast_ratio", &o->acquisition_contrast_ratio);
+  v.Field("engine.acquisition_radius_log_sigma", &o->acquisition_radius_log_sigma);
   v.Field("engine.min_inside_fraction", &o->min_inside_fraction);
   v.Field("engine.reacquire_speed_px_s", &o->reacquire_speed_px_s);
   v.Field("engine.max_reacquire_distance_px", &o->max_reacquire_distance_px);

@@ -73,6 +73,13 @@ class Engine {
     // 1/s, > 0: fastest relative change of a marker's whole-disc radius, |d ln r / dt| =
     // |v_z| / Z (2: a ball coming at 1 m/s from 0.5 m away).
     double max_radius_log_rate_per_s = 2.0;
+    // Automatic acquisition ranks candidates by how much they look like a ball of the set
+    // (see RankForAcquisition in engine.cpp). 0..1: a candidate whose rim contrast is below
+    // this share of the clearest ball's is scored down in proportion.
+    double acquisition_contrast_ratio = 0.5;
+    // > 0: 1-sigma of ln(r / r_set), the spread of marker radii around the set's median (one
+    // kind of marker on one body: depths within ~+-30 %); large values disable the term.
+    double acquisition_radius_log_sigma = 0.4;
     bool record_for_smoothing = false;  // keep per-frame filter states for SmoothedTrajectory()
 
     // Fast markers and unreliable predictions (issue 6, the fast preset).
