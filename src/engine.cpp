@@ -76,6 +76,20 @@ cv::Rect SearchWindow(double cx, double cy, double half, const cv::Size& size) {
   return {x0, y0, x1 - x0, y1 - y0};
 }
 
+// A search window wider than this many radii on each side of its centre (a coasting marker's
+// window grows with the coast, a lost one's with the time since the loss) runs Hough only for
+// the radii the marker can show. Why: cv::HoughCircles' radius estimation pairs every centre
+// with the edge points up to max_radius away; in a 321x321 window of the athlete sample it
+// took ~230 ms for radii 4..60 px and ~3 ms for 6..14 px (same window, same thresholds). The
+// engine refuses other radii anyway (MeasurementCost, Reacquire), and the candidates are
+// refined at full resolution as before.
+constexpr double kWideSearchRadii = 4.0;
+// Marker radii are grouped in geometric bands of this ratio (one detector per band).
+constexpr double kRadiusBandRatio = 1.25;
+// Margin on the radius a Hough circle may show beyond the radius the refined disc may have
+// (its coarse accumulator radius, a partial disc's arc).
+constexpr double kHoughRadiusMargin = 0.15;
+
 // Rays on which a candidate's rim step is sampled for acquisition (RimStepOf).
 constexpr int kRimRays = 32;
 // Share of the rim rays a ball steps the same way on (brighter or darker than its
@@ -255,7 +269,58 @@ struct Engine::Impl {
         detector(o.detection),
         blur_detector(BlurOptions(o)),
         full_frame_detector(FullFrameOptions(o)),
-        acquisition_detector(AcquisitionOptions(o)) {}
+        acquisition_detector(AcquisitionOptions(o)) {
+    const double min_r = std::max(o.detection.hough.min_radius_px, 1.0);
+    for (double band_r = min_r; band_r <= o.detection.hough.max_radius_px;
+         band_r *= kRadiusBandRatio) {
+      ++radius_bands;
+    }
+    // A coasting marker's radius may change by max_radius_change (MeasurementCost); a lost
+    // one's by max_reacquire_radius_log_ratio (Reacquire). Downwards, a marker coming out
+    // from behind something shows a partial disc first, whose arc Hough fits with a circle
+    // down to about half the marker's (on the occlusion preset, with the bound at 0.8 r the
+    // re-emerging marker was proposed one frame later).
+    const double coast_lo = 0.5 * (1.0 - std::min(o.max_radius_change, 0.9));
+    const double coast_hi = 1.0 + o.max_radius_change;
+    const double lost_lo = std::exp(-o.max_reacquire_radius_log_ratio);
+    const double lost_hi = std::exp(o.max_reacquire_radius_log_ratio);
+    for (int band = 0; band < radius_bands; ++band) {
+      const double band_r = min_r * std::pow(kRadiusBandRatio, band);
+      band_detectors.emplace_back(std::make_unique<MarkerDetector>(
+          BandOptions(detector.options(), band_r, coast_lo, coast_hi)));
+      band_detectors.emplace_back(std::make_unique<MarkerDetector>(
+          BandOptions(blur_detector.options(), band_r, coast_lo, coast_hi)));
+      band_detectors.emplace_back(std::make_unique<MarkerDetector>(
+          BandOptions(full_frame_detector.options(), band_r, lost_lo, lost_hi)));
+    }
+  }
+
+  // `d` with Hough limited to the radii of a marker in the band around `band_r` whose radius
+  // may change by the factors lo..hi.
+  static MarkerDetector::Options BandOptions(MarkerDetector::Options d, double band_r, double lo,
+                                             double hi) {
+    const double half_band = std::sqrt(kRadiusBandRatio);
+    const double min_px = (1.0 - kHoughRadiusMargin) * (lo * band_r / half_band - 0.75);
+    const double max_px = (1.0 + kHoughRadiusMargin) * (hi * band_r * half_band + 0.75);
+    d.hough.min_radius_px = std::max(d.hough.min_radius_px, min_px);
+    d.hough.max_radius_px = std::clamp(max_px, d.hough.min_radius_px, d.hough.max_radius_px);
+    return d;
+  }
+
+  // The detector for `window` around a marker of radius `radius_px`: `base` itself, or, when
+  // the window is wide (kWideSearchRadii), its twin whose Hough looks only for that marker's
+  // radii. `base` is detector, blur_detector or full_frame_detector.
+  MarkerDetector* SearchDetector(MarkerDetector* base, const cv::Rect& window, double radius_px) {
+    const double half_px = 0.5 * std::max(window.width, window.height);
+    if (radius_px <= 0 || half_px <= kWideSearchRadii * radius_px) return base;
+    const int kind = base == &detector ? 0 : base == &blur_detector ? 1 : 2;
+    if (kind == 2 && base != &full_frame_detector) return base;
+    const double min_r = std::max(options.detection.hough.min_radius_px, 1.0);
+    const int band = std::clamp(
+        static_cast<int>(std::lround(std::log(radius_px / min_r) / std::log(kRadiusBandRatio))), 0,
+        radius_bands - 1);
+    return band_detectors[static_cast<std::size_t>(3 * band + kind)].get();
+  }
 
   // Acquisition tiles hold clutter: a wheel's spokes and rim give Hough dozens of circles
   // with more votes than a small ball beside them (on the athlete sample the sixth marker,
@@ -301,6 +366,10 @@ struct Engine::Impl {
   MarkerDetector blur_detector;         // search windows of fast (motion-blurred) markers
   MarkerDetector full_frame_detector;   // acquisition and re-acquisition over the whole frame
   MarkerDetector acquisition_detector;  // Acquire's tiles
+  // SearchDetector's twins of detector, blur_detector and full_frame_detector, three per
+  // radius band, whose Hough looks only for the radii of a marker in that band.
+  std::vector<std::unique_ptr<MarkerDetector>> band_detectors;
+  int radius_bands = 0;
   std::vector<Track> tracks;
   cv::Size frame_size;
   int frame_type = -1;
@@ -1027,8 +1096,13 @@ struct Engine::Impl {
           t.look_is_fine = fast;
         }
       }
-      DetectIn(DetectorFor(t, time_s - last_time_s), frame, t.search, prior, prior_sigma_px,
-               static_cast<int>(i));
+      // A coasting marker's window grows with the coast and is searched coarse once wide. A
+      // measured marker's wide window (a new marker's unknown velocity) lasts a few frames,
+      // and its fit there seeds the velocity: it keeps the full-resolution proposals.
+      MarkerDetector* search_detector = DetectorFor(t, time_s - last_time_s);
+      if (t.status == MarkerStatus::kPredicted)
+        search_detector = SearchDetector(search_detector, t.search, t.marker_r);
+      DetectIn(search_detector, frame, t.search, prior, prior_sigma_px, static_cast<int>(i));
     }
     // Lost markers are searched for every few frames (a search costs milliseconds): in a
     // window widening around where each was lost, or in the whole frame once a window would
@@ -1050,8 +1124,8 @@ struct Engine::Impl {
           continue;
         }
         t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy, half, frame_size);
-        DetectIn(&full_frame_detector, frame, t.search, t.lost_anchor, std::max(reach, 1.0),
-                 static_cast<int>(i));
+        DetectIn(SearchDetector(&full_frame_detector, t.search, t.lost_anchor.r), frame, t.search,
+                 t.lost_anchor, std::max(reach, 1.0), static_cast<int>(i));
       }
       if (whole_frame) FullFrameCandidates(frame);
     }
