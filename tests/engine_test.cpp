@@ -215,6 +215,39 @@ TEST(EngineTest, AcquiringMoreMarkersThanExistAcquiresWhatExistsAndSaysSo) {
   EXPECT_EQ(next.markers_found, 2);
 }
 
+// Automatic acquisition, the README's main command without --init-file: on an athlete-like
+// clip through H.264 (six gray markers on the arms, a wheelchair with spokes and hubs behind)
+// Acquire must pick the six markers, not a hub or a circle of spokes, and follow them about
+// as well as a run initialised from the truth (P@1 0.997 on these clips; 0.83 with one
+// non-marker acquired, the behaviour this test guards against). Two seeds: two scenes.
+TEST(EngineTest, AutomaticAcquisitionOnAnAthleteClipFindsTheMarkersAndNothingElse) {
+  constexpr int kFrames = 48;
+  constexpr double kMinAutoPrecisionAt1 = 0.95;
+  constexpr int kMaxSpuriousOutputs = 0;
+  for (const std::uint64_t seed : {2019u, 7u}) {
+    SCOPED_TRACE("athlete preset, seed " + std::to_string(seed));
+    const testing::RenderedSequence seq = testing::RenderPreset("athlete", kFrames, seed);
+    std::vector<Circle> circles;
+    std::vector<int> ids;
+    seq.FirstFrameCircles(&circles, &ids);
+    auto engine = Engine::Create({});
+    const int wanted = static_cast<int>(circles.size());
+    EXPECT_EQ(engine->Acquire(seq.frames[0], seq.times_s[0], wanted), wanted);
+    std::vector<TrajectoryRow> output;
+    AppendTrajectoryRows(engine->InitialResult(), &output);
+    for (std::size_t i = 1; i < seq.frames.size(); ++i) {
+      const FrameResult& r = engine->Process(seq.frames[i], seq.times_s[i]);
+      ASSERT_TRUE(r.ok()) << r.error;
+      AppendTrajectoryRows(r, &output);
+    }
+    const SequenceMetrics m = Evaluate(seq.truth, output);
+    std::cout << "seed " << seed << ": " << m.BriefReport() << "\n";
+    EXPECT_LE(m.spurious_outputs, kMaxSpuriousOutputs) << m.BriefReport();
+    EXPECT_GE(m.precision_at_1px, kMinAutoPrecisionAt1) << m.BriefReport();
+    for (const MarkerMetrics& mm : m.markers) EXPECT_GE(mm.output_id, 0) << "GT " << mm.gt_id;
+  }
+}
+
 TEST(EngineTest, SmoothedTrajectoryHasOneRowPerMarkerPerFrame) {
   const testing::RenderedSequence seq = testing::Render(TwoMarkerScene(30), false);
   std::vector<Circle> circles;
