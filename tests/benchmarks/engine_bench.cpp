@@ -1,6 +1,8 @@
 // Engine step cost (design.md budgets): ROI path <= 0.25 ms per marker, <= 1.5 ms for 6
 // markers; full-frame acquisition at 848x480 <= 5 ms. Frames are rendered once, then the engine
 // runs over them in a loop (re-initialised when the clip wraps around, outside the timing).
+#include <algorithm>
+
 #include <benchmark/benchmark.h>
 
 #include "sphere/engine.hpp"
@@ -66,6 +68,37 @@ void BM_EngineStep(benchmark::State& state) {
 BENCHMARK(BM_EngineStep)
     ->ArgsProduct({{1, 6}, {0, 1}})
     ->ArgNames({"markers", "tracker"})
+    ->Unit(benchmark::kMillisecond)
+    ->Repetitions(5)
+    ->ReportAggregatesOnly(true);
+
+// A marker that is not where it was started (a non-marker acquired, a marker hidden for
+// good) coasts for max_coast_s with a search window growing to max_search_half_px, then is
+// lost and searched for every few frames. Its wide search must not cost a full-range Hough
+// every frame (issue 6, session 3): per frame at most the 6-marker step budget.
+void BM_CoastingMarkerWideSearch(benchmark::State& state) {
+  const Clip& clip = AthleteClip();
+  Engine::Options options;
+  auto engine = Engine::Create(options);
+  // Over the wheel, where no marker is: clutter fills the growing window.
+  const std::vector<Circle> nowhere = {{470.0, 330.0, 11.0}};
+  const std::size_t coast_frames =
+      std::min(clip.frames.size(), static_cast<std::size_t>(options.max_coast_s * 240.0) + 20);
+  engine->Init(clip.frames[0], clip.times_s[0], nowhere);
+  std::size_t i = 1;
+  for (auto _ : state) {
+    if (i == coast_frames) {
+      state.PauseTiming();
+      engine->Init(clip.frames[0], clip.times_s[0], nowhere);
+      i = 1;
+      state.ResumeTiming();
+    }
+    benchmark::DoNotOptimize(engine->Process(clip.frames[i], clip.times_s[i]));
+    ++i;
+  }
+  state.counters["budget_ms"] = 1.5;
+}
+BENCHMARK(BM_CoastingMarkerWideSearch)
     ->Unit(benchmark::kMillisecond)
     ->Repetitions(5)
     ->ReportAggregatesOnly(true);
