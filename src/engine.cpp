@@ -269,7 +269,9 @@ struct Engine::Impl {
         detector(o.detection),
         blur_detector(BlurOptions(o)),
         full_frame_detector(FullFrameOptions(o)),
-        acquisition_detector(AcquisitionOptions(o)) {
+        acquisition_detector(AcquisitionOptions(o)),
+        acquisition_shape_detector(ShapeOnly(AcquisitionOptions(o))),
+        signature_mask(o.detection.hsv) {
     const double min_r = std::max(o.detection.hough.min_radius_px, 1.0);
     for (double band_r = min_r; band_r <= o.detection.hough.max_radius_px;
          band_r *= kRadiusBandRatio) {
@@ -322,6 +324,12 @@ struct Engine::Impl {
     return band_detectors[static_cast<std::size_t>(3 * band + kind)].get();
   }
 
+  // Scores by shape alone (edge support and fit), for tiles where colour cannot tell.
+  static MarkerDetector::Options ShapeOnly(MarkerDetector::Options d) {
+    d.colour_weight = 0.0;
+    return d;
+  }
+
   // Acquisition tiles hold clutter: a wheel's spokes and rim give Hough dozens of circles
   // with more votes than a small ball beside them (on the athlete sample the sixth marker,
   // next to the wheel, ranked ~45th of 60 in its tile and the ROI detector's 32 never
@@ -362,10 +370,12 @@ struct Engine::Impl {
   }
 
   Options options;
-  MarkerDetector detector;              // search windows
-  MarkerDetector blur_detector;         // search windows of fast (motion-blurred) markers
-  MarkerDetector full_frame_detector;   // acquisition and re-acquisition over the whole frame
-  MarkerDetector acquisition_detector;  // Acquire's tiles
+  MarkerDetector detector;                    // search windows
+  MarkerDetector blur_detector;               // search windows of fast (motion-blurred) markers
+  MarkerDetector full_frame_detector;         // acquisition and re-acquisition over the whole frame
+  MarkerDetector acquisition_detector;        // Acquire's tiles
+  MarkerDetector acquisition_shape_detector;  // Acquire's tiles without signature pixels
+  HsvDetector signature_mask;                 // which tiles hold signature pixels
   // SearchDetector's twins of detector, blur_detector and full_frame_detector, three per
   // radius band, whose Hough looks only for the radii of a marker in that band.
   std::vector<std::unique_ptr<MarkerDetector>> band_detectors;
@@ -604,14 +614,35 @@ struct Engine::Impl {
   // athlete sample, the full-frame (HSV) path finds none of six gray markers on a dark
   // background while the tiles find all six among the top candidates; it costs tens of
   // milliseconds, once.
+  //
+  // A tile where fewer pixels match the signature than a fifth of the smallest marker's disc
+  // (the ROI detector's rule for a window, kMinColourEvidence) holds no marker that shows
+  // the signature: the light has changed (a dark frame pushes gray markers below the
+  // signature's V range, glare above it), so the candidates there are scored by shape alone
+  // instead of being voted down by colour. Measured on the lowlight preset: with colour,
+  // no marker of frame 0 scored the 0.5 that acquisition asks for; by shape, four did.
   void TiledCandidates(const cv::Mat& frame) {
+    constexpr double kMinColourEvidence = 0.2;
     const int tile = std::max(32, options.acquisition_tile_px);
     const int step = std::max(16, tile * 3 / 4);
+    const cv::Rect whole(0, 0, frame_size.width, frame_size.height);
+    const double min_r = options.detection.hough.min_radius_px;
+    const double min_matched_px = kMinColourEvidence * CV_PI * min_r * min_r;
+    const bool use_colour = options.detection.source != DetectorSource::kHough;
+    if (use_colour) signature_mask.ComputeMask(frame, whole);
     for (int y = 0; y < frame_size.height; y += step) {
       for (int x = 0; x < frame_size.width; x += step) {
-        const cv::Rect window =
-            cv::Rect(x, y, tile, tile) & cv::Rect(0, 0, frame_size.width, frame_size.height);
-        DetectIn(&acquisition_detector, frame, window, std::nullopt, 0.0, -1);
+        const cv::Rect window = cv::Rect(x, y, tile, tile) & whole;
+        MarkerDetector* d = &acquisition_detector;
+        if (use_colour) {
+          // A disc covering the whole tile: its matched share is the tile's.
+          const Circle cover{window.x + 0.5 * (window.width - 1),
+                             window.y + 0.5 * (window.height - 1),
+                             0.5 * std::hypot(window.width, window.height) + 1.0};
+          if (signature_mask.ColourScore(cover) * window.area() < min_matched_px)
+            d = &acquisition_shape_detector;
+        }
+        DetectIn(d, frame, window, std::nullopt, 0.0, -1);
       }
     }
   }
