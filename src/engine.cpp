@@ -370,9 +370,10 @@ struct Engine::Impl {
   }
 
   Options options;
-  MarkerDetector detector;                    // search windows
-  MarkerDetector blur_detector;               // search windows of fast (motion-blurred) markers
-  MarkerDetector full_frame_detector;         // acquisition and re-acquisition over the whole frame
+  MarkerDetector detector;             // search windows
+  MarkerDetector blur_detector;        // search windows of fast (motion-blurred) markers
+  MarkerDetector full_frame_detector;  // acquisition and re-acquisition over the whole frame
+
   MarkerDetector acquisition_detector;        // Acquire's tiles
   MarkerDetector acquisition_shape_detector;  // Acquire's tiles without signature pixels
   HsvDetector signature_mask;                 // which tiles hold signature pixels
@@ -399,11 +400,12 @@ struct Engine::Impl {
   std::vector<double> cost;
   std::vector<int> assignment;
   std::vector<int> lost_tracks;
-  std::vector<char> taken;          // candidates assigned to a followed marker this frame
+  std::vector<char> taken;  // candidates assigned to a followed marker this frame
+  cv::Mat match_scores;     // MatchLastLook's correlation map
+  AssignmentSolver solver;
+
   std::vector<double> set_radii;    // RankForAcquisition's marker radii
   std::vector<Circle> set_circles;  // RankForAcquisition's best separate candidates
-  cv::Mat match_scores;             // MatchLastLook's correlation map
-  AssignmentSolver solver;
 
   // `expected_r` is the marker's filtered radius. A detection much smaller or larger is most
   // likely a partly hidden or merged disc whose centre is biased, so it is trusted less
@@ -1127,9 +1129,11 @@ struct Engine::Impl {
           t.look_is_fine = fast;
         }
       }
-      // A coasting marker's window grows with the coast and is searched coarse once wide. A
-      // measured marker's wide window (a new marker's unknown velocity) lasts a few frames,
-      // and its fit there seeds the velocity: it keeps the full-resolution proposals.
+      // A coasting marker's window grows with the coast; once wide, Hough there looks only
+      // for the marker's radii. A measured marker's wide window (a new marker's unknown
+      // velocity) lasts a few frames, and its fit there seeds the velocity: it keeps every
+      // proposal (on the exits preset, proposing from a downscaled window there moved a new
+      // fast marker's first fits by 2 px).
       MarkerDetector* search_detector = DetectorFor(t, time_s - last_time_s);
       if (t.status == MarkerStatus::kPredicted)
         search_detector = SearchDetector(search_detector, t.search, t.marker_r);
