@@ -215,6 +215,25 @@ TEST(EngineTest, AcquiringMoreMarkersThanExistAcquiresWhatExistsAndSaysSo) {
   EXPECT_EQ(next.markers_found, 2);
 }
 
+TEST(EngineTest, AcquisitionRankingOptionsRejectBadValuesNamingTheField) {
+  Engine::Options o;
+  o.acquisition_contrast_ratio = 1.5;
+  try {
+    Engine::Create(o);
+    ADD_FAILURE() << "expected std::invalid_argument for acquisition_contrast_ratio";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("acquisition_contrast_ratio"), std::string::npos);
+  }
+  o = Engine::Options{};
+  o.acquisition_radius_log_sigma = 0;
+  try {
+    Engine::Create(o);
+    ADD_FAILURE() << "expected std::invalid_argument for acquisition_radius_log_sigma";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("acquisition_radius_log_sigma"), std::string::npos);
+  }
+}
+
 // Automatic acquisition, the README's main command without --init-file: on an athlete-like
 // clip through H.264 (six gray markers on the arms, a wheelchair with spokes and hubs behind)
 // Acquire must pick the six markers, not a hub or a circle of spokes, and follow them about
