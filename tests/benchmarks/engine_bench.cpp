@@ -1,8 +1,6 @@
 // Engine step cost (design.md budgets): ROI path <= 0.25 ms per marker, <= 1.5 ms for 6
 // markers; full-frame acquisition at 848x480 <= 5 ms. Frames are rendered once, then the engine
 // runs over them in a loop (re-initialised when the clip wraps around, outside the timing).
-#include <algorithm>
-
 #include <benchmark/benchmark.h>
 
 #include "sphere/engine.hpp"
@@ -75,15 +73,19 @@ BENCHMARK(BM_EngineStep)
 // A marker that is not where it was started (a non-marker acquired, a marker hidden for
 // good) coasts for max_coast_s with a search window growing to max_search_half_px, then is
 // lost and searched for every few frames. Its wide search must not cost a full-range Hough
-// every frame (issue 6, session 3): per frame at most the 6-marker step budget.
+// every frame (issue 6, session 3): per frame at most the 6-marker step budget. Measured:
+// on these raw frames main 0af5024 and the radius-banded search both take ~0.47 ms CPU per
+// frame; through H.264 (sphere_tracker /tmp/evalp/athlete.mp4 --init "470,330,11", seed
+// 2019, 240 frames) 2.74 s CPU on main and 0.54 s with the bands: the codec's ringing
+// around the spokes is what fills a full-range Hough with centres.
 void BM_CoastingMarkerWideSearch(benchmark::State& state) {
   const Clip& clip = AthleteClip();
   Engine::Options options;
   auto engine = Engine::Create(options);
   // Over the wheel, where no marker is: clutter fills the growing window.
   const std::vector<Circle> nowhere = {{470.0, 330.0, 11.0}};
-  const std::size_t coast_frames =
-      std::min(clip.frames.size(), static_cast<std::size_t>(options.max_coast_s * 240.0) + 20);
+  // The whole clip: it coasts, is lost and searched for, and is taken back on clutter.
+  const std::size_t coast_frames = clip.frames.size();
   engine->Init(clip.frames[0], clip.times_s[0], nowhere);
   std::size_t i = 1;
   for (auto _ : state) {
