@@ -76,8 +76,8 @@ BENCHMARK(BM_EngineStep)
 // every frame (issue 6, session 3): per frame at most the 6-marker step budget. Measured:
 // on these raw frames main 0af5024 and the radius-banded search both take ~0.47 ms CPU per
 // frame; through H.264 (sphere_tracker /tmp/evalp/athlete.mp4 --init "470,330,11", seed
-// 2019, 240 frames) 2.74 s CPU on main and 0.54 s with the bands: the codec's ringing
-// around the spokes is what fills a full-range Hough with centres.
+// 2019, 240 frames) 2.74 s CPU on main and 0.54 s with the bands. Why the raw frames do not
+// show it was not measured (the codec's artefacts around the spokes are the likely cause).
 void BM_CoastingMarkerWideSearch(benchmark::State& state) {
   const Clip& clip = AthleteClip();
   Engine::Options options;
