@@ -334,6 +334,15 @@ struct Engine::Impl {
   // with more votes than a small ball beside them (on the athlete sample the sixth marker,
   // next to the wheel, ranked ~45th of 60 in its tile and the ROI detector's 32 never
   // proposed it). Every circle of a tile is refined; ranking is left to RankForAcquisition.
+  //
+  // Not cheaper at equal recall (measured, BM_FullFrameAcquisition CPU 150 ms here): Hough at
+  // half resolution for r >= 10 px (4..11.5 px at full resolution) costs 74 ms but loses
+  // a sample marker (P@1 0.918 -> 0.756; also with 4..16 px), because restricted to small radii a
+  // ball's own highlight (r ~6 px, 5 px from its centre) outvotes its centre and min_dist
+  // suppresses it, and at half resolution its rim no longer reaches 16 votes. Halving the threshold
+  // there (votes scale with rim pixels) recovers it (0.916) but proposes so many more
+  // circles to refine that the pass costs 152 ms. An accumulator at dp = 2 costs more (157..
+  // 188 ms) and loses markers (sample 0.78, lowlight 0.50 -> 0.37..0.47).
   static MarkerDetector::Options AcquisitionOptions(const Options& o) {
     MarkerDetector::Options d = o.detection;
     d.hough.max_candidates = std::max(d.hough.max_candidates, 128);
