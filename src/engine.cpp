@@ -79,6 +79,75 @@ cv::Rect SearchWindow(double cx, double cy, double half, const cv::Size& size) {
   return {x0, y0, x1 - x0, y1 - y0};
 }
 
+// A search window wider than this many radii on each side of its centre (a coasting marker's
+// window grows with the coast, a lost one's with the time since the loss) runs Hough only for
+// the radii the marker can show. Why: cv::HoughCircles' radius estimation pairs every centre
+// with the edge points up to max_radius away; in a 321x321 window of the athlete sample it
+// took ~230 ms for radii 4..60 px and ~3 ms for 6..14 px (same window, same thresholds). The
+// engine refuses other radii anyway (MeasurementCost, Reacquire), and the candidates are
+// refined at full resolution as before.
+constexpr double kWideSearchRadii = 4.0;
+// Marker radii are grouped in geometric bands of this ratio (one detector per band).
+constexpr double kRadiusBandRatio = 1.25;
+// Margin on the radius a Hough circle may show beyond the radius the refined disc may have
+// (its coarse accumulator radius, a partial disc's arc).
+constexpr double kHoughRadiusMargin = 0.15;
+
+// Rays on which a candidate's rim step is sampled for acquisition (RimStepOf).
+constexpr int kRimRays = 32;
+// Share of the rim rays a ball steps the same way on (brighter or darker than its
+// surround). Below it a candidate is not a ball's whole rim and does not set the reference
+// contrast; measured on the athlete sample, balls give 0.75..1, circles assembled from a
+// wheel's spokes and rim 0.35..0.65.
+constexpr double kMinBallPolarity = 0.7;
+// A circle inside a ball's disc and up to this many times smaller is a part of that ball
+// (its highlight, its terminator), not another marker: markers do not overlap in view.
+constexpr double kMaxPartRadiusRatio = 2.5;
+
+// Bilinear sample of an 8-bit gray image, or -1 outside it.
+double SampleGray(const cv::Mat& gray, double x, double y) {
+  const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
+  if (x0 < 0 || y0 < 0 || x0 + 1 >= gray.cols || y0 + 1 >= gray.rows) return -1.0;
+  const double fx = x - x0, fy = y - y0;
+  const unsigned char* r0 = gray.ptr<unsigned char>(y0);
+  const unsigned char* r1 = gray.ptr<unsigned char>(y0 + 1);
+  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x0 + 1]) +
+         fy * ((1 - fx) * r1[x0] + fx * r1[x0 + 1]);
+}
+
+// The step across a circle's rim on kRimRays rays: the disc sampled at 0.55 and 0.7 r, its
+// surround at 1.3 and 1.5 r (clear of the blurred rim itself). Why: a ball is a disc of its
+// own brightness, so its rim steps the same way (brighter, or darker, than what is around it)
+// almost all the way round, whatever the light direction; a circle that Hough assembles from
+// other edges (spokes, a wheel's rim, the outline of crossing limbs) steps up on some rays and
+// down on others.
+struct RimStep {
+  double polarity = 0.0;       // 0..1, share of rays stepping the majority's way by a true edge
+  double contrast_gray = 0.0;  // gray levels, mean |inside - outside| over the rays
+};
+RimStep RimStepOf(const cv::Mat& gray, const Circle& c, double min_step_gray) {
+  int up = 0, down = 0, rays = 0;
+  double contrast = 0.0;
+  for (int k = 0; k < kRimRays; ++k) {
+    const double a = 2.0 * CV_PI * k / kRimRays, ca = std::cos(a), sa = std::sin(a);
+    const double in1 = SampleGray(gray, c.cx + 0.55 * c.r * ca, c.cy + 0.55 * c.r * sa);
+    const double in2 = SampleGray(gray, c.cx + 0.7 * c.r * ca, c.cy + 0.7 * c.r * sa);
+    const double out1 = SampleGray(gray, c.cx + 1.3 * c.r * ca, c.cy + 1.3 * c.r * sa);
+    const double out2 = SampleGray(gray, c.cx + 1.5 * c.r * ca, c.cy + 1.5 * c.r * sa);
+    if (in1 < 0 || in2 < 0 || out1 < 0 || out2 < 0) continue;
+    const double step = 0.5 * (in1 + in2) - 0.5 * (out1 + out2);
+    ++rays;
+    contrast += std::abs(step);
+    if (step >= min_step_gray) ++up;
+    if (step <= -min_step_gray) ++down;
+  }
+  RimStep r;
+  if (rays == 0) return r;
+  r.polarity = static_cast<double>(std::max(up, down)) / rays;
+  r.contrast_gray = contrast / rays;
+  return r;
+}
+
 }  // namespace
 
 void Engine::Options::Validate() const {
@@ -142,6 +211,12 @@ void Engine::Options::Validate() const {
         Describe("acquisition_interval_s", acquisition_interval_s, "> 0 s"));
   if (acquisition_tile_px < 32)
     throw std::invalid_argument(Describe("acquisition_tile_px", acquisition_tile_px, ">= 32 px"));
+  if (!(acquisition_contrast_ratio >= 0 && acquisition_contrast_ratio <= 1))
+    throw std::invalid_argument(
+        Describe("acquisition_contrast_ratio", acquisition_contrast_ratio, "in 0..1"));
+  if (!(acquisition_radius_log_sigma > 0))
+    throw std::invalid_argument(
+        Describe("acquisition_radius_log_sigma", acquisition_radius_log_sigma, "> 0"));
   if (!(min_separation_radii > 0))
     throw std::invalid_argument(Describe("min_separation_radii", min_separation_radii, "> 0"));
 }
@@ -189,13 +264,96 @@ struct Engine::Impl {
   struct Candidate {
     CircleCandidate detection;
     int found_by = -1;
+    double acquisition_score = 0.0;  // 0..1, RankForAcquisition's ranking
+    double rim_contrast_gray = 0.0;  // gray levels, RimStepOf's contrast (acquisition)
   };
 
   explicit Impl(const Options& o)
       : options(o),
         detector(o.detection),
         blur_detector(BlurOptions(o)),
-        full_frame_detector(FullFrameOptions(o)) {}
+        full_frame_detector(FullFrameOptions(o)),
+        acquisition_detector(AcquisitionOptions(o)),
+        acquisition_shape_detector(ShapeOnly(AcquisitionOptions(o))),
+        signature_mask(o.detection.hsv) {
+    const double min_r = std::max(o.detection.hough.min_radius_px, 1.0);
+    for (double band_r = min_r; band_r <= o.detection.hough.max_radius_px;
+         band_r *= kRadiusBandRatio) {
+      ++radius_bands;
+    }
+    // A coasting marker's radius may change by max_radius_change (MeasurementCost); a lost
+    // one's by max_reacquire_radius_log_ratio (Reacquire). Downwards, a marker coming out
+    // from behind something shows a partial disc first, whose arc Hough fits with a circle
+    // down to about half the marker's (on the occlusion preset, with the bound at 0.8 r the
+    // re-emerging marker was proposed one frame later).
+    const double coast_lo = 0.5 * (1.0 - std::min(o.max_radius_change, 0.9));
+    const double coast_hi = 1.0 + o.max_radius_change;
+    const double lost_lo = std::exp(-o.max_reacquire_radius_log_ratio);
+    const double lost_hi = std::exp(o.max_reacquire_radius_log_ratio);
+    for (int band = 0; band < radius_bands; ++band) {
+      const double band_r = min_r * std::pow(kRadiusBandRatio, band);
+      band_detectors.emplace_back(std::make_unique<MarkerDetector>(
+          BandOptions(detector.options(), band_r, coast_lo, coast_hi)));
+      band_detectors.emplace_back(std::make_unique<MarkerDetector>(
+          BandOptions(blur_detector.options(), band_r, coast_lo, coast_hi)));
+      band_detectors.emplace_back(std::make_unique<MarkerDetector>(
+          BandOptions(full_frame_detector.options(), band_r, lost_lo, lost_hi)));
+    }
+  }
+
+  // `d` with Hough limited to the radii of a marker in the band around `band_r` whose radius
+  // may change by the factors lo..hi.
+  static MarkerDetector::Options BandOptions(MarkerDetector::Options d, double band_r, double lo,
+                                             double hi) {
+    const double half_band = std::sqrt(kRadiusBandRatio);
+    const double min_px = (1.0 - kHoughRadiusMargin) * (lo * band_r / half_band - 0.75);
+    const double max_px = (1.0 + kHoughRadiusMargin) * (hi * band_r * half_band + 0.75);
+    d.hough.min_radius_px = std::max(d.hough.min_radius_px, min_px);
+    d.hough.max_radius_px = std::clamp(max_px, d.hough.min_radius_px, d.hough.max_radius_px);
+    return d;
+  }
+
+  // The detector for `window` around a marker of radius `radius_px`: `base` itself, or, when
+  // the window is wide (kWideSearchRadii), its twin whose Hough looks only for that marker's
+  // radii. `base` is detector, blur_detector or full_frame_detector.
+  MarkerDetector* SearchDetector(MarkerDetector* base, const cv::Rect& window, double radius_px) {
+    const double half_px = 0.5 * std::max(window.width, window.height);
+    if (radius_px <= 0 || half_px <= kWideSearchRadii * radius_px) return base;
+    const int kind = base == &detector ? 0 : base == &blur_detector ? 1 : 2;
+    if (kind == 2 && base != &full_frame_detector) return base;
+    const double min_r = std::max(options.detection.hough.min_radius_px, 1.0);
+    const int band = std::clamp(
+        static_cast<int>(std::lround(std::log(radius_px / min_r) / std::log(kRadiusBandRatio))), 0,
+        radius_bands - 1);
+    return band_detectors[static_cast<std::size_t>(3 * band + kind)].get();
+  }
+
+  // Scores by shape alone (edge support and fit), for tiles where colour cannot tell.
+  static MarkerDetector::Options ShapeOnly(MarkerDetector::Options d) {
+    d.colour_weight = 0.0;
+    return d;
+  }
+
+  // Acquisition tiles hold clutter: a wheel's spokes and rim give Hough dozens of circles
+  // with more votes than a small ball beside them (on the athlete sample the sixth marker,
+  // next to the wheel, ranked ~45th of 60 in its tile and the ROI detector's 32 never
+  // proposed it). Every circle of a tile is refined; ranking is left to RankForAcquisition.
+  //
+  // Not cheaper at equal recall (measured, BM_FullFrameAcquisition CPU 150 ms here): Hough at
+  // half resolution for r >= 10 px (4..11.5 px at full resolution) costs 74 ms but loses
+  // a sample marker (P@1 0.918 -> 0.756; also with 4..16 px), because restricted to small radii a
+  // ball's own highlight (r ~6 px, 5 px from its centre) outvotes its centre and min_dist
+  // suppresses it, and at half resolution its rim no longer reaches 16 votes. Halving the threshold
+  // there (votes scale with rim pixels) recovers it (0.916) but proposes so many more
+  // circles to refine that the pass costs 152 ms. An accumulator at dp = 2 costs more (157..
+  // 188 ms) and loses markers (sample 0.78, lowlight 0.50 -> 0.37..0.47).
+  static MarkerDetector::Options AcquisitionOptions(const Options& o) {
+    MarkerDetector::Options d = o.detection;
+    d.hough.max_candidates = std::max(d.hough.max_candidates, 128);
+    d.max_refined = std::max(d.max_refined, 128);
+    d.max_candidates = std::max(d.max_candidates, 16);
+    return d;
+  }
 
   // Fast markers: rims smeared into ramps are edges too, and their profiles must hold them.
   static MarkerDetector::Options BlurOptions(const Options& o) {
@@ -228,6 +386,14 @@ struct Engine::Impl {
   MarkerDetector detector;             // search windows
   MarkerDetector blur_detector;        // search windows of fast (motion-blurred) markers
   MarkerDetector full_frame_detector;  // acquisition and re-acquisition over the whole frame
+
+  MarkerDetector acquisition_detector;        // Acquire's tiles
+  MarkerDetector acquisition_shape_detector;  // Acquire's tiles without signature pixels
+  HsvDetector signature_mask;                 // which tiles hold signature pixels
+  // SearchDetector's twins of detector, blur_detector and full_frame_detector, three per
+  // radius band, whose Hough looks only for the radii of a marker in that band.
+  std::vector<std::unique_ptr<MarkerDetector>> band_detectors;
+  int radius_bands = 0;
   std::vector<Track> tracks;
   cv::Size frame_size;
   int frame_type = -1;
@@ -251,6 +417,9 @@ struct Engine::Impl {
   cv::Mat match_scores;     // MatchLastLook's correlation map (a view into look_matcher)
   internal::NccMatcher look_matcher;
   AssignmentSolver solver;
+
+  std::vector<double> set_radii;    // RankForAcquisition's marker radii
+  std::vector<Circle> set_circles;  // RankForAcquisition's best separate candidates
 
   // `expected_r` is the marker's filtered radius. A detection much smaller or larger is most
   // likely a partly hidden or merged disc whose centre is biased, so it is trusted less
@@ -498,16 +667,120 @@ struct Engine::Impl {
   // athlete sample, the full-frame (HSV) path finds none of six gray markers on a dark
   // background while the tiles find all six among the top candidates; it costs tens of
   // milliseconds, once.
+  //
+  // A tile where fewer pixels match the signature than a fifth of the smallest marker's disc
+  // (the ROI detector's rule for a window, kMinColourEvidence) holds no marker that shows
+  // the signature: the light has changed (a dark frame pushes gray markers below the
+  // signature's V range, glare above it), so the candidates there are scored by shape alone
+  // instead of being voted down by colour. Measured on the lowlight preset: with colour,
+  // no marker of frame 0 scored the 0.5 that acquisition asks for; by shape, four did.
   void TiledCandidates(const cv::Mat& frame) {
+    constexpr double kMinColourEvidence = 0.2;
     const int tile = std::max(32, options.acquisition_tile_px);
     const int step = std::max(16, tile * 3 / 4);
+    const cv::Rect whole(0, 0, frame_size.width, frame_size.height);
+    const double min_r = options.detection.hough.min_radius_px;
+    const double min_matched_px = kMinColourEvidence * CV_PI * min_r * min_r;
+    const bool use_colour = options.detection.source != DetectorSource::kHough;
+    if (use_colour) signature_mask.ComputeMask(frame, whole);
     for (int y = 0; y < frame_size.height; y += step) {
       for (int x = 0; x < frame_size.width; x += step) {
-        const cv::Rect window =
-            cv::Rect(x, y, tile, tile) & cv::Rect(0, 0, frame_size.width, frame_size.height);
-        DetectIn(&detector, frame, window, std::nullopt, 0.0, -1);
+        const cv::Rect window = cv::Rect(x, y, tile, tile) & whole;
+        MarkerDetector* d = &acquisition_detector;
+        if (use_colour) {
+          // A disc covering the whole tile: its matched share is the tile's.
+          const Circle cover{window.x + 0.5 * (window.width - 1),
+                             window.y + 0.5 * (window.height - 1),
+                             0.5 * std::hypot(window.width, window.height) + 1.0};
+          if (signature_mask.ColourScore(cover) * window.area() < min_matched_px)
+            d = &acquisition_shape_detector;
+        }
+        DetectIn(d, frame, window, std::nullopt, 0.0, -1);
       }
     }
+  }
+
+  // Ranks `candidates` for automatic acquisition, best first, and drops those that cannot be
+  // a marker. One frame's detection score says how well a circle fits edges; a wheel's
+  // spokes, a hub or a limb's outline fit circles too. What a lab's markers share, and those
+  // do not: a ball's whole rim steps one way (RimStepOf), markers are made to stand out (a
+  // candidate much fainter than the clearest ball is more likely background), and one kind
+  // of marker on one body shows a consistent size. `wanted` is how many markers are sought.
+  void RankForAcquisition(int wanted) {
+    const double min_step = options.detection.refinement.min_edge_contrast;
+    for (Candidate& c : candidates) {
+      c.acquisition_score = 0.0;
+      // A ball has a rim: a colour blob without one is no start for a track.
+      if (!c.detection.refined) continue;
+      const RimStep step = RimStepOf(gray, c.detection.circle, min_step);
+      c.acquisition_score = c.detection.score * step.polarity;
+      c.rim_contrast_gray = step.contrast_gray;
+      if (step.polarity < kMinBallPolarity) c.acquisition_score = -c.acquisition_score;
+    }
+    // Parts of a ball (its highlight, its terminator) are not markers.
+    for (Candidate& part : candidates) {
+      if (part.acquisition_score == 0.0) continue;
+      for (const Candidate& ball : candidates) {
+        if (&ball == &part || ball.acquisition_score <= 0.0) continue;
+        const Circle& b = ball.detection.circle;
+        const Circle& p = part.detection.circle;
+        if (b.r <= p.r || b.r > kMaxPartRadiusRatio * p.r) continue;
+        if (Distance(b, p) + p.r <= 1.15 * b.r) {
+          part.acquisition_score = 0.0;
+          break;
+        }
+      }
+    }
+    double clearest_gray = 0.0;
+    for (const Candidate& c : candidates) {
+      if (c.acquisition_score > 0.0 && c.detection.score >= options.min_reacquire_score)
+        clearest_gray = std::max(clearest_gray, c.rim_contrast_gray);
+    }
+    const double contrast_floor = options.acquisition_contrast_ratio * clearest_gray;
+    for (Candidate& c : candidates) {
+      c.acquisition_score = std::abs(c.acquisition_score);
+      if (contrast_floor > 0.0 && c.rim_contrast_gray < contrast_floor)
+        c.acquisition_score *= c.rim_contrast_gray / contrast_floor;
+    }
+    // The set's radius: the markers already followed, or else the median of the best
+    // candidates (each counted once).
+    set_radii.clear();
+    for (const Track& t : tracks) set_radii.push_back(t.marker_r);
+    if (set_radii.empty()) {
+      std::stable_sort(candidates.begin(), candidates.end(),
+                       [](const Candidate& a, const Candidate& b) {
+                         return a.acquisition_score > b.acquisition_score;
+                       });
+      set_circles.clear();
+      for (const Candidate& c : candidates) {
+        if (static_cast<int>(set_circles.size()) >= wanted || c.acquisition_score <= 0.0) break;
+        bool separate = true;
+        for (const Circle& o : set_circles) {
+          if (Distance(o, c.detection.circle) <
+              options.min_separation_radii * std::max(o.r, c.detection.circle.r))
+            separate = false;
+        }
+        if (!separate) continue;
+        set_circles.push_back(c.detection.circle);
+        set_radii.push_back(c.detection.circle.r);
+      }
+    }
+    if (!set_radii.empty()) {
+      const auto middle = set_radii.begin() + static_cast<std::ptrdiff_t>(set_radii.size() / 2);
+      std::nth_element(set_radii.begin(), middle, set_radii.end());
+      const double set_r = std::max(*middle, 0.5);
+      for (Candidate& c : candidates) {
+        const double z = std::log(std::max(c.detection.circle.r, 0.5) / set_r) /
+                         options.acquisition_radius_log_sigma;
+        c.acquisition_score *= std::exp(-0.5 * z * z);
+      }
+    }
+    std::stable_sort(candidates.begin(), candidates.end(),
+                     [](const Candidate& a, const Candidate& b) {
+                       return a.acquisition_score > b.acquisition_score;
+                     });
+    while (!candidates.empty() && !(candidates.back().acquisition_score > 0.0))
+      candidates.pop_back();
   }
 
   // Markers asked for but not found yet (not in view on the first frame, say) are searched
@@ -518,13 +791,10 @@ struct Engine::Impl {
     last_acquisition_s = time_s;
     candidates.clear();
     TiledCandidates(frame);
-    std::stable_sort(candidates.begin(), candidates.end(),
-                     [](const Candidate& a, const Candidate& b) {
-                       return a.detection.score > b.detection.score;
-                     });
+    RankForAcquisition(acquisition_target - static_cast<int>(tracks.size()));
     for (const Candidate& c : candidates) {
       if (static_cast<int>(tracks.size()) >= acquisition_target) break;
-      if (c.detection.score < options.min_reacquire_score) break;
+      if (c.detection.score < options.min_reacquire_score) continue;
       if (NearActiveTrack(c.detection.circle) || NearLostTrack(c.detection.circle, time_s))
         continue;
       int id = 0;
@@ -919,8 +1189,15 @@ struct Engine::Impl {
           t.look_is_fine = fast;
         }
       }
-      DetectIn(DetectorFor(t, time_s - last_time_s), frame, t.search, prior, prior_sigma_px,
-               static_cast<int>(i));
+      // A coasting marker's window grows with the coast; once wide, Hough there looks only
+      // for the marker's radii. A measured marker's wide window (a new marker's unknown
+      // velocity) lasts a few frames, and its fit there seeds the velocity: it keeps every
+      // proposal (on the exits preset, proposing from a downscaled window there moved a new
+      // fast marker's first fits by 2 px).
+      MarkerDetector* search_detector = DetectorFor(t, time_s - last_time_s);
+      if (t.status == MarkerStatus::kPredicted)
+        search_detector = SearchDetector(search_detector, t.search, t.marker_r);
+      DetectIn(search_detector, frame, t.search, prior, prior_sigma_px, static_cast<int>(i));
     }
     // Lost markers are searched for every few frames (a search costs milliseconds): in a
     // window widening around where each was lost, or in the whole frame once a window would
@@ -942,8 +1219,8 @@ struct Engine::Impl {
           continue;
         }
         t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy, half, frame_size);
-        DetectIn(&full_frame_detector, frame, t.search, t.lost_anchor, std::max(reach, 1.0),
-                 static_cast<int>(i));
+        DetectIn(SearchDetector(&full_frame_detector, t.search, t.lost_anchor.r), frame, t.search,
+                 t.lost_anchor, std::max(reach, 1.0), static_cast<int>(i));
       }
       if (whole_frame) FullFrameCandidates(frame);
     }
@@ -1137,14 +1414,11 @@ int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
   m.BeginSequence(frame, time_s, first_frame_index);
   m.candidates.clear();
   m.TiledCandidates(frame);
-  std::stable_sort(m.candidates.begin(), m.candidates.end(),
-                   [](const Impl::Candidate& a, const Impl::Candidate& b) {
-                     return a.detection.score > b.detection.score;
-                   });
+  m.RankForAcquisition(count);
   int found = 0;
   for (const Impl::Candidate& c : m.candidates) {
     if (found == count) break;
-    if (c.detection.score < m.options.min_reacquire_score) break;
+    if (c.detection.score < m.options.min_reacquire_score) continue;
     if (m.NearActiveTrack(c.detection.circle)) continue;
     m.tracks.emplace_back(found, m.options);
     m.StartTrack(&m.tracks.back(), c.detection.circle, time_s, c.detection.score);

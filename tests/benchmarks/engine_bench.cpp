@@ -70,6 +70,41 @@ BENCHMARK(BM_EngineStep)
     ->Repetitions(5)
     ->ReportAggregatesOnly(true);
 
+// A marker that is not where it was started (a non-marker acquired, a marker hidden for
+// good) coasts for max_coast_s with a search window growing to max_search_half_px, then is
+// lost and searched for every few frames. Its wide search must not cost a full-range Hough
+// every frame (issue 6, session 3): per frame at most the 6-marker step budget. Measured:
+// on these raw frames main 0af5024 and the radius-banded search both take ~0.47 ms CPU per
+// frame; through H.264 (sphere_tracker /tmp/evalp/athlete.mp4 --init "470,330,11", seed
+// 2019, 240 frames) 2.74 s CPU on main and 0.54 s with the bands. Why the raw frames do not
+// show it was not measured (the codec's artefacts around the spokes are the likely cause).
+void BM_CoastingMarkerWideSearch(benchmark::State& state) {
+  const Clip& clip = AthleteClip();
+  Engine::Options options;
+  auto engine = Engine::Create(options);
+  // Over the wheel, where no marker is: clutter fills the growing window.
+  const std::vector<Circle> nowhere = {{470.0, 330.0, 11.0}};
+  // The whole clip: it coasts, is lost and searched for, and is taken back on clutter.
+  const std::size_t coast_frames = clip.frames.size();
+  engine->Init(clip.frames[0], clip.times_s[0], nowhere);
+  std::size_t i = 1;
+  for (auto _ : state) {
+    if (i == coast_frames) {
+      state.PauseTiming();
+      engine->Init(clip.frames[0], clip.times_s[0], nowhere);
+      i = 1;
+      state.ResumeTiming();
+    }
+    benchmark::DoNotOptimize(engine->Process(clip.frames[i], clip.times_s[i]));
+    ++i;
+  }
+  state.counters["budget_ms"] = 1.5;
+}
+BENCHMARK(BM_CoastingMarkerWideSearch)
+    ->Unit(benchmark::kMillisecond)
+    ->Repetitions(5)
+    ->ReportAggregatesOnly(true);
+
 void BM_FullFrameAcquisition(benchmark::State& state) {
   const Clip& clip = AthleteClip();
   auto engine = Engine::Create({});
