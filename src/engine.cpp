@@ -599,6 +599,8 @@ struct Engine::Impl {
     if (largest.area() == 0) return;
     detector.Reserve(largest.size(), max_r);
     blur_detector.Reserve(largest.size(), max_r);
+    // A coasting marker's wide search runs its radius band's twin (SearchDetector).
+    for (auto& band_detector : band_detectors) band_detector->Reserve(largest.size(), max_r);
     const int look_side = 2 * static_cast<int>(std::lround(max_r)) + 1;
     look_matcher.Reserve(cv::Size(std::min(frame_size.width, largest.width + look_side),
                                   std::min(frame_size.height, largest.height + look_side)),
