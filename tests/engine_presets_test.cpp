@@ -9,6 +9,7 @@
 
 #include "sphere/engine.hpp"
 #include "sphere/metrics.hpp"
+#include "support/engine_run.hpp"
 #include "support/rendered_sequence.hpp"
 
 namespace sphere {
@@ -37,11 +38,7 @@ EngineRun RunEngine(const testing::RenderedSequence& seq, const Engine::Options&
   auto engine = Engine::Create(options);
   engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
   EngineRun run;
-  auto append = [&](const FrameResult& r) { AppendTrajectoryRows(r, &run.rows); };
-  append(engine->InitialResult());
-  for (std::size_t i = 1; i < seq.frames.size(); ++i) {
-    append(engine->Process(seq.frames[i], seq.times_s[i]));
-  }
+  run.rows = testing::TrackRestOfSequence(*engine, seq);
   run.metrics = Evaluate(seq.truth, run.rows);
   return run;
 }

@@ -9,6 +9,7 @@
 
 #include "sphere/metrics.hpp"
 #include "support/allocation_counter.hpp"
+#include "support/engine_run.hpp"
 #include "support/rendered_sequence.hpp"
 
 namespace sphere {
@@ -127,13 +128,9 @@ TEST(EngineTest, FollowsTwoMovingMarkersWithSubPixelAccuracyAndTheirIds) {
   ASSERT_EQ(circles.size(), 2u);
   auto engine = Engine::Create({});
   engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
-  std::vector<TrajectoryRow> output;
-  AppendTrajectoryRows(engine->InitialResult(), &output);
-  for (std::size_t i = 1; i < seq.frames.size(); ++i) {
-    const FrameResult& r = engine->Process(seq.frames[i], seq.times_s[i]);
-    ASSERT_TRUE(r.ok()) << r.error;
-    AppendTrajectoryRows(r, &output);
-  }
+  std::string error;
+  const std::vector<TrajectoryRow> output = testing::TrackRestOfSequence(*engine, seq, &error);
+  ASSERT_TRUE(error.empty()) << error;
   const SequenceMetrics m = Evaluate(seq.truth, output);
   EXPECT_EQ(m.failure_events, 0);
   EXPECT_EQ(m.identity_switches, 0);
@@ -252,13 +249,9 @@ TEST(EngineTest, AutomaticAcquisitionOnAnAthleteClipFindsTheMarkersAndNothingEls
     auto engine = Engine::Create({});
     const int wanted = static_cast<int>(circles.size());
     EXPECT_EQ(engine->Acquire(seq.frames[0], seq.times_s[0], wanted), wanted);
-    std::vector<TrajectoryRow> output;
-    AppendTrajectoryRows(engine->InitialResult(), &output);
-    for (std::size_t i = 1; i < seq.frames.size(); ++i) {
-      const FrameResult& r = engine->Process(seq.frames[i], seq.times_s[i]);
-      ASSERT_TRUE(r.ok()) << r.error;
-      AppendTrajectoryRows(r, &output);
-    }
+    std::string error;
+    const std::vector<TrajectoryRow> output = testing::TrackRestOfSequence(*engine, seq, &error);
+    ASSERT_TRUE(error.empty()) << error;
     const SequenceMetrics m = Evaluate(seq.truth, output);
     std::cout << "seed " << seed << ": " << m.BriefReport() << "\n";
     EXPECT_LE(m.spurious_outputs, kMaxSpuriousOutputs) << m.BriefReport();
@@ -276,10 +269,7 @@ TEST(EngineTest, SmoothedTrajectoryHasOneRowPerMarkerPerFrame) {
   o.record_for_smoothing = true;
   auto engine = Engine::Create(o);
   engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
-  std::vector<TrajectoryRow> filtered;
-  AppendTrajectoryRows(engine->InitialResult(), &filtered);
-  for (std::size_t i = 1; i < seq.frames.size(); ++i)
-    AppendTrajectoryRows(engine->Process(seq.frames[i], seq.times_s[i]), &filtered);
+  const std::vector<TrajectoryRow> filtered = testing::TrackRestOfSequence(*engine, seq);
   const std::vector<TrajectoryRow> smoothed = engine->SmoothedTrajectory();
   ASSERT_EQ(smoothed.size(), filtered.size());
   const SequenceMetrics f = Evaluate(seq.truth, filtered);

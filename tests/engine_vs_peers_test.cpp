@@ -9,6 +9,7 @@
 #include "sphere/engine.hpp"
 #include "sphere/metrics.hpp"
 #include "sphere/peer_trackers.hpp"
+#include "support/engine_run.hpp"
 #include "support/rendered_sequence.hpp"
 
 namespace sphere {
@@ -23,12 +24,7 @@ SequenceMetrics RunOurs(const testing::RenderedSequence& seq) {
   seq.FirstFrameCircles(&circles, &ids);
   auto engine = Engine::Create({});
   engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
-  std::vector<TrajectoryRow> rows;
-  auto append = [&](const FrameResult& r) { AppendTrajectoryRows(r, &rows); };
-  append(engine->InitialResult());
-  for (std::size_t i = 1; i < seq.frames.size(); ++i)
-    append(engine->Process(seq.frames[i], seq.times_s[i]));
-  SequenceMetrics m = Evaluate(seq.truth, rows);
+  SequenceMetrics m = Evaluate(seq.truth, testing::TrackRestOfSequence(*engine, seq));
   m.name = "sphere engine";
   return m;
 }
