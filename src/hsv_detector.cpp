@@ -348,6 +348,7 @@ void HsvDetector::Options::Validate() const {
 
 HsvDetector::HsvDetector(const Options& options) : options_(options) {
   options_.Validate();
+  merged_boxes_.reserve(kMaxMergedBoxes);
   if (options_.morphology_kernel_px > 1) {
     kernel_ = cv::getStructuringElement(
         cv::MORPH_ELLIPSE, cv::Size(options_.morphology_kernel_px, options_.morphology_kernel_px));
@@ -415,6 +416,7 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   internal::CheckFrameAndRoi("HsvDetector::Detect", frame, roi);
   ComputeMask(frame, roi);
   split_.clear();
+  merged_boxes_.clear();
   if (options_.extra_signatures.empty()) {
     ComponentsOf(raw_mask_, roi, out);
     out->insert(out->end(), split_.begin(), split_.end());
@@ -469,7 +471,10 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
     const double area = stats_.at<int>(i, cv::CC_STAT_AREA);
     const double fill = area / (CV_PI * r * r);
     if (r > max_r || fill < options_.min_fill_ratio) {
-      if (options_.split_merged_components && area >= CV_PI * min_r * min_r) merged_.push_back(i);
+      if (area >= CV_PI * min_r * min_r) {
+        if (options_.split_merged_components) merged_.push_back(i);
+        RecordMergedBox(i, roi);
+      }
       continue;
     }
     order_.push_back(i);
@@ -505,6 +510,24 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
     return stats_.at<int>(a, cv::CC_STAT_AREA) > stats_.at<int>(b, cv::CC_STAT_AREA);
   });
   for (int i : merged_) DiscsInMergedComponent(i, roi, &split_);
+}
+
+void HsvDetector::RecordMergedBox(int label, const cv::Rect& roi) {
+  const int scale = options_.downscale;
+  const cv::Rect box(roi.x + scale * stats_.at<int>(label, cv::CC_STAT_LEFT),
+                     roi.y + scale * stats_.at<int>(label, cv::CC_STAT_TOP),
+                     scale * stats_.at<int>(label, cv::CC_STAT_WIDTH),
+                     scale * stats_.at<int>(label, cv::CC_STAT_HEIGHT));
+  // Largest first; the smallest drops out when full (the capacity is reserved: no allocation).
+  const auto at = static_cast<std::size_t>(
+      std::find_if(merged_boxes_.begin(), merged_boxes_.end(),
+                   [&](const cv::Rect& b) { return b.area() < box.area(); }) -
+      merged_boxes_.begin());
+  if (merged_boxes_.size() >= static_cast<std::size_t>(kMaxMergedBoxes)) {
+    if (at >= merged_boxes_.size()) return;
+    merged_boxes_.pop_back();
+  }
+  merged_boxes_.insert(merged_boxes_.begin() + static_cast<std::ptrdiff_t>(at), box);
 }
 
 // Erosion by a disc of radius e keeps exactly the points whose distance to the background is

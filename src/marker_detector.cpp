@@ -83,6 +83,10 @@ constexpr double kMinColourEvidence = 0.2;
 // from the blob's radius times kWideSeedRadiusRatio (see Detect).
 constexpr double kMinFitToMaskRadius = 0.85;
 constexpr double kWideSeedRadiusRatio = 1.3;
+// Share of a disc found by the merged-component search (see Detect) that must match the
+// signature: a marker's own disc matches at 0.6..1 (its dark limb and highlight fall out of
+// a gray signature), while a ball of another colour there matches nothing.
+constexpr double kMinMergedColourScore = 0.5;
 
 HsvDetector::Options Shrunk(HsvDetector::Options o, int factor) {
   o.downscale = std::max(o.downscale, factor);
@@ -241,7 +245,8 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     }
   }
   // Refines raw_[first..] into refined_; returns the best score reached.
-  auto refine_from = [&](std::size_t first, bool from_mask) {
+  // min_colour: a refined circle whose disc matches the signature less is dropped.
+  auto refine_from = [&](std::size_t first, bool from_mask, double min_colour) {
     double best = 0.0;
     const std::size_t limit = static_cast<std::size_t>(options_.max_refined);
     if (raw_.size() > limit) raw_.resize(limit);
@@ -298,7 +303,7 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
         c.edge_support = 0;
         c.score = Score(c, prior, prior_sigma_px, use_hsv && colour_informative_);
       }
-      if (c.score >= options_.min_score) {
+      if (c.score >= options_.min_score && c.colour_score >= min_colour) {
         refined_.push_back(c);
         best = std::max(best, c.score);
       }
@@ -309,14 +314,33 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   for (const CircleCandidate& c : refined_) best_score = std::max(best_score, c.score);
   if (use_hsv) {
     hsv.Detect(frame, roi, &raw_);
-    best_score = std::max(best_score, refine_from(0, true));
+    best_score = std::max(best_score, refine_from(0, true, 0.0));
   }
   // ROI mode: Hough costs more than the mask and its refinements together; once a mask
   // candidate scores as well as an accepted prior fit, it has nothing left to add.
   const bool settled = !full && have_prior && best_score >= options_.early_accept_score;
-  if (use_hough && !settled) {
+  // Full frame without the whole-frame Hough: a marker lying on a surface of its own colour
+  // (a gray ball on a light-gray panel, on a wheel's rim) merges with it into one component
+  // too large or too ragged to be a disc, so the mask alone never proposes it. In the gray
+  // image it is still a circle of edges: Hough searches the boxes of those components, a few
+  // windows instead of the whole frame.
+  const bool merged_search = full && use_hsv && !use_hough &&
+                             options_.source == DetectorSource::kBoth &&
+                             options_.merged_blob_hough && !hsv.merged_boxes().empty();
+  if ((use_hough && !settled) || merged_search) {
     const std::size_t first = raw_.size();
-    hough.Detect(frame, roi, &raw_);
+    if (use_hough) {
+      hough.Detect(frame, roi, &raw_);
+    } else {
+      // The box plus a marker's radius: a marker at the component's edge is searched whole.
+      const int margin = static_cast<int>(std::ceil(options_.hough.max_radius_px));
+      for (const cv::Rect& box : hsv.merged_boxes()) {
+        const cv::Rect window = cv::Rect(box.x - margin, box.y - margin, box.width + 2 * margin,
+                                         box.height + 2 * margin) &
+                                roi;
+        if (window.width > 0 && window.height > 0) hough.Detect(frame, window, &raw_);
+      }
+    }
     // A Hough circle on a marker the mask already found would be refined twice.
     auto duplicate = [&](const CircleCandidate& h) {
       for (std::size_t i = 0; i < first; ++i) {
@@ -331,7 +355,10 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     raw_.erase(
         std::remove_if(raw_.begin() + static_cast<std::ptrdiff_t>(first), raw_.end(), duplicate),
         raw_.end());
-    refine_from(first, false);
+    // A circle found inside a merged component stands for a marker of the signature's colour
+    // (that is why its box was searched); a disc of another colour there is something else
+    // (on the six-marker scene: the coloured balls beside the gray panel and the wheel).
+    refine_from(first, false, use_hough ? 0.0 : kMinMergedColourScore);
   }
   std::sort(refined_.begin(), refined_.end(),
             [](const CircleCandidate& a, const CircleCandidate& b) { return a.score > b.score; });

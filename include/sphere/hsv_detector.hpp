@@ -78,6 +78,13 @@ class HsvDetector {
   // the signature (before morphology). 0 when the disc misses that roi.
   double ColourScore(const Circle& circle) const;
 
+  // Bounding boxes (frame coordinates) of the last Detect's components rejected as a whole
+  // (larger than max_radius_px or too ragged, and at least a min_radius_px disc in area),
+  // largest first, at most kMaxMergedBoxes: where a marker may have merged with a surface of
+  // its own colour, for a shape-based search inside them (MarkerDetector, full frame).
+  static constexpr int kMaxMergedBoxes = 16;
+  const std::vector<cv::Rect>& merged_boxes() const { return merged_boxes_; }
+
   // Sizes the per-call scratch for rois up to `largest_roi` (8-bit BGR or gray frames), so
   // that no later call within it allocates.
   void Reserve(const cv::Size& largest_roi);
@@ -88,6 +95,8 @@ class HsvDetector {
   void ComponentsOf(const cv::Mat& raw, const cv::Rect& roi, std::vector<CircleCandidate>* out);
   // Discs in the eroded component `label` of the last ComponentsOf (see split_merged_components).
   void DiscsInMergedComponent(int label, const cv::Rect& roi, std::vector<CircleCandidate>* out);
+  // Adds component `label`'s box to merged_boxes_ (frame coordinates).
+  void RecordMergedBox(int label, const cv::Rect& roi);
 
   Options options_;
   cv::Rect roi_;
@@ -105,6 +114,7 @@ class HsvDetector {
   // the components of its eroded core (own buffers: labels_/stats_ are still being read).
   std::vector<int> merged_;
   std::vector<CircleCandidate> split_;  // discs found in them, appended after all components
+  std::vector<cv::Rect> merged_boxes_;  // see merged_boxes()
   cv::Mat distance_, core_mask_, core_labels_, core_stats_;
   cv::Mat distance_storage_, core_mask_storage_, core_labels_storage_, core_stats_storage_;
   std::vector<int> core_parent_, core_roots_;

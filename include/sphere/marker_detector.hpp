@@ -38,6 +38,8 @@ class MarkerDetector {
     double residual_scale_px = 0.75;  // px, > 0, fit residual halving the edge term
     bool seed_from_prior = true;      // ROI mode: also refine from the prior circle itself
     bool full_frame_hough = false;    // kBoth in full-frame mode: also run Hough (slow: ~8 ms)
+    bool merged_blob_hough = true;    // kBoth in full-frame mode without full_frame_hough: run
+                                      // Hough inside the mask's merged components (see Detect)
     bool keep_unrefined = true;  // an HSV blob whose refinement fails is kept (refined = false)
     double early_accept_score = 0.6;         // 0..1, ROI mode: a prior-seeded fit scoring this much
                                              // is returned alone, without running the detectors
