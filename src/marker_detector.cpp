@@ -1,7 +1,10 @@
 #include "sphere/marker_detector.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstdlib>
+#include <limits>
 
 #include "sphere/frame_format.hpp"
 #include "sphere/internal/detector_checks.hpp"
@@ -70,6 +73,9 @@ void MarkerDetector::Options::Validate() const {
   if (full_frame_min_pixels < 1) {
     ThrowOption(f("full_frame_min_pixels").c_str(), full_frame_min_pixels, "must be >= 1");
   }
+  if (!(min_shading_snr >= 0)) {
+    ThrowOption(f("min_shading_snr").c_str(), min_shading_snr, "must be >= 0");
+  }
   if (max_refined < 1 || max_refined > 1000) {
     ThrowOption(f("max_refined").c_str(), max_refined, "must be in 1..1000");
   }
@@ -87,6 +93,13 @@ constexpr double kWideSeedRadiusRatio = 1.3;
 // signature: a marker's own disc matches at 0.6..1 (its dark limb and highlight fall out of
 // a gray signature), while a ball of another colour there matches nothing.
 constexpr double kMinMergedColourScore = 0.5;
+// Shading test (see ShadingSnr): the interior measured (inside the rim's blur and the
+// limb's darkest band), the fewest pixels worth a verdict, the gray level from which the
+// interior counts as clipped, and the noise floor of an 8-bit frame.
+constexpr double kShadingRadiusRatio = 0.7;
+constexpr int kMinShadingPixels = 12;
+constexpr int kClippedGray = 250;
+constexpr double kMinNoiseSigmaGray = 0.5;
 
 HsvDetector::Options Shrunk(HsvDetector::Options o, int factor) {
   o.downscale = std::max(o.downscale, factor);
@@ -121,9 +134,13 @@ MarkerDetector::MarkerDetector(const Options& options)
       full_hsv_(Shrunk(options_.hsv, options_.full_frame_downscale)),
       roi_hough_(AllocationFree(options_.hough)),
       full_hough_(Shrunk(options_.hough, options_.full_frame_downscale)),
+      merged_hough_(options_.hough),
       refiner_(options_.refinement) {
   raw_.reserve(256);
   refined_.reserve(256);
+  merged_raw_.reserve(256);
+  merged_windows_.reserve(HsvDetector::kMaxMergedBoxes);
+  merged_ends_.reserve(HsvDetector::kMaxMergedBoxes);
 }
 
 double MarkerDetector::Score(const CircleCandidate& c, const std::optional<Circle>& prior,
@@ -169,6 +186,48 @@ bool MarkerDetector::RefineCandidate(const CircleCandidate& raw, const cv::Rect&
   if (hsv != nullptr) out->colour_score = hsv->ColourScore(out->circle);
   out->score = Score(*out, prior, prior_sigma_px, hsv != nullptr && colour_informative_);
   return true;
+}
+
+double MarkerDetector::ShadingSnr(const Circle& circle) const {
+  const double cx = circle.cx - gray_region_.x, cy = circle.cy - gray_region_.y;
+  const double r = kShadingRadiusRatio * circle.r;
+  const int x0 = std::max(1, static_cast<int>(std::ceil(cx - r)));
+  const int x1 = std::min(gray_.cols - 2, static_cast<int>(std::floor(cx + r)));
+  const int y0 = std::max(0, static_cast<int>(std::ceil(cy - r)));
+  const int y1 = std::min(gray_.rows - 1, static_cast<int>(std::floor(cy + r)));
+  // Histograms, not sorted copies: no allocation, and 8-bit values need no more.
+  std::array<int, 256> levels{};
+  std::array<int, 4 * 255 + 1> second{};
+  int n = 0;
+  for (int y = y0; y <= y1; ++y) {
+    const std::uint8_t* row = gray_.ptr<std::uint8_t>(y);
+    const double dy2 = (y - cy) * (y - cy);
+    for (int x = x0; x <= x1; ++x) {
+      if ((x - cx) * (x - cx) + dy2 > r * r) continue;
+      ++levels[row[x]];
+      // Along the row: a linear shading ramp has none, pixel noise of sigma s gives sqrt(6) s.
+      ++second[static_cast<std::size_t>(std::abs(row[x + 1] - 2 * row[x] + row[x - 1]))];
+      ++n;
+    }
+  }
+  if (n < kMinShadingPixels) return std::numeric_limits<double>::infinity();
+  auto quantile = [n](const auto& hist, double q) {
+    const int target = static_cast<int>(q * (n - 1));
+    int seen = 0;
+    for (std::size_t v = 0; v < hist.size(); ++v) {
+      seen += hist[v];
+      if (seen > target) return static_cast<int>(v);
+    }
+    return static_cast<int>(hist.size()) - 1;
+  };
+  const int p10 = quantile(levels, 0.1), p90 = quantile(levels, 0.9);
+  // A clipped interior (glare, overexposure) has lost its shading: no verdict.
+  if (p90 >= kClippedGray) return std::numeric_limits<double>::infinity();
+  // Robust sigma: median |second difference| / 0.6745 / sqrt(6); floored for 8-bit
+  // quantisation of a nearly noiseless frame.
+  const double sigma =
+      std::max(kMinNoiseSigmaGray, quantile(second, 0.5) / (0.6745 * std::sqrt(6.0)));
+  return (p90 - p10) / sigma;
 }
 
 void MarkerDetector::Reserve(const cv::Size& largest_roi, double max_radius_px) {
@@ -303,6 +362,15 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
         c.edge_support = 0;
         c.score = Score(c, prior, prior_sigma_px, use_hsv && colour_informative_);
       }
+      // A full-frame search has no prior to tell a ball from any other round patch of the
+      // signature's colour: a wheel hub, a disc printed on a panel. A lit ball is shaded (a
+      // lit side, a terminator, a highlight: its interior spans tens of gray levels even in
+      // dim light), while a flat disc is uniform to within its noise. Measured on the six-
+      // marker scene: markers 30..47 noise sigmas, the hub 2..3, a panel's corner 5; on the
+      // real av1 clip the matched balls 9..89.
+      if (full && options_.min_shading_snr > 0 && ShadingSnr(c.circle) < options_.min_shading_snr) {
+        continue;
+      }
       if (c.score >= options_.min_score && c.colour_score >= min_colour) {
         refined_.push_back(c);
         best = std::max(best, c.score);
@@ -333,12 +401,41 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       hough.Detect(frame, roi, &raw_);
     } else {
       // The box plus a marker's radius: a marker at the component's edge is searched whole.
+      // Unshrunk, unlike the whole-frame search: the windows are small, and at half
+      // resolution the surface's own edge next to a marker's low-contrast rim blurs into it
+      // (the six-marker scene: the marker on the panel's edge was missed in one frame).
       const int margin = static_cast<int>(std::ceil(options_.hough.max_radius_px));
+      merged_windows_.clear();
+      merged_raw_.clear();
+      merged_ends_.clear();
       for (const cv::Rect& box : hsv.merged_boxes()) {
         const cv::Rect window = cv::Rect(box.x - margin, box.y - margin, box.width + 2 * margin,
                                          box.height + 2 * margin) &
                                 roi;
-        if (window.width > 0 && window.height > 0) hough.Detect(frame, window, &raw_);
+        if (window.width <= 0 || window.height <= 0) continue;
+        // Nested components (a wheel's tyre and rim) share one search.
+        const bool searched =
+            std::any_of(merged_windows_.begin(), merged_windows_.end(),
+                        [&](const cv::Rect& w) { return (w & window) == window; });
+        if (searched) continue;
+        merged_windows_.push_back(window);
+        merged_hough_.Detect(frame, window, &merged_raw_);
+        merged_ends_.push_back(merged_raw_.size());
+      }
+      // Best of every window first, then the second best of each, ...: max_refined caps the
+      // refinements, and a large cluttered component (a wheel, thick with circles) must not
+      // use them all before the panel next to it gets one.
+      for (std::size_t rank = 0;; ++rank) {
+        bool any = false;
+        std::size_t begin = 0;
+        for (std::size_t end : merged_ends_) {
+          if (begin + rank < end) {
+            raw_.push_back(merged_raw_[begin + rank]);
+            any = true;
+          }
+          begin = end;
+        }
+        if (!any) break;
       }
     }
     // A Hough circle on a marker the mask already found would be refined twice.

@@ -40,6 +40,9 @@ class MarkerDetector {
     bool full_frame_hough = false;    // kBoth in full-frame mode: also run Hough (slow: ~8 ms)
     bool merged_blob_hough = true;    // kBoth in full-frame mode without full_frame_hough: run
                                       // Hough inside the mask's merged components (see Detect)
+    double min_shading_snr = 6.0;     // >= 0 (0: off), full-frame mode: the interior's gray
+                                      // range (p90 - p10 within 0.7 r) in noise sigmas below
+                                      // which a candidate is a flat disc, not a ball (Detect)
     bool keep_unrefined = true;  // an HSV blob whose refinement fails is kept (refined = false)
     double early_accept_score = 0.6;         // 0..1, ROI mode: a prior-seeded fit scoring this much
                                              // is returned alone, without running the detectors
@@ -72,6 +75,10 @@ class MarkerDetector {
  private:
   double Score(const CircleCandidate& c, const std::optional<Circle>& prior, double prior_sigma_px,
                bool have_colour) const;
+  // Gray range of the disc's interior (p90 - p10 within 0.7 r) over the image noise there
+  // (robust sigma of the second differences); +inf when the interior is clipped or too
+  // small to tell. `circle` in frame coordinates, inside gray_region_.
+  double ShadingSnr(const Circle& circle) const;
   void PrepareGray(const cv::Mat& frame, const cv::Rect& roi, double max_radius_px);
   bool RefineCandidate(const CircleCandidate& raw, const cv::Rect& region, double radius_sigma_px,
                        double centre_sigma_px, HsvDetector* hsv, const std::optional<Circle>& prior,
@@ -80,12 +87,17 @@ class MarkerDetector {
   Options options_;
   HsvDetector roi_hsv_, full_hsv_;
   HoughDetector roi_hough_, full_hough_;
+  HoughDetector merged_hough_;  // full frame: inside merged mask components (unshrunk)
   CircleRefiner refiner_;
   cv::Mat gray_;          // gray copy of gray_region_ of the current frame
   cv::Mat gray_storage_;  // gray_'s pixels (see internal::ScratchMat)
   cv::Rect gray_region_;
   const std::uint8_t* gray_source_ = nullptr;
   std::vector<CircleCandidate> raw_, refined_;
+  // Full frame, the merged-component search: its windows, their circles, each one's end.
+  std::vector<cv::Rect> merged_windows_;
+  std::vector<CircleCandidate> merged_raw_;
+  std::vector<std::size_t> merged_ends_;
   bool colour_informative_ = true;  // this call's window has signature pixels to score with
 };
 
