@@ -93,6 +93,13 @@ constexpr double kWideSeedRadiusRatio = 1.3;
 // signature: a marker's own disc matches at 0.6..1 (its dark limb and highlight fall out of
 // a gray signature), while a ball of another colour there matches nothing.
 constexpr double kMinMergedColourScore = 0.5;
+// Merged-component search windows (see Detect): above this share of the frame a component
+// is background and is not searched; up to this many px a window is searched unshrunk; and
+// the windows searched add up to at most this many px (a shrunk window counting a quarter):
+// Hough costs about 0.05 ms per 1000 px unshrunk, and the full-frame budget is 5 ms.
+constexpr double kMaxMergedWindowShare = 0.25;
+constexpr int kMaxFullResolutionWindowPx = 40000;
+constexpr int kMergedSearchBudgetPx = 50000;
 // Shading test (see ShadingSnr): the interior measured (inside the rim's blur and the
 // limb's darkest band), the fewest pixels worth a verdict, the gray level from which the
 // interior counts as clipped, and the noise floor of an 8-bit frame.
@@ -134,7 +141,7 @@ MarkerDetector::MarkerDetector(const Options& options)
       full_hsv_(Shrunk(options_.hsv, options_.full_frame_downscale)),
       roi_hough_(AllocationFree(options_.hough)),
       full_hough_(Shrunk(options_.hough, options_.full_frame_downscale)),
-      merged_hough_(options_.hough),
+      merged_hough_(AllocationFree(options_.hough)),
       refiner_(options_.refinement) {
   raw_.reserve(256);
   refined_.reserve(256);
@@ -400,26 +407,40 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     if (use_hough) {
       hough.Detect(frame, roi, &raw_);
     } else {
-      // The box plus a marker's radius: a marker at the component's edge is searched whole.
-      // Unshrunk, unlike the whole-frame search: the windows are small, and at half
-      // resolution the surface's own edge next to a marker's low-contrast rim blurs into it
-      // (the six-marker scene: the marker on the panel's edge was missed in one frame).
+      // The box plus a marker's radius: a marker at the component's edge (or one that
+      // touches it only by its rim's blur) is searched whole.
+      // A small window unshrunk, unlike the whole-frame search: at half resolution the
+      // surface's own edge next to a marker's low-contrast rim blurs into it (the six-marker
+      // scene: the marker on the panel's edge was missed in one frame); a large one shrunk,
+      // for the time budget.
       const int margin = static_cast<int>(std::ceil(options_.hough.max_radius_px));
       merged_windows_.clear();
       merged_raw_.clear();
+      int spent_px = 0;  // searched, in full-resolution px
       merged_ends_.clear();
       for (const cv::Rect& box : hsv.merged_boxes()) {
         const cv::Rect window = cv::Rect(box.x - margin, box.y - margin, box.width + 2 * margin,
                                          box.height + 2 * margin) &
                                 roi;
-        if (window.width <= 0 || window.height <= 0) continue;
+        // A component spanning much of the frame is the background itself, in the colour of
+        // a too permissive signature: searching it is the whole-frame Hough that
+        // full_frame_hough asks for, at its cost.
+        if (window.width <= 0 || window.height <= 0 ||
+            window.area() > kMaxMergedWindowShare * roi.area()) {
+          continue;
+        }
         // Nested components (a wheel's tyre and rim) share one search.
         const bool searched =
             std::any_of(merged_windows_.begin(), merged_windows_.end(),
                         [&](const cv::Rect& w) { return (w & window) == window; });
         if (searched) continue;
+        const bool unshrunk = window.area() <= kMaxFullResolutionWindowPx;
+        const int cost = unshrunk ? window.area() : window.area() / 4;
+        // Largest components first, until the time budget is spent.
+        if (spent_px + cost > kMergedSearchBudgetPx) continue;
+        spent_px += cost;
         merged_windows_.push_back(window);
-        merged_hough_.Detect(frame, window, &merged_raw_);
+        (unshrunk ? merged_hough_ : hough).Detect(frame, window, &merged_raw_);
         merged_ends_.push_back(merged_raw_.size());
       }
       // Best of every window first, then the second best of each, ...: max_refined caps the
@@ -430,8 +451,11 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
         std::size_t begin = 0;
         for (std::size_t end : merged_ends_) {
           if (begin + rank < end) {
-            raw_.push_back(merged_raw_[begin + rank]);
             any = true;
+            // Refinement costs more than the search: circles of another colour (see
+            // kMinMergedColourScore) are dropped before it.
+            const CircleCandidate& h = merged_raw_[begin + rank];
+            if (hsv.ColourScore(h.circle) >= kMinMergedColourScore) raw_.push_back(h);
           }
           begin = end;
         }
