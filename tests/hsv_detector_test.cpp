@@ -125,6 +125,36 @@ TEST(HsvDetectorTest, SplitFindsADiscMergedWithAThinStripOnly) {
   EXPECT_TRUE(out.empty());
 }
 
+// A disc merged with a surface of its colour leaves no disc candidate, but the component's box
+// (where MarkerDetector then searches the gray image) is reported; a whole disc is not.
+TEST(HsvDetectorTest, ReportsTheBoxesOfMergedComponents) {
+  constexpr int kMaxBoxErrorPx = 2;
+  const Circle alone{60.2, 120.4, 10.0};
+  const cv::Scalar orange(40, 120, 230), gray(90, 90, 90);
+  cv::Mat img = DiscImage({280, 170}, alone, orange, gray);
+  cv::circle(img, cv::Point(200, 60), 12, orange, cv::FILLED, cv::LINE_AA);  // r 12 at x 188..212
+  const cv::Rect panel(120, 30, 70, 90);  // the disc overlaps its right edge
+  cv::rectangle(img, panel, orange, cv::FILLED);
+  HsvDetector::Options o;
+  o.signature = HsvSignature{5, 25, 120, 255, 120, 255};
+  o.min_radius_px = 6;
+  o.max_radius_px = 30;
+  HsvDetector detector(o);
+  std::vector<CircleCandidate> out;
+  detector.Detect(img, cv::Rect(0, 0, img.cols, img.rows), &out);
+  ASSERT_EQ(detector.merged_boxes().size(), 1u);
+  const cv::Rect expected(panel.x, panel.y, 212 - panel.x + 1, panel.height);
+  const cv::Rect& box = detector.merged_boxes()[0];
+  EXPECT_NEAR(box.x, expected.x, kMaxBoxErrorPx);
+  EXPECT_NEAR(box.y, expected.y, kMaxBoxErrorPx);
+  EXPECT_NEAR(box.br().x, expected.br().x, kMaxBoxErrorPx);
+  EXPECT_NEAR(box.br().y, expected.br().y, kMaxBoxErrorPx);
+  // A frame without merged components reports none (the list is per call).
+  const cv::Mat single = DiscImage({280, 170}, alone, orange, gray);
+  detector.Detect(single, cv::Rect(0, 0, single.cols, single.rows), &out);
+  EXPECT_TRUE(detector.merged_boxes().empty());
+}
+
 TEST(HsvDetectorTest, RejectsEmptyFrameAndRoiOutside) {
   HsvDetector d{HsvDetector::Options{}};
   std::vector<CircleCandidate> out;

@@ -73,6 +73,56 @@ TEST(MarkerDetectorTest, RoiModeWithPriorOnDrawnSphere) {
   EXPECT_GT(out[0].score, 0.5);
 }
 
+// Full frame, signature given: a flat disc of the marker's gray (a wheel hub, a printed
+// dot) is not a ball, while the shaded sphere beside it is; and a sphere lying on a panel of
+// its own gray, which the mask merges into the panel, is still found by its edges.
+TEST(MarkerDetectorTest, FullFrameKeepsShadedSpheresNotFlatDiscs) {
+  constexpr double kMaxCentreErrorPx = 1.0;
+  cv::RNG rng(31);
+  cv::Mat bgr;
+  test_scenes::DrawClutter(&bgr, 640, 400, 30, false, &rng);
+  test_scenes::DrawnSphere free_sphere, panel_sphere;
+  free_sphere.circle = {150.3, 120.6, 15};
+  panel_sphere.circle = {452.7, 250.2, 14};
+  free_sphere.ambient = panel_sphere.ambient = 0.35;
+  const Circle flat{300.4, 300.3, 15};
+  // The panel has the spheres' mid-tone and holds the left part of one of them.
+  cv::rectangle(bgr, cv::Rect(360, 180, 95, 150), cv::Scalar::all(150), cv::FILLED);
+  test_scenes::DrawShadedSphere(&bgr, free_sphere);
+  test_scenes::DrawShadedSphere(&bgr, panel_sphere);
+  cv::rectangle(bgr, cv::Rect(255, 255, 90, 90), cv::Scalar::all(30), cv::FILLED);
+  cv::circle(bgr, cv::Point(300 * 16 + 6, 300 * 16 + 5), 15 * 16, cv::Scalar::all(150), cv::FILLED,
+             cv::LINE_AA, 4);
+  test_scenes::Degrade(&bgr, 0.6, 2.0, &rng);
+  MarkerDetector::Options options;
+  options.max_candidates = 10;
+  options.hsv.signature = EstimateSignature({bgr}, {{free_sphere.circle}}, 0.6);
+  options.hsv.min_radius_px = 6;
+  options.hsv.max_radius_px = 30;
+  options.hough.min_radius_px = 6;
+  options.hough.max_radius_px = 30;
+  MarkerDetector detector(options);
+  std::vector<CircleCandidate> out;
+  detector.Detect(bgr, cv::Rect(0, 0, bgr.cols, bgr.rows), std::nullopt, 0, &out);
+  auto nearest = [&](const Circle& c) {
+    double best = 1e9;
+    for (const CircleCandidate& k : out) {
+      best = std::min(best, std::hypot(k.circle.cx - c.cx, k.circle.cy - c.cy));
+    }
+    return best;
+  };
+  EXPECT_LE(nearest(free_sphere.circle), kMaxCentreErrorPx);
+  EXPECT_LE(nearest(panel_sphere.circle), kMaxCentreErrorPx);
+  EXPECT_GT(nearest(flat), flat.r);
+
+  // Without the shading test the flat disc is a candidate (measured: the best-scoring one, its
+  // clean rim fits better than a shaded sphere's): it is the test that drops it.
+  options.min_shading_snr = 0;
+  MarkerDetector without_shading(options);
+  without_shading.Detect(bgr, cv::Rect(0, 0, bgr.cols, bgr.rows), std::nullopt, 0, &out);
+  EXPECT_LE(nearest(flat), 0.5 * flat.r);
+}
+
 double Quantile(std::vector<double> v, double q) {
   std::sort(v.begin(), v.end());
   return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1) + 0.5)];
