@@ -145,6 +145,7 @@ MarkerDetector::MarkerDetector(const Options& options)
       refiner_(options_.refinement) {
   raw_.reserve(256);
   refined_.reserve(256);
+  shading_snr_.reserve(256);
   merged_raw_.reserve(256);
   merged_windows_.reserve(HsvDetector::kMaxMergedBoxes);
   merged_ends_.reserve(HsvDetector::kMaxMergedBoxes);
@@ -267,6 +268,7 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   out->clear();
   raw_.clear();
   refined_.clear();
+  shading_snr_.clear();
   gray_source_ = nullptr;  // a new frame may reuse the old one's buffer
   const bool full = roi.area() >= options_.full_frame_min_pixels;
   HsvDetector& hsv = full ? full_hsv_ : roi_hsv_;
@@ -307,7 +309,10 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
         out->push_back(refined);
         return;
       }
-      if (refined.score >= options_.min_score) refined_.push_back(refined);
+      if (refined.score >= options_.min_score) {
+        refined_.push_back(refined);
+        shading_snr_.push_back(std::numeric_limits<double>::infinity());
+      }
     }
   }
   // Refines raw_[first..] into refined_; returns the best score reached.
@@ -369,17 +374,12 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
         c.edge_support = 0;
         c.score = Score(c, prior, prior_sigma_px, use_hsv && colour_informative_);
       }
-      // A full-frame search has no prior to tell a ball from any other round patch of the
-      // signature's colour: a wheel hub, a disc printed on a panel. A lit ball is shaded (a
-      // lit side, a terminator, a highlight: its interior spans tens of gray levels even in
-      // dim light), while a flat disc is uniform to within its noise. Measured on the six-
-      // marker scene: markers 30..47 noise sigmas, the hub 2..3, a panel's corner 5; on the
-      // real av1 clip the matched balls 9..89.
-      if (full && options_.min_shading_snr > 0 && ShadingSnr(c.circle) < options_.min_shading_snr) {
-        continue;
-      }
       if (c.score >= options_.min_score && c.colour_score >= min_colour) {
         refined_.push_back(c);
+        // Full frame: judged below, once every candidate of the frame is known.
+        shading_snr_.push_back(full && options_.min_shading_snr > 0
+                                   ? ShadingSnr(c.circle)
+                                   : std::numeric_limits<double>::infinity());
         best = std::max(best, c.score);
       }
     }
@@ -480,6 +480,24 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     // (that is why its box was searched); a disc of another colour there is something else
     // (on the six-marker scene: the coloured balls beside the gray panel and the wheel).
     refine_from(first, false, use_hough ? 0.0 : kMinMergedColourScore);
+  }
+  // A full-frame search has no prior to tell a ball from any other round patch of the
+  // signature's colour: a wheel hub, a disc printed on a panel. A lit ball is shaded (a lit
+  // side, a terminator, a highlight: its interior spans tens of gray levels even in dim
+  // light), while a flat disc is uniform to within its noise. Measured on the six-marker
+  // scene: markers 30..47 noise sigmas, the hub 2..3, a panel's corner 5; on the real av1
+  // clip the matched balls 9..89. One light falls on every ball of a frame, so the verdict
+  // is relative: flat candidates are dropped only when another candidate of the same frame
+  // is shaded (a frame where nothing shows shading, flat-rendered markers or a shadowless
+  // light, gives no evidence against any).
+  const bool some_shaded = std::any_of(shading_snr_.begin(), shading_snr_.end(),
+                                       [&](double snr) { return snr >= options_.min_shading_snr; });
+  if (full && options_.min_shading_snr > 0 && some_shaded) {
+    std::size_t kept = 0;
+    for (std::size_t i = 0; i < refined_.size(); ++i) {
+      if (shading_snr_[i] >= options_.min_shading_snr) refined_[kept++] = refined_[i];
+    }
+    refined_.resize(kept);
   }
   std::sort(refined_.begin(), refined_.end(),
             [](const CircleCandidate& a, const CircleCandidate& b) { return a.score > b.score; });

@@ -42,7 +42,8 @@ class MarkerDetector {
                                       // Hough inside the mask's merged components (see Detect)
     double min_shading_snr = 6.0;     // >= 0 (0: off), full-frame mode: the interior's gray
                                       // range (p90 - p10 within 0.7 r) in noise sigmas below
-                                      // which a candidate is a flat disc, not a ball (Detect)
+                                      // which a candidate is a flat disc, not a ball, when
+                                      // another candidate of the frame is shaded (Detect)
     bool keep_unrefined = true;  // an HSV blob whose refinement fails is kept (refined = false)
     double early_accept_score = 0.6;         // 0..1, ROI mode: a prior-seeded fit scoring this much
                                              // is returned alone, without running the detectors
@@ -94,6 +95,7 @@ class MarkerDetector {
   cv::Rect gray_region_;
   const std::uint8_t* gray_source_ = nullptr;
   std::vector<CircleCandidate> raw_, refined_;
+  std::vector<double> shading_snr_;  // ShadingSnr of each of refined_ (full frame; else +inf)
   // Full frame, the merged-component search: its windows, their circles, each one's end.
   std::vector<cv::Rect> merged_windows_;
   std::vector<CircleCandidate> merged_raw_;
