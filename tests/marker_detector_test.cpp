@@ -44,6 +44,9 @@ TEST(MarkerDetectorTest, RejectsBadOptionsAndInput) {
   o = {};
   o.max_candidates = 0;
   EXPECT_THROW(MarkerDetector{o}, std::invalid_argument);
+  o = {};
+  o.min_shading_snr = -1;
+  EXPECT_THROW(MarkerDetector{o}, std::invalid_argument);
   MarkerDetector d{MarkerDetector::Options{}};
   std::vector<CircleCandidate> out;
   EXPECT_THROW(d.Detect(cv::Mat(), cv::Rect(0, 0, 4, 4), std::nullopt, 0, &out),
