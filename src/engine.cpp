@@ -1152,6 +1152,12 @@ struct Engine::Impl {
       }
       const double sigma_px = t.filter.PositionSigmaPx();
       t.estimate = t.filter.circle();
+      // A coasting marker is searched for at its whole-disc size: the filter's radius keeps
+      // the radius velocity of the last detections, and those of a marker going behind
+      // something are partial discs shrinking with what still shows (on the occlusion
+      // preset the prior fell to a third of the marker while it was hidden, and the
+      // refinement then fitted its highlight instead of the marker coming out again).
+      if (t.status == MarkerStatus::kPredicted) t.estimate.r = t.marker_r;
       double half = std::min(options.max_search_half_px,
                              std::max(options.search_radius_scale * t.estimate.r,
                                       t.estimate.r + options.search_sigmas * sigma_px));
