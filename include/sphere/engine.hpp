@@ -84,13 +84,16 @@ class Engine {
 
     // Fast markers and unreliable predictions (issue 6, the fast preset).
     // px/frame, > 0: above this speed the rims along the motion are ramps of motion blur
-    // (a 180-degree shutter smears a rim over half the frame's travel; past ~10 px/frame that
-    // ramp is wider than refinement.max_edge_sigma_px allows), and the marker is refined with
-    // blur_max_edge_sigma_px instead, so the leading and trailing rims count at their 50 %
-    // crossing, which is the rim at mid-exposure. Such a marker is also followed by its look
-    // (normalised cross-correlation with its last measured look, blur included), whose shift
-    // is fused with the coarse fit of the smeared rim.
-    double blur_speed_px_per_frame = 10.0;
+    // (a 180-degree shutter smears a rim over half the frame's travel v: a box of sigma
+    // v / (2 sqrt 12), 1.15 px at 8 px/frame, which with the 0.8 px PSF gives 1.4 px, at the
+    // default refinement.max_edge_sigma_px of 1.5; faster, the leading and trailing rims are
+    // dropped and the fit rests on the rims across the motion), and the marker is refined
+    // with blur_max_edge_sigma_px instead, so the leading and trailing rims count at their
+    // 50 % crossing, which is the rim at mid-exposure. Such a marker is also followed by its
+    // look (normalised cross-correlation with its last measured look, blur included), whose
+    // shift is fused with the coarse fit of the smeared rim. (Measured on the exits preset,
+    // markers at 8..10 px/frame: with 10, P@1 0.616, median 0.82 px; with 8, 0.754, 0.71 px.)
+    double blur_speed_px_per_frame = 8.0;
     double blur_max_edge_sigma_px = 5.0;  // px, (0, 10]: the refinement's bound on fast markers
     // > 0: with use_tracker, a prediction whose position sigma exceeds this many radii (a new
     // marker's unknown velocity) has the marker's look searched for too; a fit far from a
