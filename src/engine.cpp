@@ -62,6 +62,21 @@ constexpr double kBlurredFitSigmaRadii = 0.05;
 // same bound below which MeasurementOf does not inflate its sigma).
 constexpr double kWholeDiscRadiusChange = 0.08;
 
+// A dim marker's fit on a short arc (MeasurementOf). On a dim frame the dark limb of a ball
+// sinks into the background and the rays there find no rim: what is fitted is the lit cap,
+// pulled towards the light by the shading, by more than the residual of its points shows; and
+// with so few rays the fitted radius is mostly the refiner's radius prior, i.e. the filter's
+// own radius handed back, so as a radius measurement it carries little news. Measured over
+// the presets' accepted fits (H.264, whole discs in view): rims below kDimRimContrastGray
+// (RimStepOf) are off by 0.6..0.8 px median and 0.4..0.6 px in radius, against 0.25 and
+// 0.13 px for brighter, well-supported ones, at similar residuals (0.4 vs 0.3 px). On the
+// brightness preset a fit on 31 % of the rays at gain 0.16, 3 px towards the light, was
+// trusted at its 0.4 px residual; the velocity it set carried the prediction away while the
+// marker was too dim to be fitted (a failure), and later fits of the lit cap shrank the
+// filtered radius by 25 % within 12 frames (1-3 px off for 30 frames).
+constexpr double kWellSupportedEdgeShare = 0.7;  // share of rays from which the arc is whole
+constexpr double kDimRimContrastGray = 45.0;     // gray levels, rim step below which it is dim
+
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
 bool CircleInside(const Circle& c, const cv::Size& size) {
@@ -433,8 +448,17 @@ struct Engine::Impl {
     const double relative_radius_change =
         std::abs(c.circle.r - expected_r) / std::max(expected_r, 1.0);
     sigma *= 1.0 + 10.0 * std::max(0.0, relative_radius_change - 0.08);
-    m.position_sigma_px = std::max(options.min_position_sigma_px, sigma);
-    m.radius_sigma_px = m.position_sigma_px;
+    // A dim marker's short arc (see kWellSupportedEdgeShare): the centre's sigma grows with
+    // the square of the missing share of the rim, the radius's with its sixth power.
+    double short_arc = 1.0;
+    if (c.refined && c.edge_support > 0 && c.edge_support < kWellSupportedEdgeShare &&
+        RimStepOf(gray, c.circle, 0.0).contrast_gray < kDimRimContrastGray) {
+      const double missing = kWellSupportedEdgeShare / c.edge_support;
+      short_arc = missing * missing;
+    }
+    m.position_sigma_px = std::max(options.min_position_sigma_px, sigma * short_arc);
+    m.radius_sigma_px =
+        std::max(options.min_position_sigma_px, sigma * short_arc * short_arc * short_arc);
     return m;
   }
 
