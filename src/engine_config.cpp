@@ -93,6 +93,7 @@ void VisitEngineOptions(Visitor& v, Engine::Options* o) {
   v.Field("detection.refinement.sample_step_px", &r.sample_step_px);
   v.Field("detection.refinement.profile_half_width_px", &r.profile_half_width_px);
   v.Field("detection.refinement.psf_sigma_px", &r.psf_sigma_px);
+  v.Field("detection.refinement.max_edge_sigma_px", &r.max_edge_sigma_px);
   v.Field("detection.refinement.min_edge_contrast", &r.min_edge_contrast);
   v.Field("detection.refinement.passes", &r.passes);
   v.Field("detection.refinement.max_iterations", &r.max_iterations);

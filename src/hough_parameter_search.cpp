@@ -61,6 +61,7 @@ void ScoreFrame(const std::vector<CircleCandidate>& found, const std::vector<Cir
     if (best_k < n && best <= e.max_error_radii) {
       used[best_k] = true;
       ++score->detected;
+      if (best <= e.located_radii) ++score->located;
       *error_sum += std::min(best, 1.0);
       *error_radii_sum += best;
     } else {
@@ -165,6 +166,9 @@ void DetectionErrorOptions::Validate() const {
   if (!(miss_penalty >= 0))
     throw std::invalid_argument(
         Describe("DetectionErrorOptions", "miss_penalty", miss_penalty, ">= 0"));
+  if (!(located_radii > 0 && located_radii <= max_error_radii))
+    throw std::invalid_argument(Describe("DetectionErrorOptions", "located_radii", located_radii,
+                                         "in (0, max_error_radii]"));
   if (!(false_detection_penalty >= 0))
     throw std::invalid_argument(Describe("DetectionErrorOptions", "false_detection_penalty",
                                          false_detection_penalty, ">= 0"));
@@ -263,7 +267,8 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
   best.hsv.min_radius_px = best.hough.min_radius_px = lo;
   best.hsv.max_radius_px = best.hough.max_radius_px = hi;
   best.hough.min_dist_px = std::max(1.0, std::min(best.hough.min_dist_px, lo));
-  double best_error = evaluate(best).error;
+  DetectionScore best_score = evaluate(best);
+  double best_error = best_score.error;
 
   // Discrete parameters by enumeration. Downscaling is tried only when the smallest marker keeps
   // a radius of at least 2 px once shrunk.
@@ -283,10 +288,12 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
             o.hough.method = method;
             o.hough.dp = dp;
             o.full_frame_downscale = downscale;
-            DiscreteChoice choice{source, method, dp, downscale, evaluate(o).error};
+            const DetectionScore score = evaluate(o);
+            DiscreteChoice choice{source, method, dp, downscale, score.error};
             result.choices.push_back(choice);
             if (choice.error < best_error) {
               best_error = choice.error;
+              best_score = score;
               best = o;
             }
           }
@@ -299,6 +306,7 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
   struct Knob {
     double* (*field)(MarkerDetector::Options*);
     double min, max;
+    bool for_counts_only = false;  // moves must detect more markers or fewer false circles
   };
   std::vector<Knob> knobs;
   if (best.source != DetectorSource::kHsv) {
@@ -317,6 +325,19 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
   if (best.source != DetectorSource::kHough) {
     knobs.push_back({[](MarkerDetector::Options* o) { return &o->hsv.min_fill_ratio; }, 0.1, 0.95});
   }
+  // The widest transition the refinement calls a rim depends on the camera: its blur, and in
+  // a dark noisy frame the noise that makes a few samples across a sharp rim look like a wide
+  // ramp. Two costs of the bound are invisible to the error function of a few still frames,
+  // so it is searched one way and on counts only:
+  //   * tightened, it rejects the fit frames' clutter, and the blurred rims of moving markers
+  //     with it (measured: no marker left tracked once acquired on the coloured clip);
+  //   * widened, it lets the shading's ramp pass as a rim, which pulls a tracked marker's fit
+  //     toward its lit side (engine precision@1px 0.993 -> 0.948 on that clip for a 0.001
+  //     lower fit error): it is widened only for markers it makes detected or located (a
+  //     noisy rim refined at all, instead of the mask blob's centre on the lit part), or
+  //     false circles it removes, never for sub-pixel centre changes.
+  knobs.push_back({[](MarkerDetector::Options* o) { return &o->refinement.max_edge_sigma_px; },
+                   start.refinement.max_edge_sigma_px, 5.0, true});
   if (!knobs.empty() && options.max_pattern_iterations > 0) {
     double step = options.initial_log_step;
     for (int it = 0; it < options.max_pattern_iterations && step >= options.min_log_step; ++it) {
@@ -329,9 +350,13 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
           const double moved = std::clamp(*value * std::exp(direction * step), knob.min, knob.max);
           if (moved == *value) continue;
           *value = moved;
-          const double e = evaluate(trial).error;
-          if (e < best_error - 1e-12) {
-            best_error = e;
+          const DetectionScore score = evaluate(trial);
+          const bool counts_better = score.detected > best_score.detected ||
+                                     score.located > best_score.located ||
+                                     score.false_detections < best_score.false_detections;
+          if (score.error < best_error - 1e-12 && (!knob.for_counts_only || counts_better)) {
+            best_error = score.error;
+            best_score = score;
             best = trial;
             improved = true;
             break;
@@ -355,7 +380,12 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
                       &found);
       FramePool pool;
       pool.true_candidates.resize(truth.size());
-      for (const CircleCandidate& c : found) {
+      // The error function keeps a frame's best truth.size() candidates: one ranked below
+      // them costs nothing whatever min_score is, and counting it would push min_score above
+      // every clutter circle of the fit frames, at the expense of the weaker true markers of
+      // other frames.
+      for (std::size_t rank = 0; rank < found.size(); ++rank) {
+        const CircleCandidate& c = found[rank];
         bool near_marker = false;
         for (std::size_t m = 0; m < truth.size(); ++m) {
           const double d = std::hypot(c.circle.cx - truth[m].cx, c.circle.cy - truth[m].cy);
@@ -364,7 +394,7 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
           }
           if (d <= options.error.max_error_radii * truth[m].r) near_marker = true;
         }
-        if (!near_marker) {
+        if (!near_marker && rank < truth.size()) {
           pool.false_candidates.push_back({c.colour_score, c.edge_support, c.fit_residual_px});
         }
       }

@@ -208,6 +208,10 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       options_.source == DetectorSource::kHough ||
       (options_.source == DetectorSource::kBoth && (!full || options_.full_frame_hough));
   const bool have_prior = prior && prior->r > 0;
+  // The radius range a marker may have: the union of both detectors' windows (the engine
+  // narrows only Hough's, per radius band, so the union stays the configured range).
+  const double min_marker_r = std::min(options_.hsv.min_radius_px, options_.hough.min_radius_px);
+  const double max_marker_r = std::max(options_.hsv.max_radius_px, options_.hough.max_radius_px);
   const double radius_sigma = have_prior ? options_.prior_radius_sigma_ratio * prior->r : 0.0;
 
   // ROI mode, fast path: the tracker's prediction is usually right, and one refinement from
@@ -298,6 +302,11 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
         c.edge_support = 0;
         c.score = Score(c, prior, prior_sigma_px, use_hsv && colour_informative_);
       }
+      // Full frame: the refined circle is the detector's best estimate of the size, and the
+      // configured radius range is what a marker may measure. A mask or Hough proposal inside
+      // it can refine onto a larger round object (a ball, a wheel hub) whose shaded limb the
+      // mask cut short; kept, it outranks true markers on colour and edges alike.
+      if (full && (c.circle.r < min_marker_r || c.circle.r > max_marker_r)) continue;
       if (c.score >= options_.min_score) {
         refined_.push_back(c);
         best = std::max(best, c.score);

@@ -38,6 +38,9 @@ struct DetectionErrorOptions {
   double max_error_radii = 1.0;          // > 0: match gate and cap of |detected - true| / r
   double miss_penalty = 2.0;             // >= 0, cost of a labelled marker without a detection
   double false_detection_penalty = 0.5;  // >= 0, cost of a detection matching no marker
+  // (0, max_error_radii]: a detection within this many radii of its marker counts as located
+  // (its centre on the marker, not on a lit part or a neighbour); reported, not penalised.
+  double located_radii = 0.25;
   void Validate() const;
 };
 
@@ -48,6 +51,7 @@ struct DetectionScore {
   double mean_error_radii = 0.0;  // mean |detected - true| / r of the detected ones
   int markers = 0;                // labelled markers scored
   int detected = 0;
+  int located = 0;  // detected within located_radii
   int false_detections = 0;
 };
 
