@@ -513,14 +513,9 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
 // cores left are measured like whole components, with e added back to their radius.
 void HsvDetector::DiscsInMergedComponent(int label, const cv::Rect& roi,
                                          std::vector<CircleCandidate>* out) {
-  // The ring just outside the rim, in radii (wide enough to reach past a blurred rim).
-  constexpr double kRingInner = 1.25, kRingOuter = 1.6;
-  const int scale = options_.downscale;
-  const double min_r = options_.min_radius_px / scale;
-  const double max_r = options_.max_radius_px / scale;
+  const double min_r = options_.min_radius_px / options_.downscale;
   const double erosion = std::max(1.0, options_.split_erosion_share * min_r);
   // Chamfer 3-4 distances (Borgefors 1986): 3 per axial step, 4 per diagonal one.
-  const int threshold = static_cast<int>(std::lround(3.0 * erosion));
   const int root = roots_[static_cast<std::size_t>(label - 1)];
   const int bx = stats_.at<int>(label, cv::CC_STAT_LEFT);
   const int by = stats_.at<int>(label, cv::CC_STAT_TOP);
@@ -548,10 +543,10 @@ void HsvDetector::DiscsInMergedComponent(int label, const cv::Rect& roi,
     }
   }
   core_mask_ = internal::ScratchMat(&core_mask_storage_, size, CV_8U);
+  int deepest = 0;  // chamfer distance of the component's innermost pixel
   for (int y = bh - 1; y >= 0; --y) {
     int* d = distance_.ptr<int>(y);
     const int* down = y + 1 < bh ? distance_.ptr<int>(y + 1) : nullptr;
-    std::uint8_t* m = core_mask_.ptr<std::uint8_t>(y);
     for (int x = bw - 1; x >= 0; --x) {
       if (d[x] != 0) {
         int v = d[x];
@@ -560,29 +555,87 @@ void HsvDetector::DiscsInMergedComponent(int label, const cv::Rect& roi,
         v = std::min(v, (down != nullptr && x + 1 < bw ? down[x + 1] : 0) + 4);
         v = std::min(v, (down != nullptr && x > 0 ? down[x - 1] : 0) + 4);
         d[x] = v;
+        deepest = std::max(deepest, v);
       }
-      m[x] = d[x] >= threshold ? 255 : 0;
     }
   }
-  core_labels_ = internal::ScratchMat(&core_labels_storage_, size, CV_32S);
+  // Two markers overlapping in the image (one partly behind the other) join by a neck almost
+  // as wide as the smaller one: an erosion that parts a thin surface strip leaves them one
+  // core, too large or too ragged for a disc. Such a core is eroded deeper (each step
+  // kDeeperErosion times the last) until its innermost pixel: each disc of it keeps a core at
+  // every depth below its own radius, and a neck narrower than the smaller disc parts before
+  // that disc's core vanishes. Cores that were discs, or were rejected for their colour
+  // surroundings, are settled and not eroded further.
+  constexpr double kDeeperErosion = 1.25;
+  const std::size_t first_found = out->size();
+  for (int y = 0; y < bh; ++y) {
+    std::uint8_t* m = core_mask_.ptr<std::uint8_t>(y);
+    for (int x = 0; x < bw; ++x) m[x] = 255;
+  }
+  for (double depth = erosion; 3.0 * depth < deepest; depth *= kDeeperErosion) {
+    const int threshold = static_cast<int>(std::lround(3.0 * depth));
+    bool any = false;
+    for (int y = 0; y < bh; ++y) {
+      const int* d = distance_.ptr<int>(y);
+      std::uint8_t* m = core_mask_.ptr<std::uint8_t>(y);
+      for (int x = 0; x < bw; ++x) {
+        m[x] = m[x] != 0 && d[x] >= threshold ? 255 : 0;
+        any = any || m[x] != 0;
+      }
+    }
+    if (!any || !CoresToDiscs(bx, by, depth, first_found, roi, out)) return;
+    // What is left to erode: the pixels of this depth's cores that were not disc-shaped.
+    for (int y = 0; y < bh; ++y) {
+      const int* l = core_labels_.ptr<int>(y);
+      std::uint8_t* m = core_mask_.ptr<std::uint8_t>(y);
+      for (int x = 0; x < bw; ++x) {
+        m[x] = l[x] > 0 && unresolved_[static_cast<std::size_t>(
+                               core_parent_[static_cast<std::size_t>(l[x])])] != 0
+                   ? 255
+                   : 0;
+      }
+    }
+  }
+}
+
+bool HsvDetector::CoresToDiscs(int bx, int by, double erosion, std::size_t first_found,
+                               const cv::Rect& roi, std::vector<CircleCandidate>* out) {
+  constexpr double kRingInner = 1.25, kRingOuter = 1.6;
+  const int scale = options_.downscale;
+  const double min_r = options_.min_radius_px / scale;
+  const double max_r = options_.max_radius_px / scale;
+  core_labels_ = internal::ScratchMat(&core_labels_storage_, core_mask_.size(), CV_32S);
   const int n = ConnectedComponents(core_mask_, &core_labels_, &core_parent_, &core_label_stats_,
                                     &core_roots_, &core_stats_storage_, &core_stats_);
+  // Indexed by a core's root label: its shape was no disc's (see DiscsInMergedComponent).
+  unresolved_.assign(core_parent_.size(), 0);
   for (int i = 1; i < n; ++i) {
+    std::uint8_t& unresolved = unresolved_[static_cast<std::size_t>(core_roots_[i - 1])];
     const int x = core_stats_.at<int>(i, cv::CC_STAT_LEFT);
     const int y = core_stats_.at<int>(i, cv::CC_STAT_TOP);
     const int w = core_stats_.at<int>(i, cv::CC_STAT_WIDTH);
     const int h = core_stats_.at<int>(i, cv::CC_STAT_HEIGHT);
     const double r_box = 0.5 * std::max(w, h);
     const double area = core_stats_.at<int>(i, cv::CC_STAT_AREA);
-    if (area < options_.min_fill_ratio * CV_PI * r_box * r_box) continue;
     // Area-equivalent radius of the core plus the erosion: the core's box would include the
     // stub left where the surface joined the disc.
     const double r = std::sqrt(area / CV_PI) + erosion;
-    if (r < min_r || r > max_r) continue;
+    if (area < options_.min_fill_ratio * CV_PI * r_box * r_box || r > max_r) {
+      unresolved = 1;
+      continue;
+    }
+    if (r < min_r) continue;
     CircleCandidate c;
     c.circle.cx = roi.x + scale * (bx + x + 0.5 * (w - 1)) + 0.5 * (scale - 1);
     c.circle.cy = roi.y + scale * (by + y + 0.5 * (h - 1)) + 0.5 * (scale - 1);
     c.circle.r = scale * r;
+    bool inside_kept = false;
+    for (std::size_t k = first_found; k < out->size(); ++k) {
+      const Circle& kept = (*out)[k].circle;
+      inside_kept =
+          inside_kept || std::hypot(c.circle.cx - kept.cx, c.circle.cy - kept.cy) < kept.r;
+    }
+    if (inside_kept) continue;
     // A marker is an object in front of the surface it touches: outside its rim the
     // signature holds on a small part of the ring only (where the sleeve or rim joins), while
     // a core eroded out of a larger surface of that colour (a table, a wall) is surrounded by
@@ -592,11 +645,12 @@ void HsvDetector::DiscsInMergedComponent(int label, const cv::Rect& roi,
     const double ring_share = (outer * kRingOuter * kRingOuter - inner * kRingInner * kRingInner) /
                               (kRingOuter * kRingOuter - kRingInner * kRingInner);
     if (ring_share > options_.split_max_ring_share) continue;
-    if (out->size() >= static_cast<std::size_t>(options_.max_candidates)) return;
+    if (out->size() >= static_cast<std::size_t>(options_.max_candidates)) return false;
     c.fill_ratio = std::min(1.0, area / (CV_PI * r_box * r_box));
     c.colour_score = ColourScore(c.circle);
     out->push_back(c);
   }
+  return true;
 }
 
 void HsvDetector::Reserve(const cv::Size& largest_roi) {

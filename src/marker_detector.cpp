@@ -293,6 +293,12 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
         // Without a fit that agrees with the mask, the blob is kept as it is (below).
         if (ok) c = wide;
       }
+      // Full frame: the refined circle is the detector's best estimate of the size, and the
+      // configured radius range is what a marker may measure. A mask or Hough proposal inside
+      // it can refine onto a larger round object (a ball, a wheel hub) whose shaded limb the
+      // mask cut short, or onto a highlight; such a fit is no marker's, and the proposal is
+      // treated as one whose refinement failed.
+      if (ok && full && (c.circle.r < min_marker_r || c.circle.r > max_marker_r)) ok = false;
       if (!ok) {
         // A colour blob without a clean rim (motion blur, a partly hidden marker) is still a
         // detection, only a coarse one: kept unrefined, scored without the edge term's help.
@@ -302,11 +308,6 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
         c.edge_support = 0;
         c.score = Score(c, prior, prior_sigma_px, use_hsv && colour_informative_);
       }
-      // Full frame: the refined circle is the detector's best estimate of the size, and the
-      // configured radius range is what a marker may measure. A mask or Hough proposal inside
-      // it can refine onto a larger round object (a ball, a wheel hub) whose shaded limb the
-      // mask cut short; kept, it outranks true markers on colour and edges alike.
-      if (full && (c.circle.r < min_marker_r || c.circle.r > max_marker_r)) continue;
       if (c.score >= options_.min_score) {
         refined_.push_back(c);
         best = std::max(best, c.score);

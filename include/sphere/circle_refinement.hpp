@@ -95,9 +95,6 @@ class CircleRefiner {
 
   // Diagnostics: the edge points the last Refine's final fit used, in `gray` coordinates.
   void LastEdgePoints(std::vector<cv::Point2d>* points) const;
-  // The apparent Gaussian sigma (px) of each rim transition the last Refine's final pass
-  // measured (kShadedProfile only; rays wider than max_edge_sigma_px are not in it).
-  void LastEdgeSigmas(std::vector<double>* sigmas_px) const { *sigmas_px = widths_; }
 
   const Options& options() const { return options_; }
 

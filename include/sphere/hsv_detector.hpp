@@ -6,6 +6,7 @@
 #pragma once
 
 #include <array>
+#include <cstdint>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -51,7 +52,8 @@ class HsvDetector {
     int downscale = 1;             // 1..8, the ROI is shrunk by this factor before masking
     int max_candidates = 32;       // 1..10000, largest components kept
     // A component rejected as a whole (larger than max_radius_px or too ragged) is eroded by
-    // a disc of split_erosion_share * min_radius_px and its cores searched for discs: a solid
+    // a disc of split_erosion_share * min_radius_px (then deeper, for markers overlapping
+    // each other) and its cores searched for discs: a solid
     // marker survives the erosion, while the speckled or thin surface of similar colour it
     // touches (a sleeve in low light, a rim) falls apart. A core is kept as a disc when it
     // passes the radius and fill tests (radius = core + erosion) and at most
@@ -88,6 +90,11 @@ class HsvDetector {
   void ComponentsOf(const cv::Mat& raw, const cv::Rect& roi, std::vector<CircleCandidate>* out);
   // Discs in the eroded component `label` of the last ComponentsOf (see split_merged_components).
   void DiscsInMergedComponent(int label, const cv::Rect& roi, std::vector<CircleCandidate>* out);
+  // The discs among the cores in core_mask_ (a merged component's box at (bx, by) eroded by
+  // `erosion` px), skipping those inside the discs found since out[first_found]. False when
+  // out is full.
+  bool CoresToDiscs(int bx, int by, double erosion, std::size_t first_found, const cv::Rect& roi,
+                    std::vector<CircleCandidate>* out);
 
   Options options_;
   cv::Rect roi_;
@@ -108,6 +115,7 @@ class HsvDetector {
   cv::Mat distance_, core_mask_, core_labels_, core_stats_;
   cv::Mat distance_storage_, core_mask_storage_, core_labels_storage_, core_stats_storage_;
   std::vector<int> core_parent_, core_roots_;
+  std::vector<std::uint8_t> unresolved_;  // per core root label: to be eroded deeper
   std::vector<std::array<int, 6>> core_label_stats_;
 };
 
