@@ -608,6 +608,9 @@ bool HsvDetector::CoresToDiscs(int bx, int by, double erosion, std::size_t first
   const int n = ConnectedComponents(core_mask_, &core_labels_, &core_parent_, &core_label_stats_,
                                     &core_roots_, &core_stats_storage_, &core_stats_);
   // Indexed by a core's root label: its shape was no disc's (see DiscsInMergedComponent).
+  // Sized like the label tables (to the bound ConnectedComponents reserved), so that a later
+  // full-frame call does not allocate.
+  internal::ReserveScratch(&unresolved_, core_parent_.capacity());
   unresolved_.assign(core_parent_.size(), 0);
   for (int i = 1; i < n; ++i) {
     std::uint8_t& unresolved = unresolved_[static_cast<std::size_t>(core_roots_[i - 1])];
