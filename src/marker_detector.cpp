@@ -321,9 +321,12 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   }
   // Refines raw_[first..] into refined_; returns the best score reached.
   // min_colour: a refined circle whose disc matches the signature less is dropped.
-  auto refine_from = [&](std::size_t first, bool from_mask, double min_colour) {
+  // own_budget: raw_[first..] gets max_refined refinements of its own instead of what the
+  // earlier candidates left.
+  auto refine_from = [&](std::size_t first, bool from_mask, double min_colour, bool own_budget) {
     double best = 0.0;
-    const std::size_t limit = static_cast<std::size_t>(options_.max_refined);
+    const std::size_t limit =
+        (own_budget ? first : 0) + static_cast<std::size_t>(options_.max_refined);
     if (raw_.size() > limit) raw_.resize(limit);
     if (first >= raw_.size()) return best;
     double max_r = have_prior ? prior->r : 0.0;
@@ -399,7 +402,7 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   for (const CircleCandidate& c : refined_) best_score = std::max(best_score, c.score);
   if (use_hsv) {
     hsv.Detect(frame, roi, &raw_);
-    best_score = std::max(best_score, refine_from(0, true, 0.0));
+    best_score = std::max(best_score, refine_from(0, true, 0.0, false));
   }
   // ROI mode: Hough costs more than the mask and its refinements together; once a mask
   // candidate scores as well as an accepted prior fit, it has nothing left to add.
@@ -489,7 +492,10 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     // A circle found inside a merged component stands for a marker of the signature's colour
     // (that is why its box was searched); a disc of another colour there is something else
     // (on the six-marker scene: the coloured balls beside the gray panel and the wheel).
-    refine_from(first, false, use_hough ? 0.0 : kMinMergedColourScore);
+    // The merged components' circles are the markers the mask could not propose at all:
+    // however many blobs the mask found (a cluttered frame, a split that parted a component
+    // into many cores), they still get refined.
+    refine_from(first, false, use_hough ? 0.0 : kMinMergedColourScore, !use_hough);
   }
   // A full-frame search has no prior to tell a ball from any other round patch of the
   // signature's colour: a wheel hub, a disc printed on a panel. A lit ball is shaded (a lit
