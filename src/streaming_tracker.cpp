@@ -131,6 +131,26 @@ StreamingTracker::PushStatus StreamingTracker::Push(const cv::Mat& frame, double
 
 StreamingTracker::PushStatus StreamingTracker::Push(const cv::Mat& frame, double timestamp_s,
                                                     std::int64_t frame_index) {
+  return PushImpl(frame, nullptr, timestamp_s, frame_index);
+}
+
+StreamingTracker::PushStatus StreamingTracker::PushBySwap(cv::Mat* frame, double timestamp_s,
+                                                          std::int64_t frame_index) {
+  return PushImpl(*frame, frame, timestamp_s, frame_index);
+}
+
+namespace {
+// `frame` is the only header of a continuous allocation of its own: swapping it into the pool
+// hands over pixels nobody else can still write (or read).
+bool SoleOwner(const cv::Mat& frame) {
+  return frame.u != nullptr && frame.u->refcount == 1 && frame.isContinuous() &&
+         frame.data == frame.datastart;
+}
+}  // namespace
+
+StreamingTracker::PushStatus StreamingTracker::PushImpl(const cv::Mat& frame, cv::Mat* swappable,
+                                                        double timestamp_s,
+                                                        std::int64_t frame_index) {
   ++next_frame_index_;
   // Announce the push before looking at stop_requested_; the tracking thread reads them in the
   // opposite order, so either this push sees the stop or the drain sees this push.
@@ -158,7 +178,12 @@ StreamingTracker::PushStatus StreamingTracker::Push(const cv::Mat& frame, double
   }
   cv::Mat* buffer = pool_->TryAcquire();
   assert(buffer != nullptr);  // HasRoomForFrame() saw a free one and only this thread takes
-  frame.copyTo(*buffer);
+  if (swappable != nullptr && SoleOwner(frame) && SoleOwner(*buffer) &&
+      buffer->size() == frame.size() && buffer->type() == frame.type()) {
+    cv::swap(*buffer, *swappable);
+  } else {
+    frame.copyTo(*buffer);
+  }
   QueuedFrame item;
   item.buffer = buffer;
   item.frame_index = frame_index;

@@ -396,7 +396,9 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
         if (status != VideoSource::ReadStatus::kSizeChanged) continue;
       }
       ++frames_read;
-      if (stream.Push(frame, time_s, frame_index) != StreamingTracker::PushStatus::kQueued) break;
+      // The decoder's next frame goes into the buffer handed back (no copy per frame).
+      if (stream.PushBySwap(&frame, time_s, frame_index) != StreamingTracker::PushStatus::kQueued)
+        break;
       if (interactive && elapsed_s() - last_progress_s > 0.1) {
         last_progress_s = elapsed_s();
         PrintProgress(frames_done, total, last_progress_s);

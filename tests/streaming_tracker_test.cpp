@@ -148,6 +148,48 @@ TEST(StreamingTrackerTest, CallbackGetsEveryFrameInOrderOnTheTrackingThread) {
   EXPECT_LE(stats.latency_p50_ms, stats.latency_p99_ms);
 }
 
+// PushBySwap hands the caller's pixels to the tracking thread without a copy: the caller gets
+// a pooled buffer of the same size back (a different allocation), the processor sees every
+// frame's own pixels in order, and a view or a shared frame is copied, never taken.
+TEST(StreamingTrackerTest, PushBySwapTakesPixelsWithoutCopyAndCopiesViewsAndSharedFrames) {
+  constexpr int kFrames = 200;
+  std::vector<FrameResult> results;
+  StreamingTracker tracker(BlockingOptions(), FirstPixelProcessor,
+                           [&](const FrameResult& result) { results.push_back(result); });
+  int swapped = 0;
+  for (int i = 0; i < kFrames; ++i) {
+    cv::Mat frame = FrameWithValue(i);
+    const uchar* before = frame.data;
+    ASSERT_EQ(tracker.PushBySwap(&frame, i / 240.0, i), PushStatus::kQueued);
+    ASSERT_EQ(frame.size(), cv::Size(64, 48));
+    ASSERT_EQ(frame.type(), CV_8UC3);
+    swapped += frame.data != before;
+  }
+  // The first frame sizes the pool from itself; every frame then finds a free buffer of its
+  // size, so all of them are taken.
+  EXPECT_EQ(swapped, kFrames);
+
+  cv::Mat big = FrameWithValue(7, cv::Size(128, 48));
+  cv::Mat view = big(cv::Rect(0, 0, 64, 48));
+  ASSERT_EQ(tracker.PushBySwap(&view, 0.0, kFrames), PushStatus::kQueued);
+  EXPECT_EQ(view.data, big.data) << "a view must be copied, not taken";
+  cv::Mat shared = FrameWithValue(9);
+  const cv::Mat other_header = shared;
+  ASSERT_EQ(tracker.PushBySwap(&shared, 0.0, kFrames + 1), PushStatus::kQueued);
+  EXPECT_EQ(shared.data, other_header.data) << "pixels someone else holds must be copied";
+  tracker.Stop();
+
+  ASSERT_EQ(results.size(), static_cast<std::size_t>(kFrames + 2));
+  for (int i = 0; i < kFrames; ++i) {
+    const FrameResult& result = results[static_cast<std::size_t>(i)];
+    ASSERT_EQ(result.markers.size(), 1u);
+    EXPECT_EQ(result.frame_index, i);
+    EXPECT_EQ(result.markers[0].circle.cx, i % 256);
+  }
+  EXPECT_EQ(results[kFrames].markers[0].circle.cx, 7);
+  EXPECT_EQ(results[kFrames + 1].markers[0].circle.cx, 9);
+}
+
 TEST(StreamingTrackerTest, PollGetsEveryFrameInOrder) {
   constexpr int kFrames = 300;
   StreamingTracker tracker(BlockingOptions(), FirstPixelProcessor);

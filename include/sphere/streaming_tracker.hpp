@@ -91,6 +91,13 @@ class StreamingTracker {
   PushStatus Push(const cv::Mat& frame, double timestamp_s);
   // As above with the caller's frame index (e.g. VideoSource's, which has gaps of its own).
   PushStatus Push(const cv::Mat& frame, double timestamp_s, std::int64_t frame_index);
+  // As above, but takes the pixels instead of copying them when it can: *frame is swapped with
+  // the pooled buffer, so *frame comes back holding that buffer's old pixels (same size and
+  // type, contents unspecified), ready to be decoded into. Why: a copy of each 848x480 BGR frame
+  // is ~1.2 MB of memory traffic on the capture thread, which shares 2 cores with the decoder.
+  // It copies as Push does when *frame is not the only header of its own continuous allocation
+  // (a view, or pixels someone else also holds) or differs from the pool's size or type.
+  PushStatus PushBySwap(cv::Mat* frame, double timestamp_s, std::int64_t frame_index);
 
   // The one consumer thread, poll mode only. Swaps the oldest finished result into *out and
   // returns true; false when none is waiting (or in callback mode). Reuse the same *out: its
@@ -129,6 +136,9 @@ class StreamingTracker {
   FrameResult* AcquireResultSlot();          // tracking thread
   bool HasRoomForFrame() const;              // capture thread
   void CreatePool(cv::Size size, int type);  // construction or the first Push
+  // Push and PushBySwap: `swappable` (may be null) is `frame` when its pixels may be taken.
+  PushStatus PushImpl(const cv::Mat& frame, cv::Mat* swappable, double timestamp_s,
+                      std::int64_t frame_index);
 
   const Options options_;
   const Processor processor_;
