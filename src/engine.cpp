@@ -655,7 +655,7 @@ struct Engine::Impl {
                 const std::optional<Circle>& prior, double prior_sigma_px, int found_by) {
     if (window.area() == 0) return;
     roi_candidates.clear();
-    d->Detect(frame, window, prior, prior_sigma_px, &roi_candidates);
+    d->Detect(frame, gray, window, prior, prior_sigma_px, &roi_candidates);
     for (const CircleCandidate& c : roi_candidates) AddCandidate(c, found_by);
   }
 
@@ -1082,7 +1082,8 @@ struct Engine::Impl {
     if (t.search.area() == 0) return -1;
     roi_candidates.clear();
     DetectorFor(t, time_s - last_time_s)
-        ->Detect(frame, t.search, t.estimate, std::max(0.5, 0.25 * t.estimate.r), &roi_candidates);
+        ->Detect(frame, gray, t.search, t.estimate, std::max(0.5, 0.25 * t.estimate.r),
+                 &roi_candidates);
     int best = -1;
     double best_cost = kForbiddenCost;
     for (std::size_t c = 0; c < roi_candidates.size(); ++c) {

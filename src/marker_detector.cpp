@@ -184,10 +184,29 @@ void MarkerDetector::PrepareGray(const cv::Mat& frame, const cv::Rect& roi, doub
       cv::Rect(roi.x - margin, roi.y - margin, roi.width + 2 * margin, roi.height + 2 * margin) &
       cv::Rect(0, 0, frame.cols, frame.rows);
   if (region == gray_region_ && !gray_.empty() && gray_source_ == frame.data) return;
-  gray_ = internal::ScratchMat(&gray_storage_, region.size(), CV_8U);
-  ToGray8(frame(region), &gray_);
+  if (frame_gray_ != nullptr) {
+    // ToGray8 converts pixel by pixel, so the region of the whole frame's gray is the same
+    // image; the refinement only samples inside it, so a view serves as well as a copy.
+    gray_ = (*frame_gray_)(region);
+  } else {
+    gray_ = internal::ScratchMat(&gray_storage_, region.size(), CV_8U);
+    ToGray8(frame(region), &gray_);
+  }
   gray_region_ = region;
   gray_source_ = frame.data;
+}
+
+void MarkerDetector::Detect(const cv::Mat& frame, const cv::Mat& frame_gray, const cv::Rect& roi,
+                            const std::optional<Circle>& prior, double prior_sigma_px,
+                            std::vector<CircleCandidate>* out) {
+  const bool usable =
+      !frame_gray.empty() && frame_gray.size() == frame.size() && frame_gray.type() == CV_8UC1;
+  frame_gray_ = usable ? &frame_gray : nullptr;
+  struct Forget {
+    const cv::Mat** gray;
+    ~Forget() { *gray = nullptr; }
+  } forget{&frame_gray_};
+  Detect(frame, roi, prior, prior_sigma_px, out);
 }
 
 void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,

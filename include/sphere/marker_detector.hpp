@@ -60,6 +60,13 @@ class MarkerDetector {
   // Throws std::invalid_argument for an empty or unusable frame or an roi not inside it.
   void Detect(const cv::Mat& frame, const cv::Rect& roi, const std::optional<Circle>& prior,
               double prior_sigma_px, std::vector<CircleCandidate>* out);
+  // As above, with `frame_gray` = ToGray8(frame) (same size), which the caller already has:
+  // the refinement reads its region instead of converting the region again (the engine's
+  // windows of six markers cost ~4 % of a tracked frame in conversions). An empty or other-sized
+  // `frame_gray` is ignored.
+  void Detect(const cv::Mat& frame, const cv::Mat& frame_gray, const cv::Rect& roi,
+              const std::optional<Circle>& prior, double prior_sigma_px,
+              std::vector<CircleCandidate>* out);
 
   // Sizes the ROI-mode scratch for rois up to `largest_roi` holding markers up to
   // max_radius_px, so that no later ROI-mode call within them allocates.
@@ -83,6 +90,7 @@ class MarkerDetector {
   cv::Mat gray_storage_;  // gray_'s pixels (see internal::ScratchMat)
   cv::Rect gray_region_;
   const std::uint8_t* gray_source_ = nullptr;
+  const cv::Mat* frame_gray_ = nullptr;  // the caller's ToGray8(frame), during Detect only
   std::vector<CircleCandidate> raw_, refined_;
   bool colour_informative_ = true;  // this call's window has signature pixels to score with
 };
