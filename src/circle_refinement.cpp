@@ -82,6 +82,7 @@ CircleRefiner::CircleRefiner(const Options& options) : options_(options) {
   widths_.reserve(rays_.size());
   BuildLimbTables();  // now, not in the first frame's budget
   profile_.reserve(256);
+  derivative_.reserve(256);
 }
 
 namespace {
@@ -127,10 +128,12 @@ bool FitLine(const std::vector<double>& profile, int k0, int k1, double t0, doub
 
 bool CircleRefiner::SampleRay(const cv::Mat& gray, double cx, double cy, double dx, double dy,
                               double rho0, double rho1) {
-  profile_.clear();
   const double step = ray_step_px_;
   const int count = static_cast<int>(std::floor((rho1 - rho0) / step + 1e-9)) + 1;
-  if (count <= 0) return false;
+  if (count <= 0) {
+    profile_.clear();
+    return false;
+  }
   const double x0 = cx + rho0 * dx, y0 = cy + rho0 * dy;
   const double x1 = cx + (rho0 + (count - 1) * step) * dx;
   const double y1 = cy + (rho0 + (count - 1) * step) * dy;
@@ -138,6 +141,7 @@ bool CircleRefiner::SampleRay(const cv::Mat& gray, double cx, double cy, double 
                       std::max(x0, x1) < gray.cols - 1 && std::max(y0, y1) < gray.rows - 1;
   if (!inside) {
     // Near the border: stop at the first sample outside.
+    profile_.clear();
     for (int k = 0; k < count; ++k) {
       double v = 0;
       const double rho = rho0 + k * step;
@@ -151,6 +155,8 @@ bool CircleRefiner::SampleRay(const cv::Mat& gray, double cx, double cy, double 
   const std::size_t stride = gray.step[0];
   const double sx = step * dx, sy = step * dy;
   double x = x0, y = y0;
+  // Every sample is written below; resizing from the last ray's length (not from empty) spares
+  // zero-filling them first (~1 % of a tracked frame's instructions).
   profile_.resize(static_cast<std::size_t>(count));
   double* out = profile_.data();
   for (int k = 0; k < count; ++k, x += sx, y += sy) {
@@ -165,7 +171,7 @@ bool CircleRefiner::SampleRay(const cv::Mat& gray, double cx, double cy, double 
 }
 
 void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, double rho0,
-                                  int max_edges, Ray* ray) const {
+                                  int max_edges, Ray* ray) {
   ray->count = 0;
   ray->active = -1;
   // Derivative over +-1 px (two samples at the default step): noise of a 1-sample difference
@@ -173,11 +179,14 @@ void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, do
   const double step = ray_step_px_;
   const int half = std::max(1, static_cast<int>(std::lround(1.0 / step)));
   const int n = static_cast<int>(profile_.size());
-  auto deriv = [&](int k) {
-    return (profile_[static_cast<std::size_t>(k + half)] -
-            profile_[static_cast<std::size_t>(k - half)]) /
-           (2.0 * half * step);
-  };
+  // Each sample's derivative is needed by three peak tests: computed once.
+  derivative_.resize(profile_.size());
+  for (int k = half; k + half < n; ++k) {
+    derivative_[static_cast<std::size_t>(k)] = (profile_[static_cast<std::size_t>(k + half)] -
+                                                profile_[static_cast<std::size_t>(k - half)]) /
+                                               (2.0 * half * step);
+  }
+  auto deriv = [&](int k) { return derivative_[static_cast<std::size_t>(k)]; };
   // A blurred step of height C has a peak slope C / (sigma sqrt(2 pi)).
   const double slope_to_step = std::sqrt(2.0 * CV_PI) * std::max(0.5, options_.psf_sigma_px);
   const double min_slope = min_contrast_ / slope_to_step;
@@ -717,18 +726,18 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
         // An occluder's straight edge crosses the rays near the rim at the ends of the visible
         // arc; its gradient is across the occluder's edge, not along the circle's normal.
         if (!AlongNormal(ray.edges[j], cc)) continue;
-        const double res = std::abs(Dist(ray.edges[j].x - cc.cx, ray.edges[j].y - cc.cy) - cc.r);
+        const double d = Dist(ray.edges[j].x - cc.cx, ray.edges[j].y - cc.cy);
+        const double res = std::abs(d - cc.r);
         if (res < best) {
           best = res;
           ray.active = j;
+          ray.active_dist = d;
         }
       }
     }
   };
-  auto residual = [&](const Ray& ray, const Circle& cc) {
-    const EdgePoint& p = ray.edges[ray.active];
-    return Dist(p.x - cc.cx, p.y - cc.cy) - cc.r;
-  };
+  // Of the circle last passed to select (its distances are kept, not computed again).
+  auto residual = [&](const Ray& ray, const Circle& cc) { return ray.active_dist - cc.r; };
   auto median_abs_residual = [&](const Circle& cc) {
     scratch_.clear();
     for (const Ray& ray : rays_) {
@@ -759,7 +768,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
       if (ray.active < 0) continue;
       const EdgePoint& p = ray.edges[ray.active];
       const double ex = p.x - c.cx, ey = p.y - c.cy;
-      const double d = Dist(ex, ey);
+      const double d = ray.active_dist;  // select(c) above
       if (d < 1e-9) continue;
       const double res = d - c.r;
       if (std::abs(res) >= cutoff) continue;

@@ -110,13 +110,14 @@ class CircleRefiner {
   struct Ray {
     EdgePoint edges[kMaxEdges];
     int count = 0;
-    int active = -1;  // index into edges used by the last fit, -1 when none
+    int active = -1;         // index into edges used by the last fit, -1 when none
+    double active_dist = 0;  // px, distance of edges[active] from the last fit's centre
   };
   bool SampleRay(const cv::Mat& gray, double cx, double cy, double dx, double dy, double rho0,
                  double rho1);
   // Local maxima of |d profile / d rho| into `ray` (strongest first), rho relative to rho0.
   void GradientPeaks(double cx, double cy, double dx, double dy, double rho0, int max_edges,
-                     Ray* ray) const;
+                     Ray* ray);
   // Half-contrast crossing of a blurred step with linear sides; `width_px` is the apparent
   // Gaussian sigma of the transition.
   bool ShadedProfileEdge(const cv::Mat& gray, double cx, double cy, double dx, double dy,
@@ -142,7 +143,8 @@ class CircleRefiner {
                  bool* converged);
 
   Options options_;
-  std::vector<double> profile_;  // samples along the current ray
+  std::vector<double> profile_;     // samples along the current ray
+  std::vector<double> derivative_;  // GradientPeaks: d profile_ / d rho per sample
   std::vector<Ray> rays_;
   std::vector<cv::Point2d> directions_;  // unit ray directions
   double ray_step_px_ = 0.5;             // sample spacing of the current pass
