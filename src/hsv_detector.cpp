@@ -414,6 +414,13 @@ void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
                          std::vector<CircleCandidate>* out) {
   internal::CheckFrameAndRoi("HsvDetector::Detect", frame, roi);
   ComputeMask(frame, roi);
+  DetectWithLastMask(frame, roi, out);
+}
+
+void HsvDetector::DetectWithLastMask(const cv::Mat& frame, const cv::Rect& roi,
+                                     std::vector<CircleCandidate>* out) {
+  internal::CheckFrameAndRoi("HsvDetector::Detect", frame, roi);
+  if (roi != roi_ || raw_mask_.empty()) ComputeMask(frame, roi);
   split_.clear();
   if (options_.extra_signatures.empty()) {
     ComponentsOf(raw_mask_, roi, out);

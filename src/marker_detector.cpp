@@ -232,8 +232,10 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   // ROI mode, fast path: the tracker's prediction is usually right, and one refinement from
   // it costs a fraction of running both detectors. Accept it alone when it scores well.
   colour_informative_ = true;
+  bool mask_computed = false;  // hsv holds this frame's mask of roi
   if (!full && have_prior && use_hsv) {
     hsv.ComputeMask(frame, roi);
+    mask_computed = true;
     // A window where almost nothing matches the signature says that the light has changed
     // (a dark frame pushes a gray marker below the signature's V range, glare above it), not
     // that the marker is absent: colour then scores nothing and drops out of the score
@@ -327,7 +329,11 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   double best_score = 0.0;
   for (const CircleCandidate& c : refined_) best_score = std::max(best_score, c.score);
   if (use_hsv) {
-    hsv.Detect(frame, roi, &raw_);
+    if (mask_computed) {
+      hsv.DetectWithLastMask(frame, roi, &raw_);  // ColourScore above only read the mask
+    } else {
+      hsv.Detect(frame, roi, &raw_);
+    }
     best_score = std::max(best_score, refine_from(0, true));
   }
   // ROI mode: Hough costs more than the mask and its refinements together; once a mask

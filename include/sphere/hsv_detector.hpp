@@ -74,6 +74,12 @@ class HsvDetector {
   // Same frame and roi rules as Detect.
   void ComputeMask(const cv::Mat& frame, const cv::Rect& roi);
 
+  // Detect, on the mask of the last ComputeMask(frame, roi) instead of computing it again
+  // (a colour conversion of the window): the caller guarantees that `frame` is the one that
+  // call saw, unchanged. A different roi computes the mask as Detect does.
+  void DetectWithLastMask(const cv::Mat& frame, const cv::Rect& roi,
+                          std::vector<CircleCandidate>* out);
+
   // Share (0..1) of the pixels of `circle`'s disc, inside the last Detect's roi, that matched
   // the signature (before morphology). 0 when the disc misses that roi.
   double ColourScore(const Circle& circle) const;
