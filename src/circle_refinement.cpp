@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <utility>
 
 #include <Eigen/Dense>
@@ -486,7 +487,9 @@ Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initia
   // over all rays' edge hypotheses is lowest. Why: a shadow or an occluder beside the marker
   // can make edges on one side that a least-squares fit happily bends toward; the true rim is
   // the circle that many rays agree on to a fraction of a pixel.
-  auto cost = [&](const Circle& c) {
+  // Stops once the sum reaches `bound`: its terms are >= 0, so the rest cannot bring it below
+  // (the caller only asks whether it is below), and most random triplets are far worse.
+  auto cost = [&](const Circle& c, double bound) {
     double total = 0;
     for (const Ray& ray : rays_) {
       double best = 1.0;
@@ -496,11 +499,12 @@ Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initia
         best = std::min(best, res * res);
       }
       total += best;
+      if (total >= bound) break;
     }
     return total;
   };
   Circle best = current;
-  double best_cost = cost(current);
+  double best_cost = cost(current, std::numeric_limits<double>::infinity());
   const int n = static_cast<int>(rays_.size());
   // Deterministic triplets spread over the circle (a fixed LCG, so results are repeatable).
   std::uint32_t state = 12345u;
@@ -523,7 +527,7 @@ Circle CircleRefiner::ConsensusStart(const Circle& current, const Circle& initia
         !Plausible(h, initial)) {
       continue;
     }
-    const double hc = cost(h);
+    const double hc = cost(h, best_cost);
     if (hc < best_cost) {
       best_cost = hc;
       best = h;
