@@ -81,7 +81,9 @@ CircleRefiner::CircleRefiner(const Options& options) : options_(options) {
   eligible_.reserve(rays_.size());
   sectors_.assign(rays_.size(), 1.0);
   widths_.reserve(rays_.size());
-  BuildLimbTables();  // now, not in the first frame's budget
+  // Now, not in the first frame's budget; only when used: ~3 M exp() calls, ~30 ms of every
+  // process start otherwise.
+  if (options_.limb_model) BuildLimbTables();
   profile_.reserve(256);
   derivative_.reserve(256);
 }

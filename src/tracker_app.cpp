@@ -359,6 +359,15 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
   std::string tracking_error;
   StreamingTracker::Options stream_options;
   stream_options.overflow = OverflowPolicy::kBlock;
+  if (source->FrameCountHint() > 0) {
+    // A recording makes the decoder wait for the tracker (kBlock) instead of losing frames, so
+    // its queue only absorbs the jitter between decode and track times. Why not the default 32:
+    // each pooled 848x480 BGR buffer is 1.2 MB allocated and touched before the first frame is
+    // tracked, 34 of them ~30 ms of every run (5 % of the 480-frame sample), 10 ~8 ms. A
+    // camera (no frame count) keeps the default, which absorbs 133 ms stalls at 240 fps.
+    constexpr std::size_t kRecordingQueueFrames = 8;
+    stream_options.queue_capacity = kRecordingQueueFrames;
+  }
   StreamingTracker stream(
       stream_options,
       [&](const cv::Mat& image, std::int64_t index, double t, FrameResult* result) {
