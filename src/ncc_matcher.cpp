@@ -111,9 +111,15 @@ void NccMatcher::FftNumerators(int width, int height, int out_w, int out_h, int 
   const cv::Size square(n, n);
   cv::Mat padded_image = ScratchMat(&padded_image_storage_, square, CV_32F);
   cv::Mat padded_templ = ScratchMat(&padded_templ_storage_, square, CV_32F);
-  // Zeros beyond the image and the template (the headers are continuous).
-  std::fill(padded_image.ptr<float>(), padded_image.ptr<float>() + n * n, 0.0f);
-  std::fill(padded_templ.ptr<float>(), padded_templ.ptr<float>() + n * n, 0.0f);
+  // Zeros beyond the image and the template (the headers are continuous). The transforms
+  // are told where the zero rows start and do not read past the next even row, so only the
+  // rows up to it are cleared: a new marker's look (~25 rows) in a 256-row square.
+  const auto clear_rows = [n](cv::Mat* square_image, int rows) {
+    const int cleared = std::min(n, rows + 1);
+    std::fill(square_image->ptr<float>(), square_image->ptr<float>() + n * cleared, 0.0f);
+  };
+  clear_rows(&padded_image, height);
+  clear_rows(&padded_templ, th);
   const auto mean_i = static_cast<float>(image_mean);
   const auto mean_t = static_cast<float>(templ_mean);
   for (int y = 0; y < height; ++y) {
@@ -129,8 +135,8 @@ void NccMatcher::FftNumerators(int width, int height, int out_w, int out_h, int 
   const cv::Size half(n / 2 + 1, n);
   cv::Mat image_spectrum = ScratchMat(&image_spectrum_storage_, half, CV_32FC2);
   cv::Mat templ_spectrum = ScratchMat(&templ_spectrum_storage_, half, CV_32FC2);
-  fft.Forward(padded_image, &image_spectrum);
-  fft.Forward(padded_templ, &templ_spectrum);
+  fft.Forward(padded_image, &image_spectrum, height);
+  fft.Forward(padded_templ, &templ_spectrum, th);
   for (int y = 0; y < n; ++y) {
     cv::Vec2f* a = image_spectrum.ptr<cv::Vec2f>(y);
     const cv::Vec2f* b = templ_spectrum.ptr<cv::Vec2f>(y);
@@ -142,7 +148,8 @@ void NccMatcher::FftNumerators(int width, int height, int out_w, int out_h, int 
     }
   }
   cv::Mat correlation = ScratchMat(&correlation_storage_, square, CV_32F);
-  fft.Inverse(image_spectrum, &correlation);
+  // Only the shifts of the map: its out_h rows.
+  fft.Inverse(image_spectrum, &correlation, out_h);
   const std::size_t ow = static_cast<std::size_t>(out_w);
   for (int y = 0; y < out_h; ++y) {
     const float* from = correlation.ptr<float>(y);

@@ -50,6 +50,28 @@ TEST(RealFft2d, MatchesCvDftAndInvertsExactly) {
   EXPECT_THROW(internal::RealFft2d(24), std::invalid_argument);
 }
 
+// A zero-padded image's transform told where its zero rows start, and an inverse asked for
+// its first rows only (what NccMatcher does), give the full transforms' values bit for bit:
+// they skip work, not arithmetic, so the engine's output does not move.
+TEST(RealFft2d, SkippingZeroRowsAndUnneededRowsChangesNoValue) {
+  constexpr int kSide = 64;
+  internal::RealFft2d fft(kSide);
+  for (const int rows : {1, 7, 25, 40, 63, 64}) {
+    cv::Mat image = cv::Mat::zeros(kSide, kSide, CV_32F);
+    cv::RNG rng(static_cast<std::uint64_t>(rows));
+    rng.fill(image.rowRange(0, rows).colRange(0, 50), cv::RNG::NORMAL, 0.0, 1.0);
+    cv::Mat full, pruned, full_back, pruned_back;
+    fft.Forward(image, &full);
+    fft.Forward(image, &pruned, rows);
+    // Compared as values: -0 == +0 (the skipped transforms of zero rows are +0).
+    EXPECT_EQ(cv::countNonZero(full.reshape(1) != pruned.reshape(1)), 0) << "rows " << rows;
+    fft.Inverse(full, &full_back);
+    fft.Inverse(full, &pruned_back, rows);
+    EXPECT_EQ(cv::countNonZero(full_back.rowRange(0, rows) != pruned_back.rowRange(0, rows)), 0)
+        << "rows " << rows;
+  }
+}
+
 TEST(KcfTracker, FollowsAMovingBallToSubPixelAccuracy) {
   const cv::Mat background = testing::MakeBackground({320, 240}, 3);
   KcfTracker kcf;

@@ -28,19 +28,28 @@ class RealFft2d {
 
   // image: n x n CV_32FC1. spectrum: resized to n x (n/2 + 1) CV_32FC2 (row = vertical
   // frequency, column = horizontal frequency 0..n/2); unscaled, as cv::dft.
-  void Forward(const cv::Mat& image, cv::Mat* spectrum);
+  // nonzero_rows (1..n): the caller promises that image rows from nonzero_rows on are 0 (a
+  // small image zero-padded to the transform's side). Their 1-D transforms are then known to
+  // be 0 and are skipped; the other rows go through the same arithmetic, so the spectrum is
+  // the same bit for bit (up to the sign of exact zeros), only cheaper.
+  void Forward(const cv::Mat& image, cv::Mat* spectrum, int nonzero_rows);
+  void Forward(const cv::Mat& image, cv::Mat* spectrum) { Forward(image, spectrum, n_); }
   // Inverse of Forward, scaled by 1 / n^2 (cv::DFT_INVERSE | cv::DFT_SCALE |
   // cv::DFT_REAL_OUTPUT). `spectrum` must be the half spectrum of a real image.
-  void Inverse(const cv::Mat& spectrum, cv::Mat* image);
+  // needed_rows (1..n): only image rows 0..needed_rows-1 are computed (the same values as with
+  // n); the rows after them (up to the next even row) are left unspecified.
+  void Inverse(const cv::Mat& spectrum, cv::Mat* image, int needed_rows);
+  void Inverse(const cv::Mat& spectrum, cv::Mat* image) { Inverse(spectrum, image, n_); }
 
   // Parseval: sum over the full spectrum of |X|^2, from the half spectrum (columns 1..n/2-1
   // stand for their mirror images too).
   double FullSpectrumEnergy(const cv::Mat& spectrum) const;
 
  private:
-  // In-place radix-2 FFT along the first axis of an n x width split-complex matrix (every
-  // column at once); inverse uses conjugate twiddles and does not scale.
-  void FftColumns(float* re, float* im, int width, bool inverse) const;
+  // In-place radix-2 FFT along the first axis of the first `width` columns of an n x stride
+  // split-complex matrix (every column at once); inverse uses conjugate twiddles and does not
+  // scale. Each column's arithmetic does not depend on width.
+  void FftColumns(float* re, float* im, int width, int stride, bool inverse) const;
 
   int n_ = 0;
   std::vector<int> bit_reverse_;
