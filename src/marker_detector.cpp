@@ -255,10 +255,29 @@ void MarkerDetector::PrepareGray(const cv::Mat& frame, const cv::Rect& roi, doub
       cv::Rect(roi.x - margin, roi.y - margin, roi.width + 2 * margin, roi.height + 2 * margin) &
       cv::Rect(0, 0, frame.cols, frame.rows);
   if (region == gray_region_ && !gray_.empty() && gray_source_ == frame.data) return;
-  gray_ = internal::ScratchMat(&gray_storage_, region.size(), CV_8U);
-  ToGray8(frame(region), &gray_);
+  if (frame_gray_ != nullptr) {
+    // ToGray8 converts pixel by pixel, so the region of the whole frame's gray is the same
+    // image; the refinement only samples inside it, so a view serves as well as a copy.
+    gray_ = (*frame_gray_)(region);
+  } else {
+    gray_ = internal::ScratchMat(&gray_storage_, region.size(), CV_8U);
+    ToGray8(frame(region), &gray_);
+  }
   gray_region_ = region;
   gray_source_ = frame.data;
+}
+
+void MarkerDetector::Detect(const cv::Mat& frame, const cv::Mat& frame_gray, const cv::Rect& roi,
+                            const std::optional<Circle>& prior, double prior_sigma_px,
+                            std::vector<CircleCandidate>* out) {
+  const bool usable =
+      !frame_gray.empty() && frame_gray.size() == frame.size() && frame_gray.type() == CV_8UC1;
+  frame_gray_ = usable ? &frame_gray : nullptr;
+  struct Forget {
+    const cv::Mat** gray;
+    ~Forget() { *gray = nullptr; }
+  } forget{&frame_gray_};
+  Detect(frame, roi, prior, prior_sigma_px, out);
 }
 
 void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
@@ -289,8 +308,10 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   // ROI mode, fast path: the tracker's prediction is usually right, and one refinement from
   // it costs a fraction of running both detectors. Accept it alone when it scores well.
   colour_informative_ = true;
+  bool mask_computed = false;  // hsv holds this frame's mask of roi
   if (!full && have_prior && use_hsv) {
     hsv.ComputeMask(frame, roi);
+    mask_computed = true;
     // A window where almost nothing matches the signature says that the light has changed
     // (a dark frame pushes a gray marker below the signature's V range, glare above it), not
     // that the marker is absent: colour then scores nothing and drops out of the score
@@ -401,7 +422,11 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   double best_score = 0.0;
   for (const CircleCandidate& c : refined_) best_score = std::max(best_score, c.score);
   if (use_hsv) {
-    hsv.Detect(frame, roi, &raw_);
+    if (mask_computed) {
+      hsv.DetectWithLastMask(frame, roi, &raw_);  // ColourScore above only read the mask
+    } else {
+      hsv.Detect(frame, roi, &raw_);
+    }
     best_score = std::max(best_score, refine_from(0, true, 0.0, false));
   }
   // ROI mode: Hough costs more than the mask and its refinements together; once a mask
