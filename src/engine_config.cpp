@@ -58,6 +58,8 @@ void VisitEngineOptions(Visitor& v, Engine::Options* o) {
   v.Field("detection.seed_from_prior", &d.seed_from_prior);
   v.Field("detection.full_frame_downscale", &d.full_frame_downscale);
   v.Field("detection.full_frame_min_pixels", &d.full_frame_min_pixels);
+  v.Field("detection.merged_blob_hough", &d.merged_blob_hough);
+  v.Field("detection.min_shading_snr", &d.min_shading_snr);
   v.Field("detection.max_refined", &d.max_refined);
 
   HsvDetector::Options& h = d.hsv;

@@ -302,6 +302,29 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
     }
   }
 
+  // The full-frame checks that help on one footage and hurt on another are discrete too: the
+  // search inside components merged with a surface of the marker's colour, and dropping flat
+  // discs when another candidate is shaded (in a dim, noisy clip a gray marker's shading sinks
+  // toward the noise: on the lowlight look they cost check-set recall 100 -> 54 %). Tried on
+  // the best combination only, so the enumeration stays small.
+  if (options.enumerate_discrete) {
+    const MarkerDetector::Options base = best;
+    for (const bool merged : {false, true}) {
+      for (const double shading : {0.0, MarkerDetector::Options::kShadingSnr}) {
+        if (merged == base.merged_blob_hough && shading == base.min_shading_snr) continue;
+        MarkerDetector::Options o = base;
+        o.merged_blob_hough = merged;
+        o.min_shading_snr = shading;
+        const DetectionScore score = evaluate(o);
+        if (score.error < best_error) {
+          best_error = score.error;
+          best_score = score;
+          best = o;
+        }
+      }
+    }
+  }
+
   // Continuous thresholds: compass search in log space (the error is piecewise constant).
   struct Knob {
     double* (*field)(MarkerDetector::Options*);

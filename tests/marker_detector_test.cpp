@@ -104,6 +104,8 @@ TEST(MarkerDetectorTest, FullFrameKeepsShadedSpheresNotFlatDiscs) {
   options.hsv.max_radius_px = 30;
   options.hough.min_radius_px = 6;
   options.hough.max_radius_px = 30;
+  options.merged_blob_hough = true;  // both off by default (see their Options comment)
+  options.min_shading_snr = MarkerDetector::Options::kShadingSnr;
   MarkerDetector detector(options);
   std::vector<CircleCandidate> out;
   detector.Detect(bgr, cv::Rect(0, 0, bgr.cols, bgr.rows), std::nullopt, 0, &out);
@@ -305,6 +307,9 @@ TEST(MarkerDetectorAcceptance, FullFrameSixMarkersTenDistractors) {
   options.hsv.max_radius_px = 30;
   options.hough.min_radius_px = 6;
   options.hough.max_radius_px = 30;
+  // The checks a calibration chooses for such a scene (off by default: see their Options).
+  options.merged_blob_hough = true;
+  options.min_shading_snr = MarkerDetector::Options::kShadingSnr;
   MarkerDetector detector(options);
   int found = 0, expected = 0, false_positives = 0;
   cv::Mat bgr;

@@ -38,12 +38,20 @@ class MarkerDetector {
     double residual_scale_px = 0.75;  // px, > 0, fit residual halving the edge term
     bool seed_from_prior = true;      // ROI mode: also refine from the prior circle itself
     bool full_frame_hough = false;    // kBoth in full-frame mode: also run Hough (slow: ~8 ms)
-    bool merged_blob_hough = true;    // kBoth in full-frame mode without full_frame_hough: run
-                                      // Hough inside the mask's merged components (see Detect)
-    double min_shading_snr = 6.0;     // >= 0 (0: off), full-frame mode: the interior's gray
-                                      // range (p90 - p10 within 0.7 r) in noise sigmas below
-                                      // which a candidate is a flat disc, not a ball, when
-                                      // another candidate of the frame is shaded (Detect)
+    // The two full-frame checks below are off by default: they find a marker on a surface of
+    // its own colour and drop flat discs (six-marker scene 38 -> 48 of 48, 1.25 -> 0.25 false
+    // per frame), but on dim, noisy footage they cost recall (held-out lowlight look 100 ->
+    // 54 %). sphere_calibrate turns them on where the annotated frames say they help.
+    bool merged_blob_hough = false;  // kBoth in full-frame mode without full_frame_hough: run
+                                     // Hough inside the mask's merged components (see Detect)
+    double min_shading_snr = 0.0;    // >= 0 (0: off; kShadingSnr is the measured choice),
+                                     // full-frame mode: the interior's gray range (p90 - p10
+                                     // within 0.7 r) in noise sigmas below which a candidate
+                                     // is a flat disc, not a ball, when another candidate of
+                                     // the frame is shaded (Detect)
+    // Measured: synthetic markers 30..47 sigmas, a wheel hub 2..3, a panel corner 5, real balls
+    // of the av1 clip 9..89.
+    static constexpr double kShadingSnr = 6.0;
     bool keep_unrefined = true;  // an HSV blob whose refinement fails is kept (refined = false)
     double early_accept_score = 0.6;         // 0..1, ROI mode: a prior-seeded fit scoring this much
                                              // is returned alone, without running the detectors
