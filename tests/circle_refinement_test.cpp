@@ -38,6 +38,12 @@ ErrorStats RefineTrials(const std::vector<RenderedTrial>& trials, EdgeLocator lo
   std::vector<double> errors, along, radius_errors;
   double bin_sum[8] = {};
   int bin_n[8] = {};
+  // The same per radius band: the bias is a function of r as well as of the angle (at small r
+  // the profile's inside side reaches the specular lobe).
+  constexpr int kRadiusBands = 3;
+  constexpr double kBandUpperPx[kRadiusBands - 1] = {12.0, 20.0};
+  double band_sum[kRadiusBands][8] = {};
+  int band_n[kRadiusBands][8] = {};
   for (const RenderedTrial& t : trials) {
     RefinedCircle fit;
     const bool ok = refiner.Refine(t.gray, t.seed, &fit);
@@ -54,6 +60,10 @@ ErrorStats RefineTrials(const std::vector<RenderedTrial>& trials, EdgeLocator lo
         const int b = std::clamp(static_cast<int>((a + CV_PI) / (CV_PI / 4)), 0, 7);
         bin_sum[b] += res;
         ++bin_n[b];
+        int band = 0;
+        while (band < kRadiusBands - 1 && t.truth.r >= kBandUpperPx[band]) ++band;
+        band_sum[band][b] += res;
+        ++band_n[band][b];
       }
     }
     const double ex = fit.circle.cx - t.truth.cx, ey = fit.circle.cy - t.truth.cy;
@@ -74,6 +84,15 @@ ErrorStats RefineTrials(const std::vector<RenderedTrial>& trials, EdgeLocator lo
     for (int b = 0; b < 8; ++b) {
       std::printf("  %4d: %+.3f px (%d)\n", b * 45 - 180 + 22, bin_sum[b] / std::max(1, bin_n[b]),
                   bin_n[b]);
+    }
+    const char* band_names[kRadiusBands] = {"r < 12", "12 <= r < 20", "r >= 20"};
+    for (int band = 0; band < kRadiusBands; ++band) {
+      std::printf("  %-12s:", band_names[band]);
+      for (int b = 0; b < 8; ++b) {
+        std::printf(" %+.3f (%d)", band_sum[band][b] / std::max(1, band_n[band][b]),
+                    band_n[band][b]);
+      }
+      std::printf("\n");
     }
   }
   st.median = Quantile(errors, 0.5);
