@@ -602,7 +602,17 @@ void HsvDetector::DiscsInMergedComponent(int label, const cv::Rect& roi,
     std::uint8_t* m = core_mask_.ptr<std::uint8_t>(y);
     for (int x = 0; x < bw; ++x) m[x] = 255;
   }
-  for (double depth = erosion; 3.0 * depth < deepest; depth *= kDeeperErosion) {
+  // Deeper erosion is for a few markers overlapping each other; a component larger than
+  // kMaxOverlappingDiscs of the largest markers is a surface (a wall, a sleeve) whose marker,
+  // if any, the first erosion already parts from it. Eroding such a surface step by step cost
+  // the full-frame benchmark 4.3 -> 8.7 ms (its clutter components; labelling at every depth).
+  constexpr double kMaxOverlappingDiscs = 4.0;
+  const double max_r = options_.max_radius_px / options_.downscale;
+  const bool surface =
+      stats_.at<int>(label, cv::CC_STAT_AREA) > kMaxOverlappingDiscs * CV_PI * max_r * max_r;
+  const double max_depth = surface ? std::min<double>(deepest, 3.0 * erosion + 1.0)
+                                   : std::min<double>(deepest, 3.0 * max_r);
+  for (double depth = erosion; 3.0 * depth < max_depth; depth *= kDeeperErosion) {
     const int threshold = static_cast<int>(std::lround(3.0 * depth));
     bool any = false;
     for (int y = 0; y < bh; ++y) {
