@@ -230,6 +230,13 @@ class Inputs {
     WriteText(Path("wrong_type.json"), "{ \"engine\": { \"max_markers\": [1, 2] } }\n");
     WriteText(Path("out_of_range.json"), "{ \"engine\": { \"max_coast_s\": -1.0 } }\n");
     WriteText(Path("not_config.txt"), "max_markers = 4\n");
+    // The keys the calibrator writes for the full-frame checks and the refiner's edge width.
+    WriteText(Path("negative_shading_snr.yaml"),
+              "%YAML:1.0\n---\ndetection:\n  min_shading_snr: -1\n");
+    WriteText(Path("merged_hough_string.yaml"),
+              "%YAML:1.0\n---\ndetection:\n  merged_blob_hough: \"yes\"\n");
+    WriteText(Path("negative_edge_sigma.json"),
+              "{ \"detection\": { \"refinement\": { \"max_edge_sigma_px\": -2.0 } } }\n");
     fs::copy_file(SPHERE_SOURCE_DIR "/tests/fuzz/corpus/config/crash_length_error.yaml",
                   Path("parser_gives_up.yaml"));
     fs::copy_file(SPHERE_SOURCE_DIR "/tests/fuzz/corpus/config/hang_fifth.yaml",
@@ -514,6 +521,27 @@ const std::vector<BadInput>& BadInputs() {
        },
        2,
        {"out_of_range.json", "max_coast_s"}},
+      {"YAML config: negative detection.min_shading_snr",
+       [](const Inputs& in) {
+         return std::vector<std::string>{in.Path("clip.avi"), "--config",
+                                         in.Path("negative_shading_snr.yaml")};
+       },
+       2,
+       {"negative_shading_snr.yaml", "min_shading_snr", "-1", ">= 0"}},
+      {"YAML config: detection.merged_blob_hough given a string",
+       [](const Inputs& in) {
+         return std::vector<std::string>{in.Path("clip.avi"), "--config",
+                                         in.Path("merged_hough_string.yaml")};
+       },
+       2,
+       {"merged_hough_string.yaml", "detection.merged_blob_hough", "true, false"}},
+      {"JSON config: negative detection.refinement.max_edge_sigma_px",
+       [](const Inputs& in) {
+         return std::vector<std::string>{in.Path("clip.avi"), "--config",
+                                         in.Path("negative_edge_sigma.json")};
+       },
+       2,
+       {"negative_edge_sigma.json", "max_edge_sigma_px", "-2"}},
       {"--init-file: malformed CSV row (line:column)",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"), "--init-file",
