@@ -309,7 +309,11 @@ HoughParameterSearchResult SearchHoughParameters(const MarkerDetector::Options& 
   // the best combination only, so the enumeration stays small.
   if (options.enumerate_discrete) {
     const MarkerDetector::Options base = best;
+    // The merged-component search runs only where both detectors run on the mask and the
+    // whole-frame Hough does not already cover it; elsewhere the flag changes nothing.
+    const bool merged_search_runs = base.source == DetectorSource::kBoth && !base.full_frame_hough;
     for (const bool merged : {false, true}) {
+      if (merged != base.merged_blob_hough && !merged_search_runs) continue;
       for (const double shading : {0.0, MarkerDetector::Options::kShadingSnr}) {
         if (merged == base.merged_blob_hough && shading == base.min_shading_snr) continue;
         MarkerDetector::Options o = base;
