@@ -305,5 +305,38 @@ TEST(EngineTest, ProcessAllocatesNothingInSteadyState) {
   EXPECT_LE(counting.MatAllocations(), kMaxSteadyStateAllocations);
 }
 
+// Same frames, same trajectory: nothing of an earlier engine (nor of the heap it freed) may
+// reach a later one in the same process, as in capture software that restarts tracking.
+TEST(EngineTest, SameFramesGiveTheSameTrajectoryWhateverRanBeforeInTheProcess) {
+  const testing::RenderedSequence seq = testing::Render(TwoMarkerScene(40), false);
+  synth::SceneOptions other_scene = TwoMarkerScene(40);
+  other_scene.seed = 12;
+  other_scene.markers[0] = synth::MarkerSpec::Linear(0, {60.0, 60.0, 16.0}, {150.0, 90.0});
+  const testing::RenderedSequence other = testing::Render(other_scene, false);
+  const auto run = [](const testing::RenderedSequence& s) {
+    std::vector<Circle> circles;
+    std::vector<int> ids;
+    s.FirstFrameCircles(&circles, &ids);
+    auto engine = Engine::Create({});
+    engine->Init(s.frames[0], s.times_s[0], circles, ids);
+    return testing::TrackRestOfSequence(*engine, s);
+  };
+  const std::vector<TrajectoryRow> first = run(seq);
+  run(other);
+  const std::vector<TrajectoryRow> again = run(seq);
+  ASSERT_EQ(first.size(), again.size());
+  for (std::size_t i = 0; i < first.size(); ++i) {
+    SCOPED_TRACE("row " + std::to_string(i));
+    EXPECT_EQ(first[i].frame, again[i].frame);
+    EXPECT_EQ(first[i].id, again[i].id);
+    EXPECT_EQ(first[i].status, again[i].status);
+    if (first[i].status == MarkerStatus::kLost) continue;
+    // Bit-identical, not merely close: a difference means state leaked between runs.
+    EXPECT_EQ(first[i].circle.cx, again[i].circle.cx);
+    EXPECT_EQ(first[i].circle.cy, again[i].circle.cy);
+    EXPECT_EQ(first[i].circle.r, again[i].circle.r);
+  }
+}
+
 }  // namespace
 }  // namespace sphere
