@@ -3,7 +3,8 @@
 #   unit        fast tests, part of the default run
 #   regression  longer accuracy runs on synthetic presets (still in the default run when fast)
 #   long        soak and long regression runs, excluded by the presets' default filter
-#   real        tests on ../shared/data/real (skip when the folder is absent)
+# Tests on ../shared/data/real skip when the folder is absent; they keep their binary's label
+# and are selected by name: `ctest -R "TheReal|Av1"`.
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
