@@ -119,15 +119,21 @@ HsvDetector::Options WithoutSplitting(HsvDetector::Options o) {
   o.split_merged_components = false;
   return o;
 }
+// Every Hough circle is refined here (RefineCandidate), from its own centre, with the shaded
+// sphere's edge model: HoughDetector's own rim re-fit would only add its cost.
+HoughDetector::Options WithoutRimRefit(HoughDetector::Options o) {
+  o.rim_refit = false;
+  return o;
+}
 HoughDetector::Options Shrunk(HoughDetector::Options o, int factor) {
   o.downscale = std::max(o.downscale, factor);
-  return o;
+  return WithoutRimRefit(o);
 }
 // Search windows are searched on every frame for every marker: there the gradient method
 // runs on the detector's own scratch (the same circles, no allocation per call).
 HoughDetector::Options AllocationFree(HoughDetector::Options o) {
   o.allocation_free = true;
-  return o;
+  return WithoutRimRefit(o);
 }
 const MarkerDetector::Options& Validated(const MarkerDetector::Options& o) {
   o.Validate();

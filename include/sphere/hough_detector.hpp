@@ -38,6 +38,10 @@ class HoughDetector {
     // per call in steady state) instead of cv::HoughCircles. The engine's search windows use
     // it; full-frame and calibration runs keep OpenCV's implementations.
     bool allocation_free = false;
+    // Each circle is re-fitted to the edge points of its rim that share one polarity (see
+    // Detect): on a shaded sphere the vote peak sits between the lit rim, the terminator and
+    // the shadow's edge, 2..4 px off for r 9..15.
+    bool rim_refit = true;
     void Validate() const;
   };
 
@@ -55,12 +59,34 @@ class HoughDetector {
   const Options& options() const { return options_; }
 
  private:
+  // Sub-pixel edge of each polarity on one ray, rho in px from the circle's centre.
+  struct RayEdges {
+    double rho_rising = 0, rising = 0;    // outward brightening (the inside is darker)
+    double rho_falling = 0, falling = 0;  // outward darkening (the inside is brighter)
+  };
+  // Hough's circles in frame coordinates, appended to `out` (Detect without the re-fit).
+  void FindCircles(const cv::Mat& frame, const cv::Rect& roi, std::vector<CircleCandidate>* out);
+  // Re-fits `circle` (roi coordinates of gray_) to its rim and sets `evidence` (the inlier
+  // edges' summed strength); false leaves both unchanged.
+  bool RefitToRim(Circle* circle, double* evidence);
+  struct RankedCircle {
+    double evidence = 0;
+    std::size_t index = 0;  // Hough's rank
+    CircleCandidate candidate;
+  };
+  void SampleRim(const Circle& around, double band_px);
+
   Options options_;
   cv::Mat gray_, small_, blurred_;
   cv::Mat gray_storage_, small_storage_, blurred_storage_;  // see internal::ScratchMat
   std::vector<cv::Vec3f> circles_;
   std::optional<GradientCircleFinder> finder_;  // with options.allocation_free and kGradient
   std::vector<GradientCircleFinder::Found> found_;
+  std::vector<RayEdges> rim_rays_;
+  std::vector<float> rim_profile_;                             // gray samples along the current ray
+  std::vector<double> rim_x_, rim_y_, rim_w_, rim_strengths_;  // edge points, strengths
+  std::vector<int> rim_point_of_ray_;                          // index into rim_x_, -1: none
+  std::vector<RankedCircle> rim_order_;
 };
 
 }  // namespace sphere
