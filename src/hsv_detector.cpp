@@ -12,6 +12,7 @@
 #include "sphere/frame_format.hpp"
 #include "sphere/internal/detector_checks.hpp"
 #include "sphere/internal/scratch_mat.hpp"
+#include "sphere/internal/signature_percentiles.hpp"
 
 namespace sphere {
 
@@ -230,8 +231,9 @@ bool HsvSignature::Contains(int h, int s, int v) const {
   return hue_ok && s >= sat_min && s <= sat_max && v >= val_min && v <= val_max;
 }
 
-HsvSignature EstimateSignature(const std::vector<cv::Mat>& frames,
-                               const std::vector<std::vector<Circle>>& circles, double coverage) {
+HsvSignature internal::PercentileSignature(const std::vector<cv::Mat>& frames,
+                                           const std::vector<std::vector<Circle>>& circles,
+                                           double coverage, bool* gray_marker) {
   if (frames.size() != circles.size()) {
     throw std::invalid_argument("EstimateSignature: " + std::to_string(frames.size()) +
                                 " frames but " + std::to_string(circles.size()) +
@@ -278,7 +280,8 @@ HsvSignature EstimateSignature(const std::vector<cv::Mat>& frames,
   sig.val_min = std::max(0, static_cast<int>(Percentile(&vals, tail)) - kValMargin);
   sig.val_max = std::min(255, static_cast<int>(Percentile(&vals, 1.0 - tail)) + kValMargin);
   const double median_sat = Percentile(&sats, 0.5);
-  if (median_sat < kGraySaturation) {
+  *gray_marker = median_sat < kGraySaturation;
+  if (*gray_marker) {
     sig.hue_min = 0;
     sig.hue_max = 179;
     sig.sat_min = 0;
@@ -309,6 +312,27 @@ HsvSignature EstimateSignature(const std::vector<cv::Mat>& frames,
     sig.hue_min = ((best_start - kHueMargin) % 180 + 180) % 180;
     sig.hue_max = (best_start + best_width - 1 + kHueMargin) % 180;
   }
+  return sig;
+}
+
+HsvSignature EstimateSignature(const std::vector<cv::Mat>& frames,
+                               const std::vector<std::vector<Circle>>& circles, double coverage) {
+  bool gray_marker = false;
+  HsvSignature sig = internal::PercentileSignature(frames, circles, coverage, &gray_marker);
+  if (gray_marker) return sig;
+  // A coloured marker's hue is its identity, its brightness is the light's: V scales with the
+  // irradiance (its own shaded limb, a table's or a player's shadow, auto exposure), so a V
+  // window learned from a few frames under one light excludes the marker in shade. Shade also
+  // desaturates it a little (what light remains is the ambient light, largely white from walls
+  // and floor, and the sensor's noise floor weighs more).
+  // Measured on the real av1 clip (signatures from frames 0..9, full-frame detection on all
+  // 63): recall 0.549 -> 0.648 at <= 3 px, precision 0.649 -> 0.686; a pink ball in the
+  // table's shadow (frames 32..37) reads V 58..106 (p10..p90) against a learned floor of 105.
+  constexpr double kShadeValueShare = 0.5;       // V floor: half the learned one (half the light)
+  constexpr double kShadeSaturationShare = 0.8;  // S floor: 0.8 of the learned one
+  sig.val_min = static_cast<int>(kShadeValueShare * sig.val_min);
+  sig.val_max = 255;  // more light: V rises to saturation (a highlight leaves S anyway)
+  sig.sat_min = static_cast<int>(kShadeSaturationShare * sig.sat_min);
   return sig;
 }
 

@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "sphere/frame_format.hpp"
+#include "sphere/internal/signature_percentiles.hpp"
 
 namespace sphere {
 namespace {
@@ -244,7 +245,8 @@ HsvSignatureFit FitHsvSignature(const std::vector<cv::Mat>& frames,
   // Start from the robust percentile estimate: it decides whether the marker is gray (its
   // hue range is then the full circle) and puts the box near the data so the fit converges.
   std::vector<cv::Mat> frame_list(frames.begin(), frames.end());
-  const HsvSignature start = EstimateSignature(frame_list, circles, 0.95);
+  bool gray_start = false;
+  const HsvSignature start = internal::PercentileSignature(frame_list, circles, 0.95, &gray_start);
   const bool use_hue = !gray_frames && !(start.hue_min == 0 && start.hue_max == 179);
   const bool use_saturation = !gray_frames;
 

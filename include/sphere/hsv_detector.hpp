@@ -34,8 +34,10 @@ struct HsvSignature {
 // inside 0.8 r of each circle in `circles[i]` on `frames[i]` (gray, BGR or BGRA). `coverage`
 // (0.5..1) is the share of those pixels the signature should accept: hue is the shortest
 // circular arc holding `coverage` of the hues (full range when the pixels are mostly
-// unsaturated, i.e. a gray marker), S and V are central percentile windows. Throws
-// std::invalid_argument when sizes differ, no pixel is labelled or coverage is out of range.
+// unsaturated, i.e. a gray marker), S and V are central percentile windows. A coloured
+// marker's windows then allow for other light: V from half its floor up to 255, S from 0.8 of
+// its floor (see the .cpp). Throws std::invalid_argument when sizes differ, no pixel is
+// labelled or coverage is out of range.
 HsvSignature EstimateSignature(const std::vector<cv::Mat>& frames,
                                const std::vector<std::vector<Circle>>& circles, double coverage);
 
