@@ -156,8 +156,10 @@ HoughDetector::HoughDetector(const Options& options) : options_(options) {
   }
   rim_point_of_ray_.resize(kRimRays);
   rim_order_.reserve(static_cast<std::size_t>(options_.max_candidates));
+  // A shrunk search rounds radii up to a multiple of the factor: its circles may exceed
+  // max_radius_px by up to downscale px before they are filtered.
   const double widest_band_px =
-      std::max(kRimMinBandPx, kRimFirstBandRatio * options_.max_radius_px);
+      std::max(kRimMinBandPx, kRimFirstBandRatio * (options_.max_radius_px + options_.downscale));
   rim_profile_.reserve(static_cast<std::size_t>(2 * widest_band_px / kRimStepPx) + 2 +
                        2 * kRimContrastSamples);
 }
