@@ -11,6 +11,7 @@
 
 #include "sphere/assignment.hpp"
 #include "sphere/frame_format.hpp"
+#include "sphere/internal/lazy_gray.hpp"
 #include "sphere/internal/ncc_matcher.hpp"
 #include "sphere/internal/scratch_mat.hpp"
 #include "sphere/rts_smoother.hpp"
@@ -421,7 +422,15 @@ struct Engine::Impl {
   FrameResult initial_result;
 
   // Per-frame scratch, kept so steady state does not allocate.
-  cv::Mat gray, prev_gray;   // this frame's and the previous frame's gray image
+  // This frame's and the previous frame's gray image, converted where they are read (see
+  // internal::LazyGray): every reader of `gray` first Ensure()s its region of gray_lazy
+  // (EnsureGrayAround); of `prev_gray` only the tracker's seeds are read, and those regions
+  // are converted before the frame goes (EnsureTrackerSeeds).
+  mutable internal::LazyGray gray_lazy, prev_gray_lazy;
+  cv::Mat gray, prev_gray;        // their images
+  cv::Mat level_bgr, level_gray;  // FrameLevelOfFrame's samples
+  // RimContrastOf's circles of this frame and their rim contrast.
+  mutable std::vector<std::pair<Circle, double>> rim_contrast_cache;
   double frame_level = 1.0;  // gray levels, FrameLevel(gray) of this frame
   std::vector<CircleCandidate> roi_candidates;
   std::vector<Candidate> candidates;
@@ -452,7 +461,7 @@ struct Engine::Impl {
     // the square of the missing share of the rim, the radius's with its sixth power.
     double short_arc = 1.0;
     if (c.refined && c.edge_support > 0 && c.edge_support < kWellSupportedEdgeShare &&
-        RimStepOf(gray, c.circle, 0.0).contrast_gray < kDimRimContrastGray) {
+        RimContrastOf(c.circle) < kDimRimContrastGray) {
       const double missing = kWellSupportedEdgeShare / c.edge_support;
       short_arc = missing * missing;
     }
@@ -460,6 +469,37 @@ struct Engine::Impl {
     m.radius_sigma_px =
         std::max(options.min_position_sigma_px, sigma * short_arc * short_arc * short_arc);
     return m;
+  }
+
+  // Makes this frame's gray pixels within half_px of (cx, cy) valid (bilinear neighbours
+  // included).
+  void EnsureGrayAround(double cx, double cy, double half_px) const {
+    if (!(std::isfinite(cx) && std::isfinite(cy) && std::isfinite(half_px))) {
+      gray_lazy.EnsureAll();
+      return;
+    }
+    const double w = frame_size.width, h = frame_size.height;
+    const int x0 = static_cast<int>(std::floor(std::clamp(cx - half_px, -2.0, w))) - 1;
+    const int y0 = static_cast<int>(std::floor(std::clamp(cy - half_px, -2.0, h))) - 1;
+    const int x1 = static_cast<int>(std::ceil(std::clamp(cx + half_px, -2.0, w))) + 2;
+    const int y1 = static_cast<int>(std::ceil(std::clamp(cy + half_px, -2.0, h))) + 2;
+    gray_lazy.Ensure(cv::Rect(x0, y0, x1 - x0, y1 - y0));
+  }
+
+  // RimStepOf(gray, c, 0).contrast_gray, computed once per circle and frame. Why: the
+  // assignment's cost matrix asks for it for every marker a candidate might be, and the
+  // update again (athlete sample: 33 calls for ~6 circles a frame, 7 % of the tracking
+  // thread's instructions).
+  double RimContrastOf(const Circle& c) const {
+    for (const auto& [circle, contrast] : rim_contrast_cache) {
+      if (circle.cx == c.cx && circle.cy == c.cy && circle.r == c.r) return contrast;
+    }
+    // RimStepOf samples out to 1.5 r.
+    EnsureGrayAround(c.cx, c.cy, 1.5 * std::abs(c.r) + 1.0);
+    const double contrast = RimStepOf(gray, c, 0.0).contrast_gray;
+    if (rim_contrast_cache.size() < rim_contrast_cache.capacity())
+      rim_contrast_cache.emplace_back(c, contrast);
+    return contrast;
   }
 
   // Mean gray level over the inner disc (the marker's look, robust to its edge and shadow).
@@ -500,11 +540,39 @@ struct Engine::Impl {
     return std::max(1.0, n > 0 ? sum / static_cast<double>(n) : 0.0);
   }
 
+  // FrameLevel(gray) of this frame without converting the whole frame: FrameLevel's samples
+  // alone, gathered from the BGR frame and converted by the same per-pixel conversion, summed
+  // in the same order (so the same value to the last bit).
+  double FrameLevelOfFrame(const cv::Mat& frame) {
+    if (frame.type() != CV_8UC3) return FrameLevel(gray);  // converted whole (LazyGray)
+    constexpr int kStride = 6;                             // FrameLevel's grid
+    const int rows = frame.rows > kStride / 2 ? (frame.rows - kStride / 2 - 1) / kStride + 1 : 0;
+    const int cols = frame.cols > kStride / 2 ? (frame.cols - kStride / 2 - 1) / kStride + 1 : 0;
+    if (rows == 0 || cols == 0) return FrameLevel(cv::Mat());
+    level_bgr.create(rows, cols, CV_8UC3);
+    level_gray.create(rows, cols, CV_8UC1);
+    for (int i = 0; i < rows; ++i) {
+      const cv::Vec3b* in = frame.ptr<cv::Vec3b>(kStride / 2 + i * kStride);
+      cv::Vec3b* out = level_bgr.ptr<cv::Vec3b>(i);
+      for (int j = 0; j < cols; ++j) out[j] = in[kStride / 2 + j * kStride];
+    }
+    cv::hal::cvtBGRtoGray(level_bgr.data, level_bgr.step[0], level_gray.data, level_gray.step[0],
+                          cols, rows, CV_8U, 3, false);
+    double sum = 0.0;
+    long n = 0;
+    for (int i = 0; i < rows; ++i) {
+      const unsigned char* row = level_gray.ptr<unsigned char>(i);
+      for (int j = 0; j < cols; ++j, ++n) sum += row[j];
+    }
+    return std::max(1.0, n > 0 ? sum / static_cast<double>(n) : 0.0);
+  }
+
   // After a gap, a candidate must also look like the marker did: other balls and bolts of
   // the same size differ in brightness. The marker's look is kept relative to the frame's
   // level, so a change of light during the gap does not make the marker a stranger.
   bool LooksLike(const Track& t, const CircleCandidate& c) const {
     if (t.appearance < 0) return true;
+    EnsureGrayAround(c.circle.cx, c.circle.cy, 0.6 * std::abs(c.circle.r) + 1.0);
     const double mean = DiscMean(gray, c.circle);
     const double expected = t.appearance * frame_level;
     return std::abs(mean - expected) <=
@@ -513,11 +581,14 @@ struct Engine::Impl {
 
   // Disc mean of `c` relative to the frame's level, or -1 when it cannot be sampled.
   double RelativeDiscMean(const Circle& c) const {
+    EnsureGrayAround(c.cx, c.cy, 0.6 * std::abs(c.r) + 1.0);
     const double mean = DiscMean(gray, c);
     return mean >= 0 ? mean / frame_level : -1.0;
   }
 
   void StartTrack(Track* track, const Circle& circle, double time_s, double quality) {
+    // Rare (a new or re-acquired marker), and the tracker's reads have no simple bound.
+    gray_lazy.EnsureAll();
     CircleMeasurement first;
     first.circle = circle;
     first.position_sigma_px = std::max(options.min_position_sigma_px, 0.5);
@@ -589,10 +660,15 @@ struct Engine::Impl {
     frame_size = frame.size();
     frame_type = frame.type();
     frame_index = first_frame_index;
-    ToGray8(frame, &gray);
+    gray_lazy.Begin(frame);
+    gray_lazy.EnsureAll();
+    gray = gray_lazy.image();
     frame_level = FrameLevel(gray);
+    prev_gray_lazy.Release();
     prev_gray.release();
     last_time_s = time_s;
+    rim_contrast_cache.clear();
+    rim_contrast_cache.reserve(static_cast<std::size_t>(options.max_markers) * 8 + 64);
     tracks.clear();
     tracks.reserve(static_cast<std::size_t>(options.max_markers));
     candidates.reserve(static_cast<std::size_t>(options.max_markers) * 8 + 64);
@@ -679,7 +755,7 @@ struct Engine::Impl {
                 const std::optional<Circle>& prior, double prior_sigma_px, int found_by) {
     if (window.area() == 0) return;
     roi_candidates.clear();
-    d->Detect(frame, gray, window, prior, prior_sigma_px, &roi_candidates);
+    d->Detect(frame, gray, window, prior, prior_sigma_px, &roi_candidates, &gray_lazy);
     for (const CircleCandidate& c : roi_candidates) AddCandidate(c, found_by);
   }
 
@@ -815,6 +891,7 @@ struct Engine::Impl {
     if (static_cast<int>(tracks.size()) >= acquisition_target) return;
     if (time_s - last_acquisition_s < options.acquisition_interval_s) return;
     last_acquisition_s = time_s;
+    gray_lazy.EnsureAll();  // every tile is searched, every candidate's rim sampled
     candidates.clear();
     TiledCandidates(frame);
     RankForAcquisition(acquisition_target - static_cast<int>(tracks.size()));
@@ -954,6 +1031,7 @@ struct Engine::Impl {
                                    t.search.height + 2 * half) &
                           cv::Rect(0, 0, frame_size.width, frame_size.height);
     if (area.width <= t.look.cols || area.height <= t.look.rows) return false;
+    gray_lazy.Ensure(area);
     look_matcher.Match(gray(area), t.look, &match_scores);
     // The best shift under the prediction's Gaussian, not the best anywhere in the window:
     // another marker of the same look may be in it (a window this wide spans ~100 px).
@@ -1049,6 +1127,7 @@ struct Engine::Impl {
       return;
     }
     t->look = internal::ScratchMat(&t->look_storage, square.size(), CV_8U);
+    gray_lazy.Ensure(square);
     gray(square).copyTo(t->look);
     t->look_centre = c;
     double sum = 0.0, squares = 0.0;
@@ -1084,12 +1163,46 @@ struct Engine::Impl {
     return true;
   }
 
+  // px: how far from the marker's centre MarkerTracker::Init reads a frame for a marker of
+  // radius r_px: KCF's window (padding radii) and the point tracker's patch (patch_size / 2
+  // in normalised radii), plus the bilinear neighbours; the tracker keeps its radius at least
+  // min_radius_px.
+  double TrackerSeedReachPx(double r_px) const {
+    const MarkerTracker::Options& o = options.tracking;
+    const double r = std::max(std::abs(r_px), o.min_radius_px);
+    const double points_half = 0.5 * o.points.patch_size / o.points.normalized_radius_px;
+    return std::max(o.kcf.padding, points_half) * r + 2.0;
+  }
+  // px: how far from the search centre MarkerTracker::Update may read: KCF's detection and
+  // each refinement pass move its window by up to its half side, the points' patch lies
+  // around KCF's result, and the deferred learning samples a window around the final
+  // estimate at up to max_scale_step times the radius. Twice the points' patch leaves room
+  // for their fitted centre; rare (a marker whose window held no candidate).
+  double TrackerUpdateReachPx(double r_px) const {
+    const MarkerTracker::Options& o = options.tracking;
+    const double r = std::max(std::abs(r_px), o.min_radius_px);
+    const double points_half = 0.5 * o.points.patch_size / o.points.normalized_radius_px;
+    const double kcf_moves = (2.0 + o.kcf.refine_passes) * o.kcf.padding;
+    return (kcf_moves * o.points.max_scale_step + 2.0 * points_half) * r + 4.0;
+  }
+  // Before this frame goes: the regions the next frame's TrackFromLastFrame may seed the
+  // tracker from (as prev_gray), around each measured marker.
+  void EnsureTrackerSeeds() const {
+    if (!options.use_tracker) return;
+    for (const Track& t : tracks) {
+      if (t.status != MarkerStatus::kMeasured) continue;
+      EnsureGrayAround(t.last_measured.cx, t.last_measured.cy,
+                       TrackerSeedReachPx(t.last_measured.r));
+    }
+  }
+
   // KCF + LK seeded on last frame's detected circle, followed into this frame; false when
   // the tracker lost it.
   bool TrackFromLastFrame(Track* t, Circle* tracked) {
     if (prev_gray.empty()) return false;
-    t->tracker.Init(prev_gray, t->last_measured);
+    t->tracker.Init(prev_gray, t->last_measured);  // its region: EnsureTrackerSeeds
     const Circle predicted = t->filter.circle();
+    EnsureGrayAround(predicted.cx, predicted.cy, TrackerUpdateReachPx(t->last_measured.r));
     const TrackResult tr = t->tracker.Update(gray, cv::Point2d(predicted.cx, predicted.cy));
     if (tr.status != TrackStatus::kTracking) return false;
     *tracked = tr.estimate;
@@ -1107,7 +1220,7 @@ struct Engine::Impl {
     roi_candidates.clear();
     DetectorFor(t, time_s - last_time_s)
         ->Detect(frame, gray, t.search, t.estimate, std::max(0.5, 0.25 * t.estimate.r),
-                 &roi_candidates);
+                 &roi_candidates, &gray_lazy);
     int best = -1;
     double best_cost = kForbiddenCost;
     for (std::size_t c = 0; c < roi_candidates.size(); ++c) {
@@ -1161,9 +1274,12 @@ struct Engine::Impl {
   }
 
   void Step(const cv::Mat& frame, double time_s) {
-    std::swap(gray, prev_gray);
-    ToGray8(frame, &gray);
-    frame_level = FrameLevel(gray);
+    std::swap(gray_lazy, prev_gray_lazy);
+    gray_lazy.Begin(frame);
+    gray = gray_lazy.image();
+    prev_gray = prev_gray_lazy.image();
+    frame_level = FrameLevelOfFrame(frame);
+    rim_contrast_cache.clear();
     candidates.clear();
     bool any_lost = false;
 
@@ -1434,6 +1550,7 @@ void Engine::Init(const cv::Mat& frame, double time_s, const std::vector<Circle>
   m.FillResult(&m.initial_result, time_s);
   m.initial_result.markers_requested = static_cast<int>(circles.size());
   m.result = m.initial_result;
+  m.gray_lazy.End();
 }
 
 int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
@@ -1463,6 +1580,7 @@ int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
   m.FillResult(&m.initial_result, time_s);
   m.initial_result.markers_requested = count;
   m.result = m.initial_result;
+  m.gray_lazy.End();
   return found;
 }
 
@@ -1503,6 +1621,8 @@ const FrameResult& Engine::Process(const cv::Mat& frame, double time_s, std::int
   }
   m.Step(frame, time_s);
   m.AcquireNewMarkers(frame, time_s);
+  m.EnsureTrackerSeeds();
+  m.gray_lazy.End();
   m.last_time_s = time_s;
   for (Impl::Track& t : m.tracks) m.Record(&t);
   m.FillResult(&m.result, time_s);

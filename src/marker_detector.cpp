@@ -8,6 +8,7 @@
 
 #include "sphere/frame_format.hpp"
 #include "sphere/internal/detector_checks.hpp"
+#include "sphere/internal/lazy_gray.hpp"
 #include "sphere/internal/scratch_mat.hpp"
 
 namespace sphere {
@@ -258,6 +259,7 @@ void MarkerDetector::PrepareGray(const cv::Mat& frame, const cv::Rect& roi, doub
   if (frame_gray_ != nullptr) {
     // ToGray8 converts pixel by pixel, so the region of the whole frame's gray is the same
     // image; the refinement only samples inside it, so a view serves as well as a copy.
+    if (gray_regions_ != nullptr) gray_regions_->Ensure(region);
     gray_ = (*frame_gray_)(region);
   } else {
     gray_ = internal::ScratchMat(&gray_storage_, region.size(), CV_8U);
@@ -269,14 +271,20 @@ void MarkerDetector::PrepareGray(const cv::Mat& frame, const cv::Rect& roi, doub
 
 void MarkerDetector::Detect(const cv::Mat& frame, const cv::Mat& frame_gray, const cv::Rect& roi,
                             const std::optional<Circle>& prior, double prior_sigma_px,
-                            std::vector<CircleCandidate>* out) {
+                            std::vector<CircleCandidate>* out,
+                            internal::GrayRegions* gray_regions) {
   const bool usable =
       !frame_gray.empty() && frame_gray.size() == frame.size() && frame_gray.type() == CV_8UC1;
   frame_gray_ = usable ? &frame_gray : nullptr;
+  gray_regions_ = gray_regions;
   struct Forget {
     const cv::Mat** gray;
-    ~Forget() { *gray = nullptr; }
-  } forget{&frame_gray_};
+    internal::GrayRegions** regions;
+    ~Forget() {
+      *gray = nullptr;
+      *regions = nullptr;
+    }
+  } forget{&frame_gray_, &gray_regions_};
   Detect(frame, roi, prior, prior_sigma_px, out);
 }
 

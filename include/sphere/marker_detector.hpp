@@ -15,6 +15,10 @@
 
 namespace sphere {
 
+namespace internal {
+class GrayRegions;  // internal/lazy_gray.hpp
+}  // namespace internal
+
 enum class DetectorSource { kHsv, kHough, kBoth };
 // "hsv", "hough", "both".
 const char* ToString(DetectorSource source);
@@ -77,10 +81,11 @@ class MarkerDetector {
   // As above, with `frame_gray` = ToGray8(frame) (same size), which the caller already has:
   // the refinement reads its region instead of converting the region again (the engine's
   // windows of six markers cost ~4 % of a tracked frame in conversions). An empty or other-sized
-  // `frame_gray` is ignored.
+  // `frame_gray` is ignored. With `gray_regions`, `frame_gray` is valid only where asked for:
+  // the detector calls gray_regions->Ensure(region) before it reads a region of it.
   void Detect(const cv::Mat& frame, const cv::Mat& frame_gray, const cv::Rect& roi,
               const std::optional<Circle>& prior, double prior_sigma_px,
-              std::vector<CircleCandidate>* out);
+              std::vector<CircleCandidate>* out, internal::GrayRegions* gray_regions = nullptr);
 
   // Sizes the ROI-mode scratch for rois up to `largest_roi` holding markers up to
   // max_radius_px, so that no later ROI-mode call within them allocates.
@@ -110,6 +115,7 @@ class MarkerDetector {
   cv::Rect gray_region_;
   const std::uint8_t* gray_source_ = nullptr;
   const cv::Mat* frame_gray_ = nullptr;  // the caller's ToGray8(frame), during Detect only
+  internal::GrayRegions* gray_regions_ = nullptr;  // fills frame_gray_ in, during Detect only
   std::vector<CircleCandidate> raw_, refined_;
   std::vector<double> shading_snr_;  // ShadingSnr of each of refined_ (full frame; else +inf)
   // Full frame, the merged-component search: its windows, their circles, each one's end.
