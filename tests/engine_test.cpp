@@ -2,11 +2,14 @@
 #include "sphere/engine.hpp"
 
 #include <cmath>
+#include <cstdint>
 #include <iostream>
+#include <random>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
 
+#include "sphere/internal/lazy_gray.hpp"
 #include "sphere/metrics.hpp"
 #include "support/allocation_counter.hpp"
 #include "support/engine_run.hpp"
@@ -25,6 +28,55 @@ synth::SceneOptions TwoMarkerScene(int frames) {
   o.markers.push_back(synth::MarkerSpec::Linear(0, {100.3, 120.6, 11.0}, {240.0, 0.0}));
   o.markers.push_back(synth::MarkerSpec::Linear(1, {220.4, 110.2, 13.0}, {-200.0, 24.0}));
   return o;
+}
+
+// The engine's lazily converted gray image (internal::LazyGray) must hold, wherever it was
+// asked for, exactly the whole-frame conversion's values: the engine's CSV must not depend on
+// which regions a frame's step read. Every 24-bit BGR colour appears once, on a frame whose
+// size is no multiple of the tile, and regions are asked for in random, overlapping order.
+TEST(LazyGrayTest, RegionsHoldTheWholeFrameConversionsValuesForEveryColour) {
+  const cv::Size size(4099, 4093);  // 16.78 M pixels >= 2^24 colours
+  cv::Mat frame(size, CV_8UC3);
+  std::uint32_t colour = 0;
+  for (int y = 0; y < size.height; ++y) {
+    cv::Vec3b* row = frame.ptr<cv::Vec3b>(y);
+    for (int x = 0; x < size.width; ++x, ++colour) {
+      const std::uint32_t c = colour & 0xFFFFFFu;
+      row[x] = cv::Vec3b(static_cast<std::uint8_t>(c), static_cast<std::uint8_t>(c >> 8),
+                         static_cast<std::uint8_t>(c >> 16));
+    }
+  }
+  cv::Mat expected;
+  cv::cvtColor(frame, expected, cv::COLOR_BGR2GRAY);
+
+  internal::LazyGray lazy;
+  lazy.Begin(frame);
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<int> x_at(-50, size.width), y_at(-50, size.height), side(1, 300);
+  constexpr int kRegions = 200;
+  for (int i = 0; i < kRegions; ++i) {
+    const cv::Rect region(x_at(rng), y_at(rng), side(rng), side(rng));
+    lazy.Ensure(region);
+    const cv::Rect inside = region & cv::Rect(cv::Point(0, 0), size);
+    if (inside.area() == 0) continue;
+    ASSERT_EQ(cv::norm(lazy.image()(inside), expected(inside), cv::NORM_INF), 0.0)
+        << "region " << i << " " << region;
+  }
+  // The rest of the frame, around the regions already converted.
+  lazy.EnsureAll();
+  EXPECT_EQ(cv::norm(lazy.image(), expected, cv::NORM_INF), 0.0);
+  lazy.End();
+}
+
+TEST(LazyGrayTest, OtherFormatsAreConvertedWholeAsToGray8Does) {
+  cv::Mat bgra(37, 53, CV_8UC4);
+  cv::randu(bgra, 0, 256);
+  cv::Mat expected;
+  ToGray8(bgra, &expected);
+  internal::LazyGray lazy;
+  lazy.Begin(bgra);
+  EXPECT_EQ(cv::norm(lazy.image(), expected, cv::NORM_INF), 0.0);
+  lazy.End();
 }
 
 TEST(EngineTest, OptionsRejectBadValuesNamingTheField) {
