@@ -125,18 +125,6 @@ bool StreamingTracker::HasRoomForFrame() const {
   return frames_.SizeApprox() < frames_.Capacity() && pool_->FreeCountApprox() > 0;
 }
 
-// Room for a refill: half the queue (at least one frame) free, in the queue and in the pool.
-// Why: a blocked capture thread woken for every frame the tracker finishes (a recording
-// decodes faster than it is tracked, so its queue stays full) costs a futex wake-up and a
-// sleep per frame on a machine whose two cores both work; woken at half, it refills the
-// queue in one go, with a wake-up per half queue. Both threads call it; only the tracking
-// thread adds room, so once true it stays true until the capture thread pushes.
-bool StreamingTracker::HasRoomForRefill() const {
-  const std::size_t refill = std::max<std::size_t>(1, frames_.Capacity() / 2);
-  return frames_.Capacity() - std::min(frames_.SizeApprox(), frames_.Capacity()) >= refill &&
-         pool_->FreeCountApprox() >= refill;
-}
-
 StreamingTracker::PushStatus StreamingTracker::Push(const cv::Mat& frame, double timestamp_s) {
   return Push(frame, timestamp_s, next_frame_index_);
 }
@@ -186,7 +174,7 @@ StreamingTracker::PushStatus StreamingTracker::PushImpl(const cv::Mat& frame, cv
       dropped_.fetch_add(1, std::memory_order_relaxed);
       return PushStatus::kDropped;
     }
-    room_available_.Wait([this] { return HasRoomForRefill(); });
+    room_available_.Wait([this] { return HasRoomForFrame(); });
   }
   cv::Mat* buffer = pool_->TryAcquire();
   assert(buffer != nullptr);  // HasRoomForFrame() saw a free one and only this thread takes
@@ -259,9 +247,7 @@ void StreamingTracker::Run() {
     }
     // The queue slot was freed by Pop(); the buffer only now, so Push sees room for both.
     pool_->Release(frame.buffer);
-    // Only once the capture thread's condition holds (see HasRoomForRefill): woken earlier,
-    // it would find the condition false and sleep again.
-    if (HasRoomForRefill()) room_available_.Notify();
+    room_available_.Notify();
 
     const std::chrono::duration<double, std::milli> latency =
         std::chrono::steady_clock::now() - frame.pushed_at;

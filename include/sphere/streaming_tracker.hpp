@@ -135,7 +135,6 @@ class StreamingTracker {
   void Run();                                // the tracking thread's body
   FrameResult* AcquireResultSlot();          // tracking thread
   bool HasRoomForFrame() const;              // capture thread
-  bool HasRoomForRefill() const;             // either thread
   void CreatePool(cv::Size size, int type);  // construction or the first Push
   // Push and PushBySwap: `swappable` (may be null) is `frame` when its pixels may be taken.
   PushStatus PushImpl(const cv::Mat& frame, cv::Mat* swappable, double timestamp_s,
