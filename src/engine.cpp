@@ -77,6 +77,31 @@ constexpr double kWholeDiscRadiusChange = 0.08;
 constexpr double kWellSupportedEdgeShare = 0.7;  // share of rays from which the arc is whole
 constexpr double kDimRimContrastGray = 45.0;     // gray levels, rim step below which it is dim
 
+// A dim marker's fit is biased, and consistently so (kDimRimContrastGray): its dark limb sinks
+// into the background, and on a dark, noisy frame the codec flattens what is left of it and
+// smears the lit rim outward. Measured on the lowlight preset (H.264), fits from the true
+// circle: 1.2..1.7 px towards the light, r -0.6..-0.75 px, for two of six markers on every
+// frame; without the codec, none is off by 1 px. The filter follows such a bias (it is the
+// same on every frame), whatever sigma the fit is given. The marker's look does not: on the
+// same frames its look at frame 0, matched by normalised cross-correlation, finds every marker
+// within 1 px on 99..100 % of the frames (a sphere under the same light looks the same
+// wherever it is, and the correlation ignores gain and offset). So a dim marker's position is
+// measured by that match, and the fit keeps only a loose say (kDimFitSigmaRadii).
+// Largest |ln(r / r_anchor)| at which the anchor's look is still matched. A sphere's look
+// scales about its centre, so a scaled look still peaks there, only lower
+// (kMinAnchorCorrelation refuses what has changed too much); the filter's radius of a dim
+// marker itself runs 5..10 % small (its fits' bias).
+constexpr double kMaxAnchorScaleLogRatio = 0.2;
+// Correlation below which the anchor's look is not the marker's whole look: on the lowlight
+// preset's noisy frames the whole marker matches at 0.85..0.99 (median 0.95); a marker 30 %
+// visible behind an occluder matched its look at 0.71, 2.5 px off.
+constexpr double kMinAnchorCorrelation = 0.8;
+// px: how far beyond the position's 3 sigma the anchor's look is searched for.
+constexpr double kAnchorSearchMarginPx = 2.0;
+// Floor of a dim fit's position sigma, as a share of its radius, while the anchor's look is
+// matched: about its bias (2 px on 11 px markers).
+constexpr double kDimFitSigmaRadii = 0.15;
+
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
 bool CircleInside(const Circle& c, const cv::Size& size) {
@@ -259,6 +284,12 @@ struct Engine::Impl {
     // The look match is finer than this frame's fit (a smeared disc) and is fused with it;
     // otherwise it only seeds the fit, or stands in for a missing one.
     bool look_is_fine = false;
+    // The marker's look where its position was known well (Init's circle, or a bright, whole
+    // fit): a dim marker's fits are biased (DimAnchorMeasurement), and a match of this look
+    // is not, nor does it drift like a chain of frame-to-frame matches.
+    cv::Mat anchor_look;          // gray square of side 2 r + 1 around anchor_centre
+    cv::Mat anchor_look_storage;  // anchor_look's pixels
+    Circle anchor_centre;
     RtsSmoother smoother;  // with record_for_smoothing
     std::vector<std::int64_t> recorded_frames;
     std::vector<MarkerStatus> recorded_status;
@@ -532,6 +563,12 @@ struct Engine::Impl {
     track->left_frame = false;
     track->appearance = RelativeDiscMean(circle);
     StoreLook(track);
+    // A marker taken back after a loss keeps the look it had where it was known well: the
+    // re-acquiring fit may be a dim, biased one.
+    if (track->anchor_look.empty() ||
+        std::abs(std::log(circle.r / std::max(track->anchor_centre.r, 0.5))) >
+            kMaxAnchorScaleLogRatio)
+      StoreAnchor(track, circle);
     // The tracker is seeded afresh on each use (TrackFromLastFrame); running it once here
     // sizes its scratch for this marker, so that its first use does not allocate.
     if (options.use_tracker) {
@@ -946,15 +983,21 @@ struct Engine::Impl {
   // unreliable. False when no shift correlates well (the marker is hidden or changed look).
   bool MatchLastLook(const Track& t, Circle* matched, double* correlation) {
     if (t.look.empty() || t.search.area() == 0) return false;
-    const Circle& from = t.look_centre;
-    const int half = t.look.cols / 2;
+    return MatchLook(t, t.look, t.look_centre, t.search, matched, correlation);
+  }
+
+  // Where `look` (a gray square around `from`) matches best with its centre inside `window`,
+  // under the prediction of `t` (see MatchLastLook).
+  bool MatchLook(const Track& t, const cv::Mat& look, const Circle& from, const cv::Rect& window,
+                 Circle* matched, double* correlation) {
+    const int half = look.cols / 2;
     const int cx = static_cast<int>(std::lround(from.cx));
     const int cy = static_cast<int>(std::lround(from.cy));
-    const cv::Rect area = cv::Rect(t.search.x - half, t.search.y - half, t.search.width + 2 * half,
-                                   t.search.height + 2 * half) &
+    const cv::Rect area = cv::Rect(window.x - half, window.y - half, window.width + 2 * half,
+                                   window.height + 2 * half) &
                           cv::Rect(0, 0, frame_size.width, frame_size.height);
-    if (area.width <= t.look.cols || area.height <= t.look.rows) return false;
-    look_matcher.Match(gray(area), t.look, &match_scores);
+    if (area.width <= look.cols || area.height <= look.rows) return false;
+    look_matcher.Match(gray(area), look, &match_scores);
     // The best shift under the prediction's Gaussian, not the best anywhere in the window:
     // another marker of the same look may be in it (a window this wide spans ~100 px).
     const Circle predicted = t.filter.circle();
@@ -1062,6 +1105,40 @@ struct Engine::Impl {
     const double n = static_cast<double>(t->look.total());
     const double mean = sum / n;
     t->look_contrast = std::sqrt(std::max(squares / n - mean * mean, 0.0));
+  }
+
+  // Keeps the look around `c` as the marker's anchor (see Track::anchor_look).
+  void StoreAnchor(Track* t, const Circle& c) {
+    const int half = std::max(2, static_cast<int>(std::lround(c.r)));
+    const cv::Rect square(static_cast<int>(std::lround(c.cx)) - half,
+                          static_cast<int>(std::lround(c.cy)) - half, 2 * half + 1, 2 * half + 1);
+    if ((square & cv::Rect(0, 0, frame_size.width, frame_size.height)) != square) return;
+    t->anchor_look = internal::ScratchMat(&t->anchor_look_storage, square.size(), CV_8U);
+    gray(square).copyTo(t->anchor_look);
+    t->anchor_centre = c;
+  }
+
+  // The position of dim marker `t` by its anchor's look, matched near the prediction, as a
+  // measurement; false when the anchor is missing, of another scale, or not found.
+  bool DimAnchorMeasurement(const Track& t, CircleMeasurement* m) {
+    if (t.anchor_look.empty()) return false;
+    const Circle predicted = t.filter.circle();
+    if (std::abs(std::log(std::max(predicted.r, 0.5) / std::max(t.anchor_centre.r, 0.5))) >
+        kMaxAnchorScaleLogRatio)
+      return false;
+    const double reach_px = 3.0 * t.filter.PositionSigmaPx() + kAnchorSearchMarginPx;
+    const cv::Rect window = SearchWindow(predicted.cx, predicted.cy, reach_px, frame_size);
+    Circle matched;
+    double correlation = 0.0;
+    if (window.area() == 0 ||
+        !MatchLook(t, t.anchor_look, t.anchor_centre, window, &matched, &correlation) ||
+        correlation < kMinAnchorCorrelation)
+      return false;
+    m->circle = matched;
+    m->circle.r = predicted.r;
+    m->position_sigma_px = kLookPositionSigmaPx;
+    m->radius_sigma_px = kLookRadiusSigmaPx;
+    return t.filter.Gate(*m);
   }
 
   // Updates the filter's position with this frame's look match (the radius is left to the
@@ -1304,6 +1381,17 @@ struct Engine::Impl {
         const bool shows_manoeuvre =
             d.refined && std::abs(d.circle.r - expected_r) / expected_r <= kWholeDiscRadiusChange;
         CircleMeasurement m = MeasurementOf(d, t.filter.circle().r);
+        const double rim_contrast_gray = RimStepOf(gray, d.circle, 0.0).contrast_gray;
+        const bool fast = IsFast(t, time_s - last_time_s);
+        CircleMeasurement anchored;
+        // Only a whole disc of the marker's size: a partly hidden one is dim too, and its look
+        // is not the anchor's.
+        if (!fast && whole_disc && shows_manoeuvre && rim_contrast_gray < kDimRimContrastGray &&
+            DimAnchorMeasurement(t, &anchored)) {
+          t.filter.Update(anchored, false);
+          m.position_sigma_px = std::max(m.position_sigma_px, kDimFitSigmaRadii * d.circle.r);
+          m.radius_sigma_px = std::max(m.radius_sigma_px, kDimFitSigmaRadii * d.circle.r);
+        }
         if (t.look_match && t.look_is_fine) {
           // The look's shift from the last frame is the finer position (a streak matches a
           // streak); the fit of a smeared rim is unbiased but coarse, and anchors the chain
@@ -1329,6 +1417,10 @@ struct Engine::Impl {
         t.last_measured = d.circle;
         t.last_measured_time_s = time_s;
         StoreLook(&t);
+        // A bright, whole, well-supported fit of a sharp disc is where the marker is.
+        if (!fast && whole_disc && rim_contrast_gray >= kDimRimContrastGray &&
+            d.edge_support >= kWellSupportedEdgeShare)
+          StoreAnchor(&t, t.filter.circle());
       } else if (t.look_match && MeasureByLook(&t, time_s)) {
         // Measured by the look alone: position only, coarse.
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
