@@ -548,10 +548,11 @@ struct Engine::Impl {
     return mean >= 0 ? mean / frame_level : -1.0;
   }
 
-  void StartTrack(Track* track, const Circle& circle, double time_s, double quality) {
+  void StartTrack(Track* track, const Circle& circle, double time_s, double quality,
+                  double position_sigma_px = 0.5) {
     CircleMeasurement first;
     first.circle = circle;
-    first.position_sigma_px = std::max(options.min_position_sigma_px, 0.5);
+    first.position_sigma_px = std::max(options.min_position_sigma_px, position_sigma_px);
     first.radius_sigma_px = first.position_sigma_px;
     if (options.record_for_smoothing) track->filter.set_recorder(&track->smoother);
     track->filter.Init(first, time_s);
@@ -671,6 +672,20 @@ struct Engine::Impl {
   // Share of the disc inside the image, 0..1 (sampled on a grid near the border). A circle
   // mostly outside the frame is not measured: its fit rests on a short arc and would be a
   // ghost as the marker leaves.
+  // Share of the circle's rim inside the image, 0..1 (kRimRays points on it).
+  double RimInsideShare(const Circle& c) const {
+    if (c.cx - c.r >= 0 && c.cy - c.r >= 0 && c.cx + c.r <= frame_size.width - 1 &&
+        c.cy + c.r <= frame_size.height - 1)
+      return 1.0;
+    int inside = 0;
+    for (int k = 0; k < kRimRays; ++k) {
+      const double a = 2.0 * CV_PI * k / kRimRays;
+      const double x = c.cx + c.r * std::cos(a), y = c.cy + c.r * std::sin(a);
+      if (x >= 0 && y >= 0 && x <= frame_size.width - 1 && y <= frame_size.height - 1) ++inside;
+    }
+    return static_cast<double>(inside) / kRimRays;
+  }
+
   double InsideFraction(const Circle& c) const {
     if (c.cx - c.r >= -0.5 && c.cy - c.r >= -0.5 && c.cx + c.r <= frame_size.width - 0.5 &&
         c.cy + c.r <= frame_size.height - 0.5) {
@@ -905,16 +920,16 @@ struct Engine::Impl {
                     std::min(c.cy, frame_size.height - 1.0 - c.cy));
   }
 
-  // How far inside the frame a marker that left it can be when it is seen again. The whole
-  // frame is searched every full_frame_search_interval frames while it is out, and a disc half
-  // inside the frame is already found, so since it came back it has moved inward for at most
-  // that long (two intervals, for one missed detection), at its speed when it left or the
-  // search's speed, whichever is larger. A candidate deeper inside was in view while the
-  // marker was out: another ball, a bolt.
+  // How far inside the frame a marker that left it can be when it is seen again. The border
+  // is searched on every frame while it is out (SearchFrameBorders), and a disc half inside
+  // the frame is already found, so since it came back it has moved inward for at most two
+  // frames (one missed detection), at its speed when it left or the search's speed,
+  // whichever is larger. A candidate deeper inside was in view while the marker was out:
+  // another ball, a bolt.
   double EntryMarginPx(const Track& t, double time_s) const {
     const double frame_dt_s = std::max(time_s - last_time_s, 0.0);
     const double speed_px_s = std::max(options.reacquire_speed_px_s, t.lost_speed_px_s);
-    return t.marker_r + speed_px_s * 2.0 * options.full_frame_search_interval * frame_dt_s;
+    return t.marker_r + speed_px_s * 2.0 * frame_dt_s;
   }
 
   // How far a lost marker may be from where it was lost: it grows with the time since.
@@ -1038,6 +1053,12 @@ struct Engine::Impl {
         moved = true;
       }
     }
+    // A look that reaches the frame's edge is matched by a square pushed inside the frame,
+    // and so it is off by what lies beyond (a marker leaving the frame): not a position.
+    const int look_x = area.x + at.x, look_y = area.y + at.y;
+    if (look_x <= 0 || look_y <= 0 || look_x + look.cols >= frame_size.width ||
+        look_y + look.rows >= frame_size.height)
+      return false;
     best = match_scores.at<float>(at);
     *correlation = best;
     // Sub-pixel peak by a parabola through the neighbours in each direction.
@@ -1312,23 +1333,20 @@ struct Engine::Impl {
     // Lost markers are searched for every few frames (a search costs milliseconds): in a
     // window widening around where each was lost, or in the whole frame once a window would
     // be that large.
+    if (any_lost) SearchFrameBorders(frame, time_s);
     if (any_lost && ++frames_since_full_search >= options.full_frame_search_interval) {
       frames_since_full_search = 0;
       bool whole_frame = false;
       for (std::size_t i = 0; i < tracks.size(); ++i) {
         Track& t = tracks[i];
-        if (t.status != MarkerStatus::kLost) continue;
+        // A marker out of the frame is searched for along the border (SearchFrameBorders).
+        if (t.status != MarkerStatus::kLost || t.left_frame) continue;
         const double reach = ReachPx(t, time_s);
-        // A marker out of the frame comes back across the border, within the largest reach
-        // of where it went out: that window, clipped to the frame, is a band along the border
-        // small enough for the window detectors (the whole-frame path misses gray markers on
-        // dark ground), and searching all of it every time is what bounds EntryMarginPx.
-        const double half = t.left_frame ? options.max_reacquire_distance_px : reach;
-        if (!t.left_frame && reach >= options.max_search_half_px) {
+        if (reach >= options.max_search_half_px) {
           whole_frame = true;
           continue;
         }
-        t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy, half, frame_size);
+        t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy, reach, frame_size);
         DetectIn(SearchDetector(&full_frame_detector, t.search, t.lost_anchor.r), frame, t.search,
                  t.lost_anchor, std::max(reach, 1.0), static_cast<int>(i));
       }
@@ -1378,9 +1396,22 @@ struct Engine::Impl {
         // Only a whole disc of the marker's size tells a manoeuvre: a partly hidden or merged
         // one has a biased centre (occluder edges, a neighbour).
         const double expected_r = std::max(t.filter.circle().r, 1.0);
+        // A disc cut by the frame edge is fitted on the arc inside the frame only: its centre
+        // is known only as well as the radius along the arc's axis, and the codec's edge
+        // blocks and the blur of a marker leaving at speed bend that arc (on the exits preset
+        // such fits were 2 px off at 95 % in view, and the velocity they set carried the
+        // prediction 3-4 px off while the marker left). Its sigma grows with the missing rim,
+        // to a radius for half a rim, and it shows no manoeuvre.
+        const double rim_inside = RimInsideShare(d.circle);
         const bool shows_manoeuvre =
-            d.refined && std::abs(d.circle.r - expected_r) / expected_r <= kWholeDiscRadiusChange;
+            d.refined && rim_inside >= 1.0 &&
+            std::abs(d.circle.r - expected_r) / expected_r <= kWholeDiscRadiusChange;
         CircleMeasurement m = MeasurementOf(d, t.filter.circle().r);
+        if (rim_inside < 1.0) {
+          const double cut_sigma_px = 2.0 * (1.0 - rim_inside) * d.circle.r;
+          m.position_sigma_px = std::max(m.position_sigma_px, cut_sigma_px);
+          m.radius_sigma_px = std::max(m.radius_sigma_px, cut_sigma_px);
+        }
         const double rim_contrast_gray = RimStepOf(gray, d.circle, 0.0).contrast_gray;
         const bool fast = IsFast(t, time_s - last_time_s);
         CircleMeasurement anchored;
@@ -1433,6 +1464,37 @@ struct Engine::Impl {
     if (any_lost) Reacquire(time_s);
   }
 
+  // A marker that left the frame comes back across the border, within the largest reach of
+  // where it went out, and can be measured as soon as half its disc is in view. So the strips
+  // along the border within that reach, as deep as it can have come in since the last frame
+  // (EntryMarginPx) plus its radius, are searched on every frame: a few hundred pixels by a
+  // few radii, a fraction of a full-frame search. (Searched every full_frame_search_interval
+  // frames instead, on the exits preset the markers came back 2..3 frames after they were
+  // half in view, unmeasured meanwhile, and were first fitted as a disc well inside the frame.)
+  void SearchFrameBorders(const cv::Mat& frame, double time_s) {
+    const cv::Rect whole(0, 0, frame_size.width, frame_size.height);
+    for (std::size_t i = 0; i < tracks.size(); ++i) {
+      Track& t = tracks[i];
+      if (t.status != MarkerStatus::kLost || !t.left_frame) continue;
+      const cv::Rect reach_window = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy,
+                                                 options.max_reacquire_distance_px, frame_size);
+      const int depth =
+          std::min(std::min(frame_size.width, frame_size.height),
+                   static_cast<int>(std::ceil(EntryMarginPx(t, time_s) + t.lost_anchor.r)) + 1);
+      const cv::Rect strips[] = {cv::Rect(0, 0, depth, frame_size.height),
+                                 cv::Rect(frame_size.width - depth, 0, depth, frame_size.height),
+                                 cv::Rect(0, 0, frame_size.width, depth),
+                                 cv::Rect(0, frame_size.height - depth, frame_size.width, depth)};
+      for (const cv::Rect& strip : strips) {
+        const cv::Rect window = strip & reach_window & whole;
+        if (window.area() == 0) continue;
+        t.search = window;
+        DetectIn(SearchDetector(&full_frame_detector, window, t.lost_anchor.r), frame, window,
+                 t.lost_anchor, std::max(ReachPx(t, time_s), 1.0), static_cast<int>(i));
+      }
+    }
+  }
+
   // Lost markers take the candidates nobody else took, nearest to where they were lost first.
   // Identity across a loss rests on this cost.
   void Reacquire(double time_s) {
@@ -1465,7 +1527,22 @@ struct Engine::Impl {
     for (int r = 0; r < rows; ++r) {
       if (assignment[r] < 0) continue;
       const CircleCandidate& d = candidates[assignment[r]].detection;
-      StartTrack(&tracks[lost_tracks[r]], d.circle, time_s, d.score);
+      Track& t = tracks[lost_tracks[r]];
+      const double rim_inside = RimInsideShare(d.circle);
+      if (t.left_frame && rim_inside < 1.0) {
+        // A marker coming back into the frame shows a cut disc first, whose fit is a smaller
+        // circle inside what is in view (on the exits preset r -1.7..-2.7 px, the centre
+        // 2..7 px inward); started from it, the marker kept the small radius for the next ten
+        // frames and its fits were pulled off by it. Its size is the one it left with (the
+        // gap is short), and its centre is trusted as a cut disc's (step 5). (Moving the
+        // centre out by the radius the fit lacks did not help: 0.763 vs 0.768 P@1.)
+        Circle start = d.circle;
+        start.r = t.lost_anchor.r;
+        StartTrack(&t, start, time_s, d.score,
+                   std::max(0.5, 2.0 * (1.0 - rim_inside) * t.lost_anchor.r));
+        continue;
+      }
+      StartTrack(&t, d.circle, time_s, d.score);
     }
   }
 };
