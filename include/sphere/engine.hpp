@@ -93,7 +93,13 @@ class Engine {
     // look (normalised cross-correlation with its last measured look, blur included), whose
     // shift is fused with the coarse fit of the smeared rim. (Measured on the exits preset,
     // markers at 8..10 px/frame: with 10, P@1 0.616, median 0.82 px; with 8, 0.754, 0.71 px.)
-    double blur_speed_px_per_frame = 8.0;
+    // A compressed video smooths a moving rim further than optics and shutter do: single
+    // fits from the true circle on H.264 frames were better with the sharp bound at 2..4
+    // px/frame (athlete: median 0.22 vs 0.28 px) but with the wide one at 6..8 px/frame
+    // (exits: P@1 0.89 vs 0.79, median 0.39 vs 0.43 px; without the codec the sharp bound
+    // still wins there, P@1 0.96); 5 lies between. Engine on exits: with 8, P@1 0.768; with
+    // 5, 0.833; other presets unchanged.
+    double blur_speed_px_per_frame = 5.0;
     double blur_max_edge_sigma_px = 5.0;  // px, (0, 10]: the refinement's bound on fast markers
     // > 0: with use_tracker, a prediction whose position sigma exceeds this many radii (a new
     // marker's unknown velocity) has the marker's look searched for too; a fit far from a
