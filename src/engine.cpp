@@ -78,6 +78,31 @@ constexpr double kWholeDiscRadiusChange = 0.08;
 constexpr double kWellSupportedEdgeShare = 0.7;  // share of rays from which the arc is whole
 constexpr double kDimRimContrastGray = 45.0;     // gray levels, rim step below which it is dim
 
+// A dim marker's fit is biased, and consistently so (kDimRimContrastGray): its dark limb sinks
+// into the background, and on a dark, noisy frame the codec flattens what is left of it and
+// smears the lit rim outward. Measured on the lowlight preset (H.264), fits from the true
+// circle: 1.2..1.7 px towards the light, r -0.6..-0.75 px, for two of six markers on every
+// frame; without the codec, none is off by 1 px. The filter follows such a bias (it is the
+// same on every frame), whatever sigma the fit is given. The marker's look does not: on the
+// same frames its look at frame 0, matched by normalised cross-correlation, finds every marker
+// within 1 px on 99..100 % of the frames (a sphere under the same light looks the same
+// wherever it is, and the correlation ignores gain and offset). So a dim marker's position is
+// measured by that match, and the fit keeps only a loose say (kDimFitSigmaRadii).
+// Largest |ln(r / r_anchor)| at which the anchor's look is still matched. A sphere's look
+// scales about its centre, so a scaled look still peaks there, only lower
+// (kMinAnchorCorrelation refuses what has changed too much); the filter's radius of a dim
+// marker itself runs 5..10 % small (its fits' bias).
+constexpr double kMaxAnchorScaleLogRatio = 0.2;
+// Correlation below which the anchor's look is not the marker's whole look: on the lowlight
+// preset's noisy frames the whole marker matches at 0.85..0.99 (median 0.95); a marker 30 %
+// visible behind an occluder matched its look at 0.71, 2.5 px off.
+constexpr double kMinAnchorCorrelation = 0.8;
+// px: how far beyond the position's 3 sigma the anchor's look is searched for.
+constexpr double kAnchorSearchMarginPx = 2.0;
+// Floor of a dim fit's position sigma, as a share of its radius, while the anchor's look is
+// matched: about its bias (2 px on 11 px markers).
+constexpr double kDimFitSigmaRadii = 0.15;
+
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
 bool CircleInside(const Circle& c, const cv::Size& size) {
@@ -260,6 +285,12 @@ struct Engine::Impl {
     // The look match is finer than this frame's fit (a smeared disc) and is fused with it;
     // otherwise it only seeds the fit, or stands in for a missing one.
     bool look_is_fine = false;
+    // The marker's look where its position was known well (Init's circle, or a bright, whole
+    // fit): a dim marker's fits are biased (DimAnchorMeasurement), and a match of this look
+    // is not, nor does it drift like a chain of frame-to-frame matches.
+    cv::Mat anchor_look;          // gray square of side 2 r + 1 around anchor_centre
+    cv::Mat anchor_look_storage;  // anchor_look's pixels
+    Circle anchor_centre;
     RtsSmoother smoother;  // with record_for_smoothing
     std::vector<std::int64_t> recorded_frames;
     std::vector<MarkerStatus> recorded_status;
@@ -586,12 +617,13 @@ struct Engine::Impl {
     return mean >= 0 ? mean / frame_level : -1.0;
   }
 
-  void StartTrack(Track* track, const Circle& circle, double time_s, double quality) {
+  void StartTrack(Track* track, const Circle& circle, double time_s, double quality,
+                  double position_sigma_px = 0.5) {
     // Rare (a new or re-acquired marker), and the tracker's reads have no simple bound.
     gray_lazy.EnsureAll();
     CircleMeasurement first;
     first.circle = circle;
-    first.position_sigma_px = std::max(options.min_position_sigma_px, 0.5);
+    first.position_sigma_px = std::max(options.min_position_sigma_px, position_sigma_px);
     first.radius_sigma_px = first.position_sigma_px;
     if (options.record_for_smoothing) track->filter.set_recorder(&track->smoother);
     track->filter.Init(first, time_s);
@@ -603,6 +635,12 @@ struct Engine::Impl {
     track->left_frame = false;
     track->appearance = RelativeDiscMean(circle);
     StoreLook(track);
+    // A marker taken back after a loss keeps the look it had where it was known well: the
+    // re-acquiring fit may be a dim, biased one.
+    if (track->anchor_look.empty() ||
+        std::abs(std::log(circle.r / std::max(track->anchor_centre.r, 0.5))) >
+            kMaxAnchorScaleLogRatio)
+      StoreAnchor(track, circle);
     // The tracker is seeded afresh on each use (TrackFromLastFrame); running it once here
     // sizes its scratch for this marker, so that its first use does not allocate.
     if (options.use_tracker) {
@@ -710,6 +748,20 @@ struct Engine::Impl {
   // Share of the disc inside the image, 0..1 (sampled on a grid near the border). A circle
   // mostly outside the frame is not measured: its fit rests on a short arc and would be a
   // ghost as the marker leaves.
+  // Share of the circle's rim inside the image, 0..1 (kRimRays points on it).
+  double RimInsideShare(const Circle& c) const {
+    if (c.cx - c.r >= 0 && c.cy - c.r >= 0 && c.cx + c.r <= frame_size.width - 1 &&
+        c.cy + c.r <= frame_size.height - 1)
+      return 1.0;
+    int inside = 0;
+    for (int k = 0; k < kRimRays; ++k) {
+      const double a = 2.0 * CV_PI * k / kRimRays;
+      const double x = c.cx + c.r * std::cos(a), y = c.cy + c.r * std::sin(a);
+      if (x >= 0 && y >= 0 && x <= frame_size.width - 1 && y <= frame_size.height - 1) ++inside;
+    }
+    return static_cast<double>(inside) / kRimRays;
+  }
+
   double InsideFraction(const Circle& c) const {
     if (c.cx - c.r >= -0.5 && c.cy - c.r >= -0.5 && c.cx + c.r <= frame_size.width - 0.5 &&
         c.cy + c.r <= frame_size.height - 0.5) {
@@ -945,16 +997,16 @@ struct Engine::Impl {
                     std::min(c.cy, frame_size.height - 1.0 - c.cy));
   }
 
-  // How far inside the frame a marker that left it can be when it is seen again. The whole
-  // frame is searched every full_frame_search_interval frames while it is out, and a disc half
-  // inside the frame is already found, so since it came back it has moved inward for at most
-  // that long (two intervals, for one missed detection), at its speed when it left or the
-  // search's speed, whichever is larger. A candidate deeper inside was in view while the
-  // marker was out: another ball, a bolt.
+  // How far inside the frame a marker that left it can be when it is seen again. The border
+  // is searched on every frame while it is out (SearchFrameBorders), and a disc half inside
+  // the frame is already found, so since it came back it has moved inward for at most two
+  // frames (one missed detection), at its speed when it left or the search's speed,
+  // whichever is larger. A candidate deeper inside was in view while the marker was out:
+  // another ball, a bolt.
   double EntryMarginPx(const Track& t, double time_s) const {
     const double frame_dt_s = std::max(time_s - last_time_s, 0.0);
     const double speed_px_s = std::max(options.reacquire_speed_px_s, t.lost_speed_px_s);
-    return t.marker_r + speed_px_s * 2.0 * options.full_frame_search_interval * frame_dt_s;
+    return t.marker_r + speed_px_s * 2.0 * frame_dt_s;
   }
 
   // How far a lost marker may be from where it was lost: it grows with the time since.
@@ -1023,16 +1075,22 @@ struct Engine::Impl {
   // unreliable. False when no shift correlates well (the marker is hidden or changed look).
   bool MatchLastLook(const Track& t, Circle* matched, double* correlation) {
     if (t.look.empty() || t.search.area() == 0) return false;
-    const Circle& from = t.look_centre;
-    const int half = t.look.cols / 2;
+    return MatchLook(t, t.look, t.look_centre, t.search, matched, correlation);
+  }
+
+  // Where `look` (a gray square around `from`) matches best with its centre inside `window`,
+  // under the prediction of `t` (see MatchLastLook).
+  bool MatchLook(const Track& t, const cv::Mat& look, const Circle& from, const cv::Rect& window,
+                 Circle* matched, double* correlation) {
+    const int half = look.cols / 2;
     const int cx = static_cast<int>(std::lround(from.cx));
     const int cy = static_cast<int>(std::lround(from.cy));
-    const cv::Rect area = cv::Rect(t.search.x - half, t.search.y - half, t.search.width + 2 * half,
-                                   t.search.height + 2 * half) &
+    const cv::Rect area = cv::Rect(window.x - half, window.y - half, window.width + 2 * half,
+                                   window.height + 2 * half) &
                           cv::Rect(0, 0, frame_size.width, frame_size.height);
-    if (area.width <= t.look.cols || area.height <= t.look.rows) return false;
+    if (area.width <= look.cols || area.height <= look.rows) return false;
     gray_lazy.Ensure(area);
-    look_matcher.Match(gray(area), t.look, &match_scores);
+    look_matcher.Match(gray(area), look, &match_scores);
     // The best shift under the prediction's Gaussian, not the best anywhere in the window:
     // another marker of the same look may be in it (a window this wide spans ~100 px).
     const Circle predicted = t.filter.circle();
@@ -1073,6 +1131,12 @@ struct Engine::Impl {
         moved = true;
       }
     }
+    // A look that reaches the frame's edge is matched by a square pushed inside the frame,
+    // and so it is off by what lies beyond (a marker leaving the frame): not a position.
+    const int look_x = area.x + at.x, look_y = area.y + at.y;
+    if (look_x <= 0 || look_y <= 0 || look_x + look.cols >= frame_size.width ||
+        look_y + look.rows >= frame_size.height)
+      return false;
     best = match_scores.at<float>(at);
     *correlation = best;
     // Sub-pixel peak by a parabola through the neighbours in each direction.
@@ -1141,6 +1205,41 @@ struct Engine::Impl {
     const double n = static_cast<double>(t->look.total());
     const double mean = sum / n;
     t->look_contrast = std::sqrt(std::max(squares / n - mean * mean, 0.0));
+  }
+
+  // Keeps the look around `c` as the marker's anchor (see Track::anchor_look).
+  void StoreAnchor(Track* t, const Circle& c) {
+    const int half = std::max(2, static_cast<int>(std::lround(c.r)));
+    const cv::Rect square(static_cast<int>(std::lround(c.cx)) - half,
+                          static_cast<int>(std::lround(c.cy)) - half, 2 * half + 1, 2 * half + 1);
+    if ((square & cv::Rect(0, 0, frame_size.width, frame_size.height)) != square) return;
+    t->anchor_look = internal::ScratchMat(&t->anchor_look_storage, square.size(), CV_8U);
+    gray_lazy.Ensure(square);
+    gray(square).copyTo(t->anchor_look);
+    t->anchor_centre = c;
+  }
+
+  // The position of dim marker `t` by its anchor's look, matched near the prediction, as a
+  // measurement; false when the anchor is missing, of another scale, or not found.
+  bool DimAnchorMeasurement(const Track& t, CircleMeasurement* m) {
+    if (t.anchor_look.empty()) return false;
+    const Circle predicted = t.filter.circle();
+    if (std::abs(std::log(std::max(predicted.r, 0.5) / std::max(t.anchor_centre.r, 0.5))) >
+        kMaxAnchorScaleLogRatio)
+      return false;
+    const double reach_px = 3.0 * t.filter.PositionSigmaPx() + kAnchorSearchMarginPx;
+    const cv::Rect window = SearchWindow(predicted.cx, predicted.cy, reach_px, frame_size);
+    Circle matched;
+    double correlation = 0.0;
+    if (window.area() == 0 ||
+        !MatchLook(t, t.anchor_look, t.anchor_centre, window, &matched, &correlation) ||
+        correlation < kMinAnchorCorrelation)
+      return false;
+    m->circle = matched;
+    m->circle.r = predicted.r;
+    m->position_sigma_px = kLookPositionSigmaPx;
+    m->radius_sigma_px = kLookRadiusSigmaPx;
+    return t.filter.Gate(*m);
   }
 
   // Updates the filter's position with this frame's look match (the radius is left to the
@@ -1351,23 +1450,20 @@ struct Engine::Impl {
     // Lost markers are searched for every few frames (a search costs milliseconds): in a
     // window widening around where each was lost, or in the whole frame once a window would
     // be that large.
+    if (any_lost) SearchFrameBorders(frame, time_s);
     if (any_lost && ++frames_since_full_search >= options.full_frame_search_interval) {
       frames_since_full_search = 0;
       bool whole_frame = false;
       for (std::size_t i = 0; i < tracks.size(); ++i) {
         Track& t = tracks[i];
-        if (t.status != MarkerStatus::kLost) continue;
+        // A marker out of the frame is searched for along the border (SearchFrameBorders).
+        if (t.status != MarkerStatus::kLost || t.left_frame) continue;
         const double reach = ReachPx(t, time_s);
-        // A marker out of the frame comes back across the border, within the largest reach
-        // of where it went out: that window, clipped to the frame, is a band along the border
-        // small enough for the window detectors (the whole-frame path misses gray markers on
-        // dark ground), and searching all of it every time is what bounds EntryMarginPx.
-        const double half = t.left_frame ? options.max_reacquire_distance_px : reach;
-        if (!t.left_frame && reach >= options.max_search_half_px) {
+        if (reach >= options.max_search_half_px) {
           whole_frame = true;
           continue;
         }
-        t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy, half, frame_size);
+        t.search = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy, reach, frame_size);
         DetectIn(SearchDetector(&full_frame_detector, t.search, t.lost_anchor.r), frame, t.search,
                  t.lost_anchor, std::max(reach, 1.0), static_cast<int>(i));
       }
@@ -1417,9 +1513,33 @@ struct Engine::Impl {
         // Only a whole disc of the marker's size tells a manoeuvre: a partly hidden or merged
         // one has a biased centre (occluder edges, a neighbour).
         const double expected_r = std::max(t.filter.circle().r, 1.0);
+        // A disc cut by the frame edge is fitted on the arc inside the frame only: its centre
+        // is known only as well as the radius along the arc's axis, and the codec's edge
+        // blocks and the blur of a marker leaving at speed bend that arc (on the exits preset
+        // such fits were 2 px off at 95 % in view, and the velocity they set carried the
+        // prediction 3-4 px off while the marker left). Its sigma grows with the missing rim,
+        // to a radius for half a rim, and it shows no manoeuvre.
+        const double rim_inside = RimInsideShare(d.circle);
         const bool shows_manoeuvre =
-            d.refined && std::abs(d.circle.r - expected_r) / expected_r <= kWholeDiscRadiusChange;
+            d.refined && rim_inside >= 1.0 &&
+            std::abs(d.circle.r - expected_r) / expected_r <= kWholeDiscRadiusChange;
         CircleMeasurement m = MeasurementOf(d, t.filter.circle().r);
+        if (rim_inside < 1.0) {
+          const double cut_sigma_px = 2.0 * (1.0 - rim_inside) * d.circle.r;
+          m.position_sigma_px = std::max(m.position_sigma_px, cut_sigma_px);
+          m.radius_sigma_px = std::max(m.radius_sigma_px, cut_sigma_px);
+        }
+        const double rim_contrast_gray = RimContrastOf(d.circle);
+        const bool fast = IsFast(t, time_s - last_time_s);
+        CircleMeasurement anchored;
+        // Only a whole disc of the marker's size: a partly hidden one is dim too, and its look
+        // is not the anchor's.
+        if (!fast && whole_disc && shows_manoeuvre && rim_contrast_gray < kDimRimContrastGray &&
+            DimAnchorMeasurement(t, &anchored)) {
+          t.filter.Update(anchored, false);
+          m.position_sigma_px = std::max(m.position_sigma_px, kDimFitSigmaRadii * d.circle.r);
+          m.radius_sigma_px = std::max(m.radius_sigma_px, kDimFitSigmaRadii * d.circle.r);
+        }
         if (t.look_match && t.look_is_fine) {
           // The look's shift from the last frame is the finer position (a streak matches a
           // streak); the fit of a smeared rim is unbiased but coarse, and anchors the chain
@@ -1445,6 +1565,10 @@ struct Engine::Impl {
         t.last_measured = d.circle;
         t.last_measured_time_s = time_s;
         StoreLook(&t);
+        // A bright, whole, well-supported fit of a sharp disc is where the marker is.
+        if (!fast && whole_disc && rim_contrast_gray >= kDimRimContrastGray &&
+            d.edge_support >= kWellSupportedEdgeShare)
+          StoreAnchor(&t, t.filter.circle());
       } else if (t.look_match && MeasureByLook(&t, time_s)) {
         // Measured by the look alone: position only, coarse.
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
@@ -1455,6 +1579,37 @@ struct Engine::Impl {
       }
     }
     if (any_lost) Reacquire(time_s);
+  }
+
+  // A marker that left the frame comes back across the border, within the largest reach of
+  // where it went out, and can be measured as soon as half its disc is in view. So the strips
+  // along the border within that reach, as deep as it can have come in since the last frame
+  // (EntryMarginPx) plus its radius, are searched on every frame: a few hundred pixels by a
+  // few radii, a fraction of a full-frame search. (Searched every full_frame_search_interval
+  // frames instead, on the exits preset the markers came back 2..3 frames after they were
+  // half in view, unmeasured meanwhile, and were first fitted as a disc well inside the frame.)
+  void SearchFrameBorders(const cv::Mat& frame, double time_s) {
+    const cv::Rect whole(0, 0, frame_size.width, frame_size.height);
+    for (std::size_t i = 0; i < tracks.size(); ++i) {
+      Track& t = tracks[i];
+      if (t.status != MarkerStatus::kLost || !t.left_frame) continue;
+      const cv::Rect reach_window = SearchWindow(t.lost_anchor.cx, t.lost_anchor.cy,
+                                                 options.max_reacquire_distance_px, frame_size);
+      const int depth =
+          std::min(std::min(frame_size.width, frame_size.height),
+                   static_cast<int>(std::ceil(EntryMarginPx(t, time_s) + t.lost_anchor.r)) + 1);
+      const cv::Rect strips[] = {cv::Rect(0, 0, depth, frame_size.height),
+                                 cv::Rect(frame_size.width - depth, 0, depth, frame_size.height),
+                                 cv::Rect(0, 0, frame_size.width, depth),
+                                 cv::Rect(0, frame_size.height - depth, frame_size.width, depth)};
+      for (const cv::Rect& strip : strips) {
+        const cv::Rect window = strip & reach_window & whole;
+        if (window.area() == 0) continue;
+        t.search = window;
+        DetectIn(SearchDetector(&full_frame_detector, window, t.lost_anchor.r), frame, window,
+                 t.lost_anchor, std::max(ReachPx(t, time_s), 1.0), static_cast<int>(i));
+      }
+    }
   }
 
   // Lost markers take the candidates nobody else took, nearest to where they were lost first.
@@ -1489,7 +1644,22 @@ struct Engine::Impl {
     for (int r = 0; r < rows; ++r) {
       if (assignment[r] < 0) continue;
       const CircleCandidate& d = candidates[assignment[r]].detection;
-      StartTrack(&tracks[lost_tracks[r]], d.circle, time_s, d.score);
+      Track& t = tracks[lost_tracks[r]];
+      const double rim_inside = RimInsideShare(d.circle);
+      if (t.left_frame && rim_inside < 1.0) {
+        // A marker coming back into the frame shows a cut disc first, whose fit is a smaller
+        // circle inside what is in view (on the exits preset r -1.7..-2.7 px, the centre
+        // 2..7 px inward); started from it, the marker kept the small radius for the next ten
+        // frames and its fits were pulled off by it. Its size is the one it left with (the
+        // gap is short), and its centre is trusted as a cut disc's (step 5). (Moving the
+        // centre out by the radius the fit lacks did not help: 0.763 vs 0.768 P@1.)
+        Circle start = d.circle;
+        start.r = t.lost_anchor.r;
+        StartTrack(&t, start, time_s, d.score,
+                   std::max(0.5, 2.0 * (1.0 - rim_inside) * t.lost_anchor.r));
+        continue;
+      }
+      StartTrack(&t, d.circle, time_s, d.score);
     }
   }
 };
