@@ -62,6 +62,23 @@ constexpr double kBlurredFitSigmaRadii = 0.05;
 // same bound below which MeasurementOf does not inflate its sigma).
 constexpr double kWholeDiscRadiusChange = 0.08;
 
+// Turn-rate estimate (TurnAcceleration): weight of the newest heading change in its fading
+// average (0.5 remembers ~2 frames: the estimate follows a change of the arc within a few
+// frames and halves a single frame's heading noise), and the largest turn applied per step
+// (0.5 rad: 20 px/frame on a 40 px-radius arc; beyond it a heading change is noise or a
+// collision, not a turn).
+constexpr double kTurnRateWeight = 0.5;
+// A turn rate is applied only when the turn it gives per step exceeds this many sigmas of the
+// velocity's heading when it was measured (below, it is not told from a straight path).
+constexpr double kTurnSignificanceSigmas = 1.0;
+constexpr double kMaxTurnPerStepRad = 0.5;
+
+// Two markers' measured discs closer than this share of the sum of their radii overlap so
+// much that one hides a good part of the other (ResolveOverlappingMeasurements). Not 1: markers
+// worn side by side nearly touch (on the occlusion preset two of them stay at 0.93..1.03 of
+// their radii's sum for seconds, both whole), and measurements are noisy by a pixel or two.
+constexpr double kHidingOverlap = 0.75;
+
 // A dim marker's fit on a short arc (MeasurementOf). On a dim frame the dark limb of a ball
 // sinks into the background and the rays there find no rim: what is fitted is the lit cap,
 // pulled towards the light by the shading, by more than the residual of its points shows; and
@@ -200,6 +217,9 @@ void Engine::Options::Validate() const {
         Describe("blur_max_edge_sigma_px", blur_max_edge_sigma_px, "in (0, 10] px"));
   if (!(look_prior_sigma_radii > 0))
     throw std::invalid_argument(Describe("look_prior_sigma_radii", look_prior_sigma_radii, "> 0"));
+  if (!(turn_min_speed_px_per_frame > 0))
+    throw std::invalid_argument(
+        Describe("turn_min_speed_px_per_frame", turn_min_speed_px_per_frame, "> 0 px/frame"));
   if (full_frame_search_interval < 1)
     throw std::invalid_argument(
         Describe("full_frame_search_interval", full_frame_search_interval, ">= 1"));
@@ -269,6 +289,13 @@ struct Engine::Impl {
     // the partial discs of a marker going behind something or out of the frame do not shrink
     // what a coasting or lost marker is searched for.
     double marker_r = 0.0;
+    // rad/s, the marker's turn rate: fading average of the heading change of its filtered
+    // velocity between measured frames (TurnAcceleration).
+    double turn_rate_rad_s = 0.0;
+    Eigen::Vector2d turn_velocity_px_s = Eigen::Vector2d::Zero();  // at the last measurement
+    double turn_velocity_time_s = 0.0;
+    double turn_heading_sigma_rad = 0.0;  // the velocity's heading sigma at that measurement
+    bool has_turn_velocity = false;
     bool left_frame = false;       // lost while its prediction was too far out of the frame
     double lost_speed_px_s = 0.0;  // px/s, its filtered speed when it was lost
 
@@ -529,6 +556,8 @@ struct Engine::Impl {
     track->last_measured = circle;
     track->last_measured_time_s = time_s;
     track->marker_r = circle.r;
+    track->turn_rate_rad_s = 0.0;
+    track->has_turn_velocity = false;
     track->left_frame = false;
     track->appearance = RelativeDiscMean(circle);
     StoreLook(track);
@@ -902,6 +931,51 @@ struct Engine::Impl {
     t->lost_speed_px_s = t->filter.velocity_px_s().norm();
   }
 
+  // The acceleration that turns the marker's velocity by its turn rate over dt_s (a marker on
+  // an arc keeps turning, also while it is hidden): a = (R(w dt) v - v) / dt, so that the
+  // predicted speed stays the same and the position moves along the chord. Zero for a slow
+  // marker, whose heading is mostly noise.
+  Eigen::Vector2d TurnAcceleration(const Track& t, double dt_s) const {
+    const Eigen::Vector2d v = t.filter.velocity_px_s();
+    if (!(dt_s > 0) || t.status == MarkerStatus::kLost ||
+        v.norm() * dt_s < options.turn_min_speed_px_per_frame)
+      return Eigen::Vector2d::Zero();
+    const double angle =
+        std::clamp(t.turn_rate_rad_s * dt_s, -kMaxTurnPerStepRad, kMaxTurnPerStepRad);
+    // A turn within the heading's own noise (the velocity's sigma over the speed, when the
+    // turn rate was last measured: a coasting marker's velocity grows uncertain, its turn does
+    // not) is not told from a straight path: a noisy turn rate would bend a straight
+    // prediction.
+    if (std::abs(angle) < kTurnSignificanceSigmas * t.turn_heading_sigma_rad)
+      return Eigen::Vector2d::Zero();
+    const double c = std::cos(angle), s = std::sin(angle);
+    const Eigen::Vector2d turned(c * v.x() - s * v.y(), s * v.x() + c * v.y());
+    return (turned - v) / dt_s;
+  }
+
+  // After a measurement: the heading change of the filtered velocity since the last measured
+  // frame updates the turn rate (both velocities must be fast enough to have a heading).
+  void UpdateTurnRate(Track* t, double time_s) {
+    const Eigen::Vector2d v = t->filter.velocity_px_s();
+    const double dt_s = time_s - t->turn_velocity_time_s;
+    const double frame_dt_s = std::max(time_s - last_time_s, 1e-6);
+    const double min_speed_px_s = options.turn_min_speed_px_per_frame / frame_dt_s;
+    if (t->has_turn_velocity && dt_s > 0 && v.norm() >= min_speed_px_s &&
+        t->turn_velocity_px_s.norm() >= min_speed_px_s) {
+      const Eigen::Vector2d& u = t->turn_velocity_px_s;
+      const double turn = std::atan2(u.x() * v.y() - u.y() * v.x(), u.dot(v));
+      t->turn_rate_rad_s =
+          (1.0 - kTurnRateWeight) * t->turn_rate_rad_s + kTurnRateWeight * turn / dt_s;
+    } else {
+      t->turn_rate_rad_s = 0.0;
+    }
+    const KalmanFilter::Covariance& p = t->filter.covariance();
+    t->turn_heading_sigma_rad = std::sqrt(0.5 * (p(2, 2) + p(3, 3))) / std::max(v.norm(), 1e-6);
+    t->turn_velocity_px_s = v;
+    t->turn_velocity_time_s = time_s;
+    t->has_turn_velocity = true;
+  }
+
   // Cost of explaining candidate `d` as a measurement of followed marker `t`, or
   // kForbiddenCost when it cannot be one.
   double MeasurementCost(const Track& t, const CircleCandidate& d, double time_s) const {
@@ -1034,6 +1108,7 @@ struct Engine::Impl {
     t->quality = 0.5 * t->look_correlation;
     t->last_measured = t->filter.circle();
     t->last_measured_time_s = time_s;
+    UpdateTurnRate(t, time_s);
     StoreLook(t);
     return true;
   }
@@ -1170,11 +1245,17 @@ struct Engine::Impl {
     // 1-3: predict, then detect in each marker's window.
     for (std::size_t i = 0; i < tracks.size(); ++i) {
       Track& t = tracks[i];
-      t.filter.Predict(time_s);
+      t.filter.Predict(time_s, TurnAcceleration(t, time_s - last_time_s));
       if (t.status == MarkerStatus::kLost) {
         any_lost = true;
         continue;
       }
+      // A fast marker that was not measured on the last frame may have turned harder than its
+      // turn rate says (its last measurements were of a partly hidden disc, its arc bends):
+      // no innovation can show that while it coasts, so the prediction admits the manoeuvre
+      // level of acceleration at once.
+      if (t.status == MarkerStatus::kPredicted && IsFast(t, time_s - last_time_s))
+        t.filter.RaiseToManoeuvreNoise();
       const double sigma_px = t.filter.PositionSigmaPx();
       t.estimate = t.filter.circle();
       // A coasting marker is searched for at its whole-disc size: the filter's radius keeps
@@ -1282,6 +1363,8 @@ struct Engine::Impl {
       if (assignment[r] >= 0) taken[assignment[r]] = 1;
     }
 
+    ResolveOverlappingMeasurements(rows);
+
     // 5: update, coast or lose.
     for (int r = 0; r < rows; ++r) {
       Track& t = tracks[r];
@@ -1328,6 +1411,7 @@ struct Engine::Impl {
         t.quality = d.score;
         t.last_measured = d.circle;
         t.last_measured_time_s = time_s;
+        UpdateTurnRate(&t, time_s);
         StoreLook(&t);
       } else if (t.look_match && MeasureByLook(&t, time_s)) {
         // Measured by the look alone: position only, coarse.
@@ -1339,6 +1423,63 @@ struct Engine::Impl {
       }
     }
     if (any_lost) Reacquire(time_s);
+  }
+
+  // What marker `r` is about to be measured with this frame: its assigned candidate, or
+  // else its look match. False when it has neither (it will coast).
+  bool ProposedMeasurement(int r, CircleMeasurement* m) const {
+    const Track& t = tracks[r];
+    if (t.status == MarkerStatus::kLost) return false;
+    if (assignment[r] >= 0) {
+      *m = MeasurementOf(candidates[assignment[r]].detection, t.filter.circle().r);
+      return true;
+    }
+    if (!t.look_match) return false;
+    m->circle = *t.look_match;
+    m->circle.r = t.filter.circle().r;
+    m->position_sigma_px = kLookPositionSigmaPx;
+    m->radius_sigma_px = kLookRadiusSigmaPx;
+    return true;
+  }
+
+  // Two balls overlap in view only when one passes in front of the other. Then what the
+  // detector and the look match see there is the front ball's rim and look, plus the part of
+  // the hidden one that still shows: the front ball's measurement is that of a whole disc,
+  // the hidden one's is biased towards the front one (a partial disc, a look that matches the
+  // front ball, which looks the same), and following it bends the hidden marker's velocity
+  // onto the other's path (on crossing fast markers, a hidden marker "measured" on the front
+  // one left on its orbit). So when the measurements proposed for two markers would put their
+  // discs over each other, the one the proposal explains worse (the larger Mahalanobis
+  // distance to its own prediction) is left to coast on its prediction this frame; the
+  // other keeps its measurement.
+  void ResolveOverlappingMeasurements(int rows) {
+    // A look found where another marker is expected is that marker's look (markers of a set
+    // look alike), as a disc there is that marker (ExpectedOtherMarker).
+    for (int r = 0; r < rows; ++r) {
+      Track& t = tracks[r];
+      if (t.look_match && ExpectedOtherMarker(t, *t.look_match)) t.look_match.reset();
+    }
+    for (int a = 0; a < rows; ++a) {
+      CircleMeasurement ma;
+      if (!ProposedMeasurement(a, &ma)) continue;
+      for (int b = a + 1; b < rows; ++b) {
+        CircleMeasurement mb;
+        if (!ProposedMeasurement(b, &mb)) continue;
+        const double overlap_px = kHidingOverlap * (tracks[a].marker_r + tracks[b].marker_r);
+        // The predictions tell it too: a partly hidden disc's fit is pushed away from the
+        // disc in front (only its far side shows), so its proposal may sit clear of it.
+        const double apart_px =
+            std::min(Distance(ma.circle, mb.circle),
+                     Distance(tracks[a].filter.circle(), tracks[b].filter.circle()));
+        if (apart_px >= overlap_px) continue;
+        const int hidden =
+            tracks[a].filter.MahalanobisSquared(ma) > tracks[b].filter.MahalanobisSquared(mb) ? a
+                                                                                              : b;
+        assignment[hidden] = -1;
+        tracks[hidden].look_match.reset();
+        if (hidden == a) break;
+      }
+    }
   }
 
   // Lost markers take the candidates nobody else took, nearest to where they were lost first.

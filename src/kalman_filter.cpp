@@ -165,7 +165,9 @@ void KalmanFilter::Init(const CircleMeasurement& first, double time_s) {
   }
 }
 
-void KalmanFilter::Predict(double time_s) {
+void KalmanFilter::Predict(double time_s) { Predict(time_s, Eigen::Vector2d::Zero()); }
+
+void KalmanFilter::Predict(double time_s, const Eigen::Vector2d& accel_px_s2) {
   assert(initialized_ && "KalmanFilter::Predict before Init");
   const double dt_s = time_s - time_s_;
   if (!(dt_s > 0.0) || !std::isfinite(dt_s)) {
@@ -176,6 +178,10 @@ void KalmanFilter::Predict(double time_s) {
   }
   const Transition f = TransitionFor(dt_s);
   x_ = f * x_;
+  x_(kX) += 0.5 * accel_px_s2.x() * dt_s * dt_s;
+  x_(kY) += 0.5 * accel_px_s2.y() * dt_s * dt_s;
+  x_(kVx) += accel_px_s2.x() * dt_s;
+  x_(kVy) += accel_px_s2.y() * dt_s;
   p_ = f * p_ * f.transpose() + ProcessNoiseFor(dt_s);
   time_s_ = time_s;
   last_predict_dt_s_ = dt_s;

@@ -99,6 +99,13 @@ class Engine {
     // marker's unknown velocity) has the marker's look searched for too; a fit far from a
     // strong match is refused.
     double look_prior_sigma_radii = 0.5;
+    // px/frame, > 0: above this speed a marker's prediction follows its turn rate (the
+    // heading change of its filtered velocity, averaged over the last measured frames): a
+    // marker on an arc of radius R at speed v accelerates by v^2 / R towards the arc's centre
+    // (~8 px/frame^2 at 20 px/frame on a 50 px-radius arc at 240 fps), which a straight-line
+    // prediction misses by a / 2 per frame and by 2 a after two coasted frames. Below it, the
+    // heading of a slow marker's velocity is mostly noise.
+    double turn_min_speed_px_per_frame = 4.0;
 
     void Validate() const;
 

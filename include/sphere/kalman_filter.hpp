@@ -72,6 +72,11 @@ class KalmanFilter {
   // Predicts to `time_s` (coasting when no Update follows: the covariance keeps growing).
   // Throws std::invalid_argument when dt = time_s - last time is <= 0 or not finite.
   void Predict(double time_s);
+  // Predict with a known acceleration of the centre over the step (a control input, px/s^2):
+  // x += v dt + a dt^2 / 2, v += a dt. A marker on an arc (a wrist at the end of a swing)
+  // accelerates towards the arc's centre by v^2 / R; a caller that knows the marker's turn
+  // gives it here instead of leaving it all to the process noise.
+  void Predict(double time_s, const Eigen::Vector2d& accel_px_s2);
   // Squared Mahalanobis distance of `m` to the current prediction (3 dof).
   double MahalanobisSquared(const CircleMeasurement& m) const;
   // True when MahalanobisSquared(m) is within the chi^2 gate of Options::gate_probability.
