@@ -276,6 +276,10 @@ struct Engine::Impl {
     Circle look_centre;    // the filtered circle on that frame
     double look_contrast = 0.0;  // gray levels, standard deviation of `look`
     double look_correlation = 0.0;
+    // This frame's evidence of how much of the marker shows: its look match's correlation,
+    // 0 when the look was searched for and not found (or found on another marker), -1 when
+    // it was not searched for.
+    double look_visibility = -1.0;
     // The look match is finer than this frame's fit (a smeared disc) and is fused with it;
     // otherwise it only seeds the fit, or stands in for a missing one.
     bool look_is_fine = false;
@@ -1274,6 +1278,7 @@ struct Engine::Impl {
       }
       t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
       t.look_match.reset();
+      t.look_visibility = -1.0;
       Circle prior = t.estimate;
       double prior_sigma_px = std::max(sigma_px, 0.5);
       // A prediction uncertain by more than a fraction of the radius (a new marker whose
@@ -1289,7 +1294,9 @@ struct Engine::Impl {
                                   (t.status != MarkerStatus::kLost && fast))) {
         Circle matched;
         double correlation = 0.0;
-        if (MatchLastLook(t, &matched, &correlation)) {
+        const bool found = MatchLastLook(t, &matched, &correlation);
+        t.look_visibility = found ? correlation : 0.0;
+        if (found) {
           // A fast marker's fit is seeded from the match, loosely: the fit is fused with the
           // match, so it must not lean on it. A slow marker's fit keeps the filter's prior
           // (a sharp disc's fit does not need the help, and the match only vetoes a fit
@@ -1457,7 +1464,10 @@ struct Engine::Impl {
     // look alike), as a disc there is that marker (ExpectedOtherMarker).
     for (int r = 0; r < rows; ++r) {
       Track& t = tracks[r];
-      if (t.look_match && ExpectedOtherMarker(t, *t.look_match)) t.look_match.reset();
+      if (t.look_match && ExpectedOtherMarker(t, *t.look_match)) {
+        t.look_match.reset();
+        t.look_visibility = 0.0;
+      }
     }
     for (int a = 0; a < rows; ++a) {
       CircleMeasurement ma;
@@ -1472,9 +1482,18 @@ struct Engine::Impl {
             std::min(Distance(ma.circle, mb.circle),
                      Distance(tracks[a].filter.circle(), tracks[b].filter.circle()));
         if (apart_px >= overlap_px) continue;
-        const int hidden =
-            tracks[a].filter.MahalanobisSquared(ma) > tracks[b].filter.MahalanobisSquared(mb) ? a
-                                                                                              : b;
+        // The hidden one's look no longer matches as well as the front one's, which shows
+        // whole (on the fast preset 0.75..0.8 against 0.94..0.97 over the crossings); without
+        // looks to compare, the proposal explained worse by its own prediction is the hidden one.
+        const double va = tracks[a].look_visibility, vb = tracks[b].look_visibility;
+        int hidden;
+        if (va >= 0 && vb >= 0 && va != vb) {
+          hidden = va < vb ? a : b;
+        } else {
+          hidden = tracks[a].filter.MahalanobisSquared(ma) > tracks[b].filter.MahalanobisSquared(mb)
+                       ? a
+                       : b;
+        }
         assignment[hidden] = -1;
         tracks[hidden].look_match.reset();
         if (hidden == a) break;
