@@ -991,7 +991,13 @@ struct Engine::Impl {
     // The whole disc's size, not the last (possibly partial) detection's: a marker coming out
     // from behind something is taken back only once most of its disc shows.
     const double reference_r = coasting ? t.marker_r : predicted.r;
-    const double min_score = coasting ? options.min_reacquire_score : options.min_detection_score;
+    // A fast marker's rims along its motion are ramps of motion blur, and its fit scores
+    // lower than a sharp disc's (0.35..0.7 on the fast preset's whole, well-fitted streaks):
+    // after a coast it is taken back at the score of any measurement; its look and the gate
+    // of its prediction guard it.
+    const bool fast_coast = coasting && IsFast(t, time_s - last_time_s);
+    const double min_score =
+        coasting && !fast_coast ? options.min_reacquire_score : options.min_detection_score;
     if (d.score < min_score || !(d.circle.r > kMinOutputRadiusPx)) return kForbiddenCost;
     if (std::abs(d.circle.r - reference_r) > options.max_radius_change * reference_r + 0.75)
       return kForbiddenCost;
@@ -1120,6 +1126,18 @@ struct Engine::Impl {
   // Keeps the measured marker's look (blur included) for the next frames' MatchLastLook.
   void StoreLook(Track* t) {
     const Circle c = t->filter.circle();
+    // A look with another marker in it (passing in front or behind) is not this marker's:
+    // matched later, it would find the other one, or this one off-centre by the overlap. The
+    // last clean look is kept.
+    {
+      for (const Track& other : tracks) {
+        if (&other == t || other.status == MarkerStatus::kLost) continue;
+        const Circle oc = other.filter.circle();
+        if (Distance(oc, c) < std::max(c.r, t->marker_r) + std::max(oc.r, other.marker_r) &&
+            !t->look.empty())
+          return;
+      }
+    }
     const int half = std::max(2, static_cast<int>(std::lround(c.r)));
     const cv::Rect square(static_cast<int>(std::lround(c.cx)) - half,
                           static_cast<int>(std::lround(c.cy)) - half, 2 * half + 1, 2 * half + 1);
@@ -1376,6 +1394,13 @@ struct Engine::Impl {
     for (int r = 0; r < rows; ++r) {
       Track& t = tracks[r];
       if (t.status == MarkerStatus::kLost) continue;
+      // A coasting marker keeps its whole-disc size: the radius velocity of the partial discs
+      // before the gap (which FillResult already does not extrapolate) must not set the prior
+      // of its next measurement, by fit or by look (on the fast preset a marker came back from
+      // behind another with a 15 px prior for its 12 px disc, and its fits and look followed).
+      if (t.status == MarkerStatus::kPredicted)
+        t.filter.ResetRadius(t.marker_r, std::max(options.min_position_sigma_px,
+                                                  kWholeDiscRadiusChange * t.marker_r));
       // While the prediction is unreliable, a fit far from where the marker's look was found
       // again is a partial rim or another object (the prior was too wide to rank them).
       if (assignment[r] >= 0 && t.look_match && !t.look_is_fine &&

@@ -285,6 +285,20 @@ bool KalmanFilter::RaiseToManoeuvreNoise() {
   return true;
 }
 
+void KalmanFilter::ResetRadius(double radius_px, double sigma_px) {
+  assert(std::isfinite(radius_px) && sigma_px > 0.0);
+  x_(kR) = radius_px;
+  x_(kVr) = 0.0;
+  p_.row(kR).setZero();
+  p_.col(kR).setZero();
+  p_.row(kVr).setZero();
+  p_.col(kVr).setZero();
+  p_(kR, kR) = sigma_px * sigma_px;
+  p_(kVr, kVr) =
+      options_.initial_radius_velocity_sigma_px_s * options_.initial_radius_velocity_sigma_px_s;
+  if (recorder_ != nullptr) recorder_->UpdateLastFiltered(x_, p_);
+}
+
 Circle KalmanFilter::circle() const { return Circle{x_(kX), x_(kY), x_(kR)}; }
 
 double KalmanFilter::PositionSigmaPx() const {

@@ -108,6 +108,11 @@ class KalmanFilter {
   // prediction step's process noise at that level. Returns false (and changes nothing) when
   // the scale is already at its maximum or the last call was not Predict.
   bool RaiseToManoeuvreNoise();
+  // Restarts the radius part of the state at `radius_px` (1-sigma `sigma_px` > 0) with zero
+  // radius velocity, uncorrelated with the centre: after a gap, a caller that knows the
+  // marker's whole size discards the radius velocity that partial discs (a marker going
+  // behind something) left in the state, which would otherwise be extrapolated over the gap.
+  void ResetRadius(double radius_px, double sigma_px);
 
   // Innovation y = z - H x_pred and its covariance S = H P_pred H^T + R of the last Update:
   // the Gaussian log-likelihood of a track is the sum of -0.5 (y^T S^-1 y + log det 2 pi S).
