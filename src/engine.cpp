@@ -1028,6 +1028,13 @@ struct Engine::Impl {
   // displacement of two radii that the velocity uncertainty of a new marker allows falls
   // outside it; the exhaustive match costs ~1 ms and runs only while the prediction is
   // unreliable. False when no shift correlates well (the marker is hidden or changed look).
+  // The marker's centre when its look (of half-size `half`, taken around `from`, rounded to
+  // (cx, cy)) matches at shift (x, y) of a search over `area`.
+  static Circle LookCentreAt(const cv::Rect& area, int half, const Circle& from, int cx, int cy,
+                             int x, int y) {
+    return Circle{area.x + x + half + (from.cx - cx), area.y + y + half + (from.cy - cy), from.r};
+  }
+
   bool MatchLastLook(const Track& t, Circle* matched, double* correlation) {
     if (t.look.empty() || t.search.area() == 0) return false;
     const Circle& from = t.look_centre;
@@ -1054,6 +1061,11 @@ struct Engine::Impl {
         if (!(row[x] >= kMinLookCorrelation)) continue;
         const double ex = (x + offset_x) / sigma_px;
         const double weighted = row[x] * std::exp(-0.5 * (ex * ex + ey * ey));
+        // Where another marker is expected, the match is that marker (markers look alike):
+        // the marker's own look is sought elsewhere (a hidden marker's window spans both).
+        if (weighted > best_weighted &&
+            ExpectedOtherMarker(t, LookCentreAt(area, half, from, cx, cy, x, y)))
+          continue;
         if (weighted > best_weighted) {
           best_weighted = weighted;
           best = row[x];
@@ -1080,6 +1092,8 @@ struct Engine::Impl {
       }
     }
     best = match_scores.at<float>(at);
+    if (ExpectedOtherMarker(t, LookCentreAt(area, half, from, cx, cy, at.x, at.y)))
+      return false;  // the climb reached the other marker's peak
     *correlation = best;
     // Sub-pixel peak by a parabola through the neighbours in each direction.
     auto vertex = [](float minus, float centre, float plus) {
@@ -1105,6 +1119,17 @@ struct Engine::Impl {
   // extrapolate a velocity that is not known yet, and lose the marker. The match must pass
   // the filter's gate like any measurement.
   bool MeasureByLook(Track* t, double time_s) {
+    // A coasting marker's look is taken back only as near its prediction as a detection
+    // would be (MeasurementCost's drift bound): farther, a look-alike is likelier.
+    if (t->status == MarkerStatus::kPredicted) {
+      const double coast_s = time_s - t->last_measured_time_s;
+      if (Distance(*t->look_match, t->filter.circle()) >
+          t->marker_r + options.coast_drift_px_s * coast_s)
+        return false;
+      // And only on a strong match: a marker still partly hidden matches weakly, and so do
+      // pieces of background that the wide window of a coast takes in.
+      if (t->look_correlation < kManoeuvreLookCorrelation) return false;
+    }
     // A fast marker's look found well beyond the gate is a turn the filter's noise level did
     // not allow for (the fit of its smeared rim was missed or gated out): the prediction is
     // redone at the manoeuvre level and the match gated again. A strong correlation is
@@ -1264,20 +1289,24 @@ struct Engine::Impl {
     candidates.clear();
     bool any_lost = false;
 
-    // 1-3: predict, then detect in each marker's window.
-    for (std::size_t i = 0; i < tracks.size(); ++i) {
-      Track& t = tracks[i];
+    // 1: predict every marker first (a marker's look search avoids where the others are
+    // expected on this frame, MatchLastLook).
+    for (Track& t : tracks) {
       t.filter.Predict(time_s, TurnAcceleration(t, time_s - last_time_s));
-      if (t.status == MarkerStatus::kLost) {
-        any_lost = true;
-        continue;
-      }
       // A fast marker that was not measured on the last frame may have turned harder than its
       // turn rate says (its last measurements were of a partly hidden disc, its arc bends):
       // no innovation can show that while it coasts, so the prediction admits the manoeuvre
       // level of acceleration at once.
       if (t.status == MarkerStatus::kPredicted && IsFast(t, time_s - last_time_s))
         t.filter.RaiseToManoeuvreNoise();
+    }
+    // 2-3: track and detect in each marker's window.
+    for (std::size_t i = 0; i < tracks.size(); ++i) {
+      Track& t = tracks[i];
+      if (t.status == MarkerStatus::kLost) {
+        any_lost = true;
+        continue;
+      }
       const double sigma_px = t.filter.PositionSigmaPx();
       t.estimate = t.filter.circle();
       // A coasting marker is searched for at its whole-disc size: the filter's radius keeps
@@ -1503,9 +1532,12 @@ struct Engine::Impl {
         const double overlap_px = kHidingOverlap * (tracks[a].marker_r + tracks[b].marker_r);
         // The predictions tell it too: a partly hidden disc's fit is pushed away from the
         // disc in front (only its far side shows), so its proposal may sit clear of it.
-        const double apart_px =
-            std::min(Distance(ma.circle, mb.circle),
-                     Distance(tracks[a].filter.circle(), tracks[b].filter.circle()));
+        // (Not when the proposals show two separate discs: a coasting marker's prediction may
+        // be off by more than the overlap.)
+        double apart_px = Distance(ma.circle, mb.circle);
+        if (apart_px < tracks[a].marker_r + tracks[b].marker_r)
+          apart_px =
+              std::min(apart_px, Distance(tracks[a].filter.circle(), tracks[b].filter.circle()));
         if (apart_px >= overlap_px) continue;
         // The hidden one's look no longer matches as well as the front one's, which shows
         // whole (on the fast preset 0.75..0.8 against 0.94..0.97 over the crossings); without
