@@ -61,6 +61,9 @@ TEST(EngineTest, NewMotionAndSizeOptionsRejectBadValuesNamingTheField) {
   o.look_prior_sigma_radii = -1;
   expect_named(o, "look_prior_sigma_radii");
   o = Engine::Options{};
+  o.turn_min_speed_px_per_frame = 0;
+  expect_named(o, "turn_min_speed_px_per_frame");
+  o = Engine::Options{};
   o.min_whole_disc_radius_ratio = 1.5;
   expect_named(o, "min_whole_disc_radius_ratio");
   o = Engine::Options{};

@@ -176,6 +176,55 @@ TEST(KalmanFilter, CoastingGrowsTheUncertainty) {
   EXPECT_LT(filter.PositionSigmaPx(), previous_sigma);
 }
 
+// A known acceleration (Engine: a fast marker's turn) is a control input: the noise-free
+// state follows x + v dt + a dt^2 / 2, v + a dt, and the covariance is the same as without it.
+TEST(KalmanFilter, AccelerationInputMovesThePredictionAlongTheParabola) {
+  KalmanFilter with_input, without_input;
+  const CircleMeasurement first{Circle{50, 60, 10}};
+  with_input.Init(first, 0.0);
+  without_input.Init(first, 0.0);
+  const Eigen::Vector2d accel_px_s2(2.0e5, -1.0e5);
+  with_input.Predict(kFrameDtS, accel_px_s2);
+  without_input.Predict(kFrameDtS);
+  const double half_dt2 = 0.5 * kFrameDtS * kFrameDtS;
+  EXPECT_NEAR(with_input.circle().cx, 50 + accel_px_s2.x() * half_dt2, kMaxNoiseFreeErrorPx);
+  EXPECT_NEAR(with_input.circle().cy, 60 + accel_px_s2.y() * half_dt2, kMaxNoiseFreeErrorPx);
+  EXPECT_NEAR(with_input.velocity_px_s().x(), accel_px_s2.x() * kFrameDtS,
+              kMaxNoiseFreeVelocityErrorPxS);
+  EXPECT_NEAR(with_input.velocity_px_s().y(), accel_px_s2.y() * kFrameDtS,
+              kMaxNoiseFreeVelocityErrorPxS);
+  EXPECT_TRUE(with_input.covariance().isApprox(without_input.covariance()));
+}
+
+// After a gap the engine restarts the radius at the marker's whole-disc size: the radius and
+// its velocity are replaced, decorrelated from the centre, and the centre is left as it was.
+TEST(KalmanFilter, ResetRadiusRestartsOnlyTheRadius) {
+  KalmanFilter filter;
+  filter.Init(CircleMeasurement{Circle{50, 50, 10}}, 0.0);
+  for (int i = 1; i <= 5; ++i) {
+    filter.Predict(i * kFrameDtS);
+    filter.Update(CircleMeasurement{Circle{50.0 + i, 50.0, 10.0 - 0.5 * i}});
+  }
+  const Eigen::Vector4d centre_before = filter.state().head<4>();
+  const Eigen::Matrix4d centre_covariance_before = filter.covariance().topLeftCorner<4, 4>();
+  ASSERT_LT(filter.state()(5), 0.0);  // the shrinking partial discs left a radius velocity
+  constexpr double kWholeRadiusPx = 12.0, kRadiusSigmaPx = 0.5;
+  filter.ResetRadius(kWholeRadiusPx, kRadiusSigmaPx);
+  EXPECT_EQ(filter.circle().r, kWholeRadiusPx);
+  EXPECT_EQ(filter.state()(5), 0.0);
+  EXPECT_EQ(filter.covariance()(4, 4), kRadiusSigmaPx * kRadiusSigmaPx);
+  EXPECT_TRUE(filter.state().head<4>() == centre_before);
+  const Eigen::Matrix4d centre_covariance_after = filter.covariance().topLeftCorner<4, 4>();
+  EXPECT_TRUE(centre_covariance_after == centre_covariance_before);
+  const Eigen::Matrix<double, 4, 2> centre_radius_covariance =
+      filter.covariance().block<4, 2>(0, 4);
+  EXPECT_TRUE(centre_radius_covariance.isZero());
+  // Still a valid covariance: the next update goes through.
+  filter.Predict(6 * kFrameDtS);
+  filter.Update(CircleMeasurement{Circle{56, 50, 12}});
+  EXPECT_NEAR(filter.circle().r, kWholeRadiusPx, 0.1);
+}
+
 TEST(RtsSmoother, SmoothedErrorIsLowerThanFilteredError) {
   KalmanFilter filter;
   RtsSmoother smoother;
