@@ -1153,14 +1153,12 @@ struct Engine::Impl {
     const Circle c = t->filter.circle();
     // A look with another marker in it (passing in front or behind) is not this marker's:
     // matched later, it would find the other one, or this one off-centre by the overlap. The
-    // last clean look is kept.
-    {
+    // last clean look is kept (a marker without one yet takes what there is).
+    if (!t->look.empty()) {
       for (const Track& other : tracks) {
         if (&other == t || other.status == MarkerStatus::kLost) continue;
         const Circle oc = other.filter.circle();
-        if (Distance(oc, c) < std::max(c.r, t->marker_r) + std::max(oc.r, other.marker_r) &&
-            !t->look.empty())
-          return;
+        if (Distance(oc, c) < std::max(c.r, t->marker_r) + std::max(oc.r, other.marker_r)) return;
       }
     }
     const int half = std::max(2, static_cast<int>(std::lround(c.r)));
