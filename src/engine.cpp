@@ -63,6 +63,23 @@ constexpr double kBlurredFitSigmaRadii = 0.05;
 // same bound below which MeasurementOf does not inflate its sigma).
 constexpr double kWholeDiscRadiusChange = 0.08;
 
+// Turn-rate estimate (TurnAcceleration): weight of the newest heading change in its fading
+// average (0.5 remembers ~2 frames: the estimate follows a change of the arc within a few
+// frames and halves a single frame's heading noise), and the largest turn applied per step
+// (0.5 rad: 20 px/frame on a 40 px-radius arc; beyond it a heading change is noise or a
+// collision, not a turn).
+constexpr double kTurnRateWeight = 0.5;
+// A turn rate is applied only when the turn it gives per step exceeds this many sigmas of the
+// velocity's heading when it was measured (below, it is not told from a straight path).
+constexpr double kTurnSignificanceSigmas = 1.0;
+constexpr double kMaxTurnPerStepRad = 0.5;
+
+// Two markers' measured discs closer than this share of the sum of their radii overlap so
+// much that one hides a good part of the other (ResolveOverlappingMeasurements). Not 1: markers
+// worn side by side nearly touch (on the occlusion preset two of them stay at 0.93..1.03 of
+// their radii's sum for seconds, both whole), and measurements are noisy by a pixel or two.
+constexpr double kHidingOverlap = 0.75;
+
 // A dim marker's fit on a short arc (MeasurementOf). On a dim frame the dark limb of a ball
 // sinks into the background and the rays there find no rim: what is fitted is the lit cap,
 // pulled towards the light by the shading, by more than the residual of its points shows; and
@@ -226,6 +243,9 @@ void Engine::Options::Validate() const {
         Describe("blur_max_edge_sigma_px", blur_max_edge_sigma_px, "in (0, 10] px"));
   if (!(look_prior_sigma_radii > 0))
     throw std::invalid_argument(Describe("look_prior_sigma_radii", look_prior_sigma_radii, "> 0"));
+  if (!(turn_min_speed_px_per_frame > 0))
+    throw std::invalid_argument(
+        Describe("turn_min_speed_px_per_frame", turn_min_speed_px_per_frame, "> 0 px/frame"));
   if (full_frame_search_interval < 1)
     throw std::invalid_argument(
         Describe("full_frame_search_interval", full_frame_search_interval, ">= 1"));
@@ -282,6 +302,10 @@ struct Engine::Impl {
     Circle look_centre;    // the filtered circle on that frame
     double look_contrast = 0.0;  // gray levels, standard deviation of `look`
     double look_correlation = 0.0;
+    // This frame's evidence of how much of the marker shows: its look match's correlation,
+    // 0 when the look was searched for and not found (or found on another marker), -1 when
+    // it was not searched for.
+    double look_visibility = -1.0;
     // The look match is finer than this frame's fit (a smeared disc) and is fused with it;
     // otherwise it only seeds the fit, or stands in for a missing one.
     bool look_is_fine = false;
@@ -301,6 +325,13 @@ struct Engine::Impl {
     // the partial discs of a marker going behind something or out of the frame do not shrink
     // what a coasting or lost marker is searched for.
     double marker_r = 0.0;
+    // rad/s, the marker's turn rate: fading average of the heading change of its filtered
+    // velocity between measured frames (TurnAcceleration).
+    double turn_rate_rad_s = 0.0;
+    Eigen::Vector2d turn_velocity_px_s = Eigen::Vector2d::Zero();  // at the last measurement
+    double turn_velocity_time_s = 0.0;
+    double turn_heading_sigma_rad = 0.0;  // the velocity's heading sigma at that measurement
+    bool has_turn_velocity = false;
     bool left_frame = false;       // lost while its prediction was too far out of the frame
     double lost_speed_px_s = 0.0;  // px/s, its filtered speed when it was lost
 
@@ -632,6 +663,8 @@ struct Engine::Impl {
     track->last_measured = circle;
     track->last_measured_time_s = time_s;
     track->marker_r = circle.r;
+    track->turn_rate_rad_s = 0.0;
+    track->has_turn_velocity = false;
     track->left_frame = false;
     track->appearance = RelativeDiscMean(circle);
     StoreLook(track);
@@ -1031,6 +1064,51 @@ struct Engine::Impl {
     t->lost_speed_px_s = t->filter.velocity_px_s().norm();
   }
 
+  // The acceleration that turns the marker's velocity by its turn rate over dt_s (a marker on
+  // an arc keeps turning, also while it is hidden): a = (R(w dt) v - v) / dt, so that the
+  // predicted speed stays the same and the position moves along the chord. Zero for a slow
+  // marker, whose heading is mostly noise.
+  Eigen::Vector2d TurnAcceleration(const Track& t, double dt_s) const {
+    const Eigen::Vector2d v = t.filter.velocity_px_s();
+    if (!(dt_s > 0) || t.status == MarkerStatus::kLost ||
+        v.norm() * dt_s < options.turn_min_speed_px_per_frame)
+      return Eigen::Vector2d::Zero();
+    const double angle =
+        std::clamp(t.turn_rate_rad_s * dt_s, -kMaxTurnPerStepRad, kMaxTurnPerStepRad);
+    // A turn within the heading's own noise (the velocity's sigma over the speed, when the
+    // turn rate was last measured: a coasting marker's velocity grows uncertain, its turn does
+    // not) is not told from a straight path: a noisy turn rate would bend a straight
+    // prediction.
+    if (std::abs(angle) < kTurnSignificanceSigmas * t.turn_heading_sigma_rad)
+      return Eigen::Vector2d::Zero();
+    const double c = std::cos(angle), s = std::sin(angle);
+    const Eigen::Vector2d turned(c * v.x() - s * v.y(), s * v.x() + c * v.y());
+    return (turned - v) / dt_s;
+  }
+
+  // After a measurement: the heading change of the filtered velocity since the last measured
+  // frame updates the turn rate (both velocities must be fast enough to have a heading).
+  void UpdateTurnRate(Track* t, double time_s) {
+    const Eigen::Vector2d v = t->filter.velocity_px_s();
+    const double dt_s = time_s - t->turn_velocity_time_s;
+    const double frame_dt_s = std::max(time_s - last_time_s, 1e-6);
+    const double min_speed_px_s = options.turn_min_speed_px_per_frame / frame_dt_s;
+    if (t->has_turn_velocity && dt_s > 0 && v.norm() >= min_speed_px_s &&
+        t->turn_velocity_px_s.norm() >= min_speed_px_s) {
+      const Eigen::Vector2d& u = t->turn_velocity_px_s;
+      const double turn = std::atan2(u.x() * v.y() - u.y() * v.x(), u.dot(v));
+      t->turn_rate_rad_s =
+          (1.0 - kTurnRateWeight) * t->turn_rate_rad_s + kTurnRateWeight * turn / dt_s;
+    } else {
+      t->turn_rate_rad_s = 0.0;
+    }
+    const KalmanFilter::Covariance& p = t->filter.covariance();
+    t->turn_heading_sigma_rad = std::sqrt(0.5 * (p(2, 2) + p(3, 3))) / std::max(v.norm(), 1e-6);
+    t->turn_velocity_px_s = v;
+    t->turn_velocity_time_s = time_s;
+    t->has_turn_velocity = true;
+  }
+
   // Cost of explaining candidate `d` as a measurement of followed marker `t`, or
   // kForbiddenCost when it cannot be one.
   double MeasurementCost(const Track& t, const CircleCandidate& d, double time_s) const {
@@ -1042,7 +1120,13 @@ struct Engine::Impl {
     // The whole disc's size, not the last (possibly partial) detection's: a marker coming out
     // from behind something is taken back only once most of its disc shows.
     const double reference_r = coasting ? t.marker_r : predicted.r;
-    const double min_score = coasting ? options.min_reacquire_score : options.min_detection_score;
+    // A fast marker's rims along its motion are ramps of motion blur, and its fit scores
+    // lower than a sharp disc's (0.35..0.7 on the fast preset's whole, well-fitted streaks):
+    // after a coast it is taken back at the score of any measurement; its look and the gate
+    // of its prediction guard it.
+    const bool fast_coast = coasting && IsFast(t, time_s - last_time_s);
+    const double min_score =
+        coasting && !fast_coast ? options.min_reacquire_score : options.min_detection_score;
     if (d.score < min_score || !(d.circle.r > kMinOutputRadiusPx)) return kForbiddenCost;
     if (std::abs(d.circle.r - reference_r) > options.max_radius_change * reference_r + 0.75)
       return kForbiddenCost;
@@ -1073,6 +1157,13 @@ struct Engine::Impl {
   // displacement of two radii that the velocity uncertainty of a new marker allows falls
   // outside it; the exhaustive match costs ~1 ms and runs only while the prediction is
   // unreliable. False when no shift correlates well (the marker is hidden or changed look).
+  // The marker's centre when its look (of half-size `half`, taken around `from`, rounded to
+  // (cx, cy)) matches at shift (x, y) of a search over `area`.
+  static Circle LookCentreAt(const cv::Rect& area, int half, const Circle& from, int cx, int cy,
+                             int x, int y) {
+    return Circle{area.x + x + half + (from.cx - cx), area.y + y + half + (from.cy - cy), from.r};
+  }
+
   bool MatchLastLook(const Track& t, Circle* matched, double* correlation) {
     if (t.look.empty() || t.search.area() == 0) return false;
     return MatchLook(t, t.look, t.look_centre, t.search, matched, correlation);
@@ -1106,6 +1197,11 @@ struct Engine::Impl {
         if (!(row[x] >= kMinLookCorrelation)) continue;
         const double ex = (x + offset_x) / sigma_px;
         const double weighted = row[x] * std::exp(-0.5 * (ex * ex + ey * ey));
+        // Where another marker is expected, the match is that marker (markers look alike):
+        // the marker's own look is sought elsewhere (a hidden marker's window spans both).
+        if (weighted > best_weighted &&
+            ExpectedOtherMarker(t, LookCentreAt(area, half, from, cx, cy, x, y)))
+          continue;
         if (weighted > best_weighted) {
           best_weighted = weighted;
           best = row[x];
@@ -1138,6 +1234,8 @@ struct Engine::Impl {
         look_y + look.rows >= frame_size.height)
       return false;
     best = match_scores.at<float>(at);
+    if (ExpectedOtherMarker(t, LookCentreAt(area, half, from, cx, cy, at.x, at.y)))
+      return false;  // the climb reached the other marker's peak
     *correlation = best;
     // Sub-pixel peak by a parabola through the neighbours in each direction.
     auto vertex = [](float minus, float centre, float plus) {
@@ -1163,6 +1261,17 @@ struct Engine::Impl {
   // extrapolate a velocity that is not known yet, and lose the marker. The match must pass
   // the filter's gate like any measurement.
   bool MeasureByLook(Track* t, double time_s) {
+    // A coasting marker's look is taken back only as near its prediction as a detection
+    // would be (MeasurementCost's drift bound): farther, a look-alike is likelier.
+    if (t->status == MarkerStatus::kPredicted) {
+      const double coast_s = time_s - t->last_measured_time_s;
+      if (Distance(*t->look_match, t->filter.circle()) >
+          t->marker_r + options.coast_drift_px_s * coast_s)
+        return false;
+      // And only on a strong match: a marker still partly hidden matches weakly, and so do
+      // pieces of background that the wide window of a coast takes in.
+      if (t->look_correlation < kManoeuvreLookCorrelation) return false;
+    }
     // A fast marker's look found well beyond the gate is a turn the filter's noise level did
     // not allow for (the fit of its smeared rim was missed or gated out): the prediction is
     // redone at the manoeuvre level and the match gated again. A strong correlation is
@@ -1176,6 +1285,7 @@ struct Engine::Impl {
     t->quality = 0.5 * t->look_correlation;
     t->last_measured = t->filter.circle();
     t->last_measured_time_s = time_s;
+    UpdateTurnRate(t, time_s);
     StoreLook(t);
     return true;
   }
@@ -1183,6 +1293,16 @@ struct Engine::Impl {
   // Keeps the measured marker's look (blur included) for the next frames' MatchLastLook.
   void StoreLook(Track* t) {
     const Circle c = t->filter.circle();
+    // A look with another marker in it (passing in front or behind) is not this marker's:
+    // matched later, it would find the other one, or this one off-centre by the overlap. The
+    // last clean look is kept (a marker without one yet takes what there is).
+    if (!t->look.empty()) {
+      for (const Track& other : tracks) {
+        if (&other == t || other.status == MarkerStatus::kLost) continue;
+        const Circle oc = other.filter.circle();
+        if (Distance(oc, c) < std::max(c.r, t->marker_r) + std::max(oc.r, other.marker_r)) return;
+      }
+    }
     const int half = std::max(2, static_cast<int>(std::lround(c.r)));
     const cv::Rect square(static_cast<int>(std::lround(c.cx)) - half,
                           static_cast<int>(std::lround(c.cy)) - half, 2 * half + 1, 2 * half + 1);
@@ -1382,10 +1502,20 @@ struct Engine::Impl {
     candidates.clear();
     bool any_lost = false;
 
-    // 1-3: predict, then detect in each marker's window.
+    // 1: predict every marker first (a marker's look search avoids where the others are
+    // expected on this frame, MatchLastLook).
+    for (Track& t : tracks) {
+      t.filter.Predict(time_s, TurnAcceleration(t, time_s - last_time_s));
+      // A fast marker that was not measured on the last frame may have turned harder than its
+      // turn rate says (its last measurements were of a partly hidden disc, its arc bends):
+      // no innovation can show that while it coasts, so the prediction admits the manoeuvre
+      // level of acceleration at once.
+      if (t.status == MarkerStatus::kPredicted && IsFast(t, time_s - last_time_s))
+        t.filter.RaiseToManoeuvreNoise();
+    }
+    // 2-3: track and detect in each marker's window.
     for (std::size_t i = 0; i < tracks.size(); ++i) {
       Track& t = tracks[i];
-      t.filter.Predict(time_s);
       if (t.status == MarkerStatus::kLost) {
         any_lost = true;
         continue;
@@ -1408,6 +1538,7 @@ struct Engine::Impl {
       }
       t.search = SearchWindow(t.estimate.cx, t.estimate.cy, half, frame_size);
       t.look_match.reset();
+      t.look_visibility = -1.0;
       Circle prior = t.estimate;
       double prior_sigma_px = std::max(sigma_px, 0.5);
       // A prediction uncertain by more than a fraction of the radius (a new marker whose
@@ -1423,7 +1554,9 @@ struct Engine::Impl {
                                   (t.status != MarkerStatus::kLost && fast))) {
         Circle matched;
         double correlation = 0.0;
-        if (MatchLastLook(t, &matched, &correlation)) {
+        const bool found = MatchLastLook(t, &matched, &correlation);
+        t.look_visibility = found ? correlation : 0.0;
+        if (found) {
           // A fast marker's fit is seeded from the match, loosely: the fit is fused with the
           // match, so it must not lean on it. A slow marker's fit keeps the filter's prior
           // (a sharp disc's fit does not need the help, and the match only vetoes a fit
@@ -1494,10 +1627,19 @@ struct Engine::Impl {
       if (assignment[r] >= 0) taken[assignment[r]] = 1;
     }
 
+    ResolveOverlappingMeasurements(rows);
+
     // 5: update, coast or lose.
     for (int r = 0; r < rows; ++r) {
       Track& t = tracks[r];
       if (t.status == MarkerStatus::kLost) continue;
+      // A coasting marker keeps its whole-disc size: the radius velocity of the partial discs
+      // before the gap (which FillResult already does not extrapolate) must not set the prior
+      // of its next measurement, by fit or by look (on the fast preset a marker came back from
+      // behind another with a 15 px prior for its 12 px disc, and its fits and look followed).
+      if (t.status == MarkerStatus::kPredicted)
+        t.filter.ResetRadius(t.marker_r, std::max(options.min_position_sigma_px,
+                                                  kWholeDiscRadiusChange * t.marker_r));
       // While the prediction is unreliable, a fit far from where the marker's look was found
       // again is a partial rim or another object (the prior was too wide to rank them).
       if (assignment[r] >= 0 && t.look_match && !t.look_is_fine &&
@@ -1564,6 +1706,7 @@ struct Engine::Impl {
         t.quality = d.score;
         t.last_measured = d.circle;
         t.last_measured_time_s = time_s;
+        UpdateTurnRate(&t, time_s);
         StoreLook(&t);
         // A bright, whole, well-supported fit of a sharp disc is where the marker is.
         if (!fast && whole_disc && rim_contrast_gray >= kDimRimContrastGray &&
@@ -1608,6 +1751,78 @@ struct Engine::Impl {
         t.search = window;
         DetectIn(SearchDetector(&full_frame_detector, window, t.lost_anchor.r), frame, window,
                  t.lost_anchor, std::max(ReachPx(t, time_s), 1.0), static_cast<int>(i));
+      }
+    }
+  }
+
+  // What marker `r` is about to be measured with this frame: its assigned candidate, or
+  // else its look match. False when it has neither (it will coast).
+  bool ProposedMeasurement(int r, CircleMeasurement* m) const {
+    const Track& t = tracks[r];
+    if (t.status == MarkerStatus::kLost) return false;
+    if (assignment[r] >= 0) {
+      *m = MeasurementOf(candidates[assignment[r]].detection, t.filter.circle().r);
+      return true;
+    }
+    if (!t.look_match) return false;
+    m->circle = *t.look_match;
+    m->circle.r = t.filter.circle().r;
+    m->position_sigma_px = kLookPositionSigmaPx;
+    m->radius_sigma_px = kLookRadiusSigmaPx;
+    return true;
+  }
+
+  // Two balls overlap in view only when one passes in front of the other. Then what the
+  // detector and the look match see there is the front ball's rim and look, plus the part of
+  // the hidden one that still shows: the front ball's measurement is that of a whole disc,
+  // the hidden one's is biased towards the front one (a partial disc, a look that matches the
+  // front ball, which looks the same), and following it bends the hidden marker's velocity
+  // onto the other's path (on crossing fast markers, a hidden marker "measured" on the front
+  // one left on its orbit). So when the measurements proposed for two markers would put their
+  // discs over each other, the one the proposal explains worse (the larger Mahalanobis
+  // distance to its own prediction) is left to coast on its prediction this frame; the
+  // other keeps its measurement.
+  void ResolveOverlappingMeasurements(int rows) {
+    // A look found where another marker is expected is that marker's look (markers of a set
+    // look alike), as a disc there is that marker (ExpectedOtherMarker).
+    for (int r = 0; r < rows; ++r) {
+      Track& t = tracks[r];
+      if (t.look_match && ExpectedOtherMarker(t, *t.look_match)) {
+        t.look_match.reset();
+        t.look_visibility = 0.0;
+      }
+    }
+    for (int a = 0; a < rows; ++a) {
+      CircleMeasurement ma;
+      if (!ProposedMeasurement(a, &ma)) continue;
+      for (int b = a + 1; b < rows; ++b) {
+        CircleMeasurement mb;
+        if (!ProposedMeasurement(b, &mb)) continue;
+        const double overlap_px = kHidingOverlap * (tracks[a].marker_r + tracks[b].marker_r);
+        // The predictions tell it too: a partly hidden disc's fit is pushed away from the
+        // disc in front (only its far side shows), so its proposal may sit clear of it.
+        // (Not when the proposals show two separate discs: a coasting marker's prediction may
+        // be off by more than the overlap.)
+        double apart_px = Distance(ma.circle, mb.circle);
+        if (apart_px < tracks[a].marker_r + tracks[b].marker_r)
+          apart_px =
+              std::min(apart_px, Distance(tracks[a].filter.circle(), tracks[b].filter.circle()));
+        if (apart_px >= overlap_px) continue;
+        // The hidden one's look no longer matches as well as the front one's, which shows
+        // whole (on the fast preset 0.75..0.8 against 0.94..0.97 over the crossings); without
+        // looks to compare, the proposal explained worse by its own prediction is the hidden one.
+        const double va = tracks[a].look_visibility, vb = tracks[b].look_visibility;
+        int hidden;
+        if (va >= 0 && vb >= 0 && va != vb) {
+          hidden = va < vb ? a : b;
+        } else {
+          hidden = tracks[a].filter.MahalanobisSquared(ma) > tracks[b].filter.MahalanobisSquared(mb)
+                       ? a
+                       : b;
+        }
+        assignment[hidden] = -1;
+        tracks[hidden].look_match.reset();
+        if (hidden == a) break;
       }
     }
   }

@@ -165,7 +165,9 @@ void KalmanFilter::Init(const CircleMeasurement& first, double time_s) {
   }
 }
 
-void KalmanFilter::Predict(double time_s) {
+void KalmanFilter::Predict(double time_s) { Predict(time_s, Eigen::Vector2d::Zero()); }
+
+void KalmanFilter::Predict(double time_s, const Eigen::Vector2d& accel_px_s2) {
   assert(initialized_ && "KalmanFilter::Predict before Init");
   const double dt_s = time_s - time_s_;
   if (!(dt_s > 0.0) || !std::isfinite(dt_s)) {
@@ -176,6 +178,10 @@ void KalmanFilter::Predict(double time_s) {
   }
   const Transition f = TransitionFor(dt_s);
   x_ = f * x_;
+  x_(kX) += 0.5 * accel_px_s2.x() * dt_s * dt_s;
+  x_(kY) += 0.5 * accel_px_s2.y() * dt_s * dt_s;
+  x_(kVx) += accel_px_s2.x() * dt_s;
+  x_(kVy) += accel_px_s2.y() * dt_s;
   p_ = f * p_ * f.transpose() + ProcessNoiseFor(dt_s);
   time_s_ = time_s;
   last_predict_dt_s_ = dt_s;
@@ -277,6 +283,20 @@ bool KalmanFilter::RaiseToManoeuvreNoise() {
   mean_position_nis_ = std::max(mean_position_nis_, kRaisePositionNis);
   if (recorder_ != nullptr) recorder_->UpdateLastPredictedCovariance(p_);
   return true;
+}
+
+void KalmanFilter::ResetRadius(double radius_px, double sigma_px) {
+  assert(std::isfinite(radius_px) && sigma_px > 0.0);
+  x_(kR) = radius_px;
+  x_(kVr) = 0.0;
+  p_.row(kR).setZero();
+  p_.col(kR).setZero();
+  p_.row(kVr).setZero();
+  p_.col(kVr).setZero();
+  p_(kR, kR) = sigma_px * sigma_px;
+  p_(kVr, kVr) =
+      options_.initial_radius_velocity_sigma_px_s * options_.initial_radius_velocity_sigma_px_s;
+  if (recorder_ != nullptr) recorder_->UpdateLastFiltered(x_, p_);
 }
 
 Circle KalmanFilter::circle() const { return Circle{x_(kX), x_(kY), x_(kR)}; }

@@ -72,6 +72,11 @@ class KalmanFilter {
   // Predicts to `time_s` (coasting when no Update follows: the covariance keeps growing).
   // Throws std::invalid_argument when dt = time_s - last time is <= 0 or not finite.
   void Predict(double time_s);
+  // Predict with a known acceleration of the centre over the step (a control input, px/s^2):
+  // x += v dt + a dt^2 / 2, v += a dt. A marker on an arc (a wrist at the end of a swing)
+  // accelerates towards the arc's centre by v^2 / R; a caller that knows the marker's turn
+  // gives it here instead of leaving it all to the process noise.
+  void Predict(double time_s, const Eigen::Vector2d& accel_px_s2);
   // Squared Mahalanobis distance of `m` to the current prediction (3 dof).
   double MahalanobisSquared(const CircleMeasurement& m) const;
   // True when MahalanobisSquared(m) is within the chi^2 gate of Options::gate_probability.
@@ -103,6 +108,11 @@ class KalmanFilter {
   // prediction step's process noise at that level. Returns false (and changes nothing) when
   // the scale is already at its maximum or the last call was not Predict.
   bool RaiseToManoeuvreNoise();
+  // Restarts the radius part of the state at `radius_px` (1-sigma `sigma_px` > 0) with zero
+  // radius velocity, uncorrelated with the centre: after a gap, a caller that knows the
+  // marker's whole size discards the radius velocity that partial discs (a marker going
+  // behind something) left in the state, which would otherwise be extrapolated over the gap.
+  void ResetRadius(double radius_px, double sigma_px);
 
   // Innovation y = z - H x_pred and its covariance S = H P_pred H^T + R of the last Update:
   // the Gaussian log-likelihood of a track is the sum of -0.5 (y^T S^-1 y + log det 2 pi S).
