@@ -236,21 +236,46 @@ void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, do
 
 bool CircleRefiner::ShadedProfileEdge(const cv::Mat& gray, double cx, double cy, double dx,
                                       double dy, double rho_guess, double* rho, double* contrast,
-                                      double* width_out) {
+                                      double* width_out, double* outside_level,
+                                      double* outside_slope) {
+  return LocateCrossing(
+      [&](double rho0, double rho1) { return SampleRay(gray, cx, cy, dx, dy, rho0, rho1); },
+      rho_guess, rho, contrast, width_out, outside_level, outside_slope);
+}
+
+namespace {
+// Half-length of LocateCrossing's profile and the gap it leaves around the crossing, px.
+struct ProfileWindow {
+  double gap = 0, half_width = 0;
+};
+ProfileWindow CrossingWindow(double psf_sigma_px, double profile_half_width_px, double rho_guess) {
+  const double sigma = std::max(0.4, psf_sigma_px);
+  ProfileWindow w;
+  // Samples nearer the edge than `gap` belong to the blurred transition, not to a side.
+  w.gap = std::max(1.5, 2.0 * sigma);
+  w.half_width = std::min(std::max({profile_half_width_px, 0.15 * rho_guess, w.gap + 2.0}),
+                          std::max(w.gap + 2.0, 8.0));
+  return w;
+}
+}  // namespace
+
+template <typename Fill>
+bool CircleRefiner::LocateCrossing(Fill&& fill, double rho_guess, double* rho, double* contrast,
+                                   double* width_out, double* outside_level,
+                                   double* outside_slope) {
   const double step = options_.sample_step_px;
   const double sigma = std::max(0.4, options_.psf_sigma_px);
-  // Samples nearer the edge than `gap` belong to the blurred transition, not to a side.
-  const double gap = std::max(1.5, 2.0 * sigma);
-  const double half_width =
-      std::min(std::max({options_.profile_half_width_px, 0.15 * rho_guess, gap + 2.0}),
-               std::max(gap + 2.0, 8.0));
+  const ProfileWindow window =
+      CrossingWindow(options_.psf_sigma_px, options_.profile_half_width_px, rho_guess);
+  const double gap = window.gap;
+  const double half_width = window.half_width;
   if (rho_guess - half_width < 0.5) return false;
   const double cross_half = std::max(1.0, 1.25 * sigma);
   double r = rho_guess;
   double c = 0;
   for (int iteration = 0; iteration < 3; ++iteration) {
     const double t0 = -half_width;
-    if (!SampleRay(gray, cx, cy, dx, dy, r + t0, r + half_width)) return false;
+    if (!fill(r + t0, r + half_width)) return false;
     const int n = static_cast<int>(profile_.size());
     const int last_inside = static_cast<int>(std::floor((-gap - t0) / step + 1e-9));
     const int first_outside = static_cast<int>(std::ceil((gap - t0) / step - 1e-9));
@@ -287,10 +312,337 @@ bool CircleRefiner::ShadedProfileEdge(const cv::Mat& gray, double cx, double cy,
     *width_out = width_px;
     const double shift = std::clamp(-alpha / beta, -gap, gap);
     r += shift;
+    *outside_level = a_out + b_out * shift;
+    *outside_slope = b_out;
     if (std::abs(shift) < 0.02) break;
   }
   *rho = r;
   *contrast = c;
+  return true;
+}
+
+double CircleRefiner::ShadingModel::Eval(double ux, double uy) const {
+  const double uz = std::sqrt(std::max(0.0, 1.0 - ux * ux - uy * uy));
+  double v = ambient + std::max(0.0, lx * ux + ly * uy + lz * uz);
+  if (specular > 0) {
+    const double e = sharpness * (hx * ux + hy * uy + hz * uz - 1.0);
+    if (e > -30) v += specular * std::exp(e);
+  }
+  return v;
+}
+
+bool CircleRefiner::FitShading(const cv::Mat& gray, const Circle& c) {
+  // The disc's own pixels, away from the blurred rim (the model is of the unblurred surface),
+  // spread evenly over its area; only rays whose rim was seen (an occluder's pixels are not
+  // the sphere's). Saturated pixels tell nothing of the highlight's height.
+  constexpr double kSaturatedLevel = 250;
+  const double margin = std::max(1.0, 2.5 * last_sigma_px_);
+  const double rho_max = c.r - margin;
+  if (rho_max < 2.0) return false;
+  const int per_ray = std::clamp(static_cast<int>(std::lround(rho_max / 1.25)), 3, 8);
+  shade_samples_.clear();
+  int rays_used = 0;
+  double contrast_sum = 0;
+  for (std::size_t i = 0; i < rays_.size(); ++i) {
+    const Ray& ray = rays_[i];
+    if (ray.active < 0 || std::abs(ray.active_dist - c.r) > inlier_px_) continue;
+    ++rays_used;
+    contrast_sum += std::abs(ray.edges[ray.active].contrast);
+    const cv::Point2d& d = directions_[i];
+    for (int j = 0; j < per_ray; ++j) {
+      const double rho = rho_max * std::sqrt((j + 0.5) / per_ray);
+      double v = 0;
+      if (!Sample(gray, c.cx + rho * d.x, c.cy + rho * d.y, &v) || v >= kSaturatedLevel) continue;
+      ShadeSample sample;
+      sample.ux = rho / c.r * d.x;
+      sample.uy = rho / c.r * d.y;
+      sample.uz = std::sqrt(std::max(0.0, 1.0 - (rho / c.r) * (rho / c.r)));
+      sample.value = v;
+      shade_samples_.push_back(sample);
+    }
+  }
+  const int n = static_cast<int>(shade_samples_.size());
+  // The whole rim: on a partly hidden disc the interior holds the occluder as well, and
+  // the fit would model it as shading.
+  constexpr double kMinRimShare = 0.5;
+  if (rays_used < kMinRimShare * static_cast<double>(rays_.size()) || n < 40) return false;
+  const double rim_contrast = contrast_sum / rays_used;
+  constexpr double kTukeyC = 4.685;
+  constexpr double kMadToSigma = 1.4826;
+  constexpr double kMinScale = 1.0;  // gray levels: quantisation and noise floor
+  double scale = 0;
+  auto robust_scale = [&](auto&& model) {
+    scratch_.clear();
+    for (const ShadeSample& s : shade_samples_) scratch_.push_back(std::abs(s.value - model(s)));
+    auto mid = scratch_.begin() + static_cast<std::ptrdiff_t>(scratch_.size() / 2);
+    std::nth_element(scratch_.begin(), mid, scratch_.end());
+    return std::max(kMinScale, kMadToSigma * *mid);
+  };
+  auto tukey = [&](double res) {
+    const double u = res / (kTukeyC * scale);
+    return std::abs(u) < 1 ? (1 - u * u) * (1 - u * u) : 0.0;
+  };
+  // 1. Start. The brightest sample's normal is either the light's direction (a matte ball) or
+  // the half vector (a glossy one: the light is the camera axis mirrored about it). For each
+  // hypothesis and a few lobe widths (ambient, diffuse, specular) are linear; the one with the
+  // lowest median residual starts the fit.
+  std::size_t brightest = 0;
+  for (std::size_t k = 1; k < shade_samples_.size(); ++k) {
+    if (shade_samples_[k].value > shade_samples_[brightest].value) brightest = k;
+  }
+  const ShadeSample& top = shade_samples_[brightest];
+  constexpr std::array<double, 4> kStartSharpness = {0.0, 8.0, 20.0, 50.0};  // 0: matte
+  // Best start of each kind: [0] matte, [1] glossy.
+  std::array<ShadingModel, 2> starts;
+  std::array<double, 2> best_start = {std::numeric_limits<double>::infinity(),
+                                      std::numeric_limits<double>::infinity()};
+  for (const double sharpness : kStartSharpness) {
+    ShadingModel trial;
+    double l[3] = {top.ux, top.uy, top.uz};
+    if (sharpness > 0) {
+      l[0] = 2 * top.uz * top.ux;
+      l[1] = 2 * top.uz * top.uy;
+      l[2] = 2 * top.uz * top.uz - 1.0;
+      trial.hx = top.ux;
+      trial.hy = top.uy;
+      trial.hz = top.uz;
+    }
+    trial.sharpness = sharpness;
+    Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d atb = Eigen::Vector3d::Zero();
+    for (const ShadeSample& s : shade_samples_) {
+      const double lambert = std::max(0.0, l[0] * s.ux + l[1] * s.uy + l[2] * s.uz);
+      const double lobe =
+          sharpness > 0
+              ? std::exp(std::max(
+                    -30.0, sharpness * (trial.hx * s.ux + trial.hy * s.uy + trial.hz * s.uz - 1.0)))
+              : 0.0;
+      const Eigen::Vector3d row(1.0, lambert, lobe);
+      ata.noalias() += row * row.transpose();
+      atb.noalias() += s.value * row;
+    }
+    ata.diagonal().array() += 1e-6;
+    const Eigen::Vector3d x = ata.ldlt().solve(atb);
+    if (!x.allFinite()) continue;
+    trial.ambient = x(0);
+    trial.lx = x(1) * l[0];
+    trial.ly = x(1) * l[1];
+    trial.lz = x(1) * l[2];
+    trial.specular = sharpness > 0 ? std::max(0.0, x(2)) : 0.0;
+    const double start_scale =
+        robust_scale([&](const ShadeSample& s) { return trial.Eval(s.ux, s.uy); });
+    const int kind = sharpness > 0 ? 1 : 0;
+    if (start_scale < best_start[static_cast<std::size_t>(kind)]) {
+      best_start[static_cast<std::size_t>(kind)] = start_scale;
+      starts[static_cast<std::size_t>(kind)] = trial;
+    }
+  }
+  // 2. The full model by Levenberg-Marquardt with the biweight: (ambient, light, specular,
+  // log sharpness, half vector's x and y). The half vector is free, not tied to the light:
+  // off the optical axis a perspective camera's view direction is not z, and a tied one
+  // makes the light's step move the highlight (the steps then fail).
+  auto cost_of = [&](const ShadingModel& mm) {
+    double total = 0;
+    for (const ShadeSample& s : shade_samples_) {
+      const double res = (s.value - mm.Eval(s.ux, s.uy)) / (kTukeyC * scale);
+      total += std::min(1.0, res * res);
+    }
+    return total;
+  };
+  constexpr int kMaxShadingIterations = 8;
+  // The model must describe the disc: its residual small against the rim's step (noise and
+  // the codec's blocks pass, texture, a pattern or an occluder inside the disc do not).
+  constexpr double kMaxResidualShareOfContrast = 0.15;
+  shading_count_ = 0;
+  for (std::size_t kind = 0; kind < starts.size(); ++kind) {
+    if (!(best_start[kind] < std::numeric_limits<double>::infinity())) continue;
+    ShadingModel m = starts[kind];
+    const bool glossy = kind == 1 && m.specular > 0;
+    const int params = glossy ? 8 : 4;
+    scale = best_start[kind];
+    auto eval = [&](const ShadeSample& s) { return m.Eval(s.ux, s.uy); };
+    double lambda = 1e-3;
+    for (int it = 0; it < kMaxShadingIterations; ++it) {
+      if (it < 3) scale = robust_scale(eval);
+      const double cost = cost_of(m);
+      Eigen::Matrix<double, 8, 8> jtj = Eigen::Matrix<double, 8, 8>::Zero();
+      Eigen::Matrix<double, 8, 1> jtr = Eigen::Matrix<double, 8, 1>::Zero();
+      for (const ShadeSample& s : shade_samples_) {
+        const double lambert = m.lx * s.ux + m.ly * s.uy + m.lz * s.uz;
+        const double q = m.hx * s.ux + m.hy * s.uy + m.hz * s.uz - 1.0;
+        const double lobe = glossy ? std::exp(std::max(-30.0, m.sharpness * q)) : 0.0;
+        const double res = s.value - (m.ambient + std::max(0.0, lambert) + m.specular * lobe);
+        const double w = tukey(res);
+        if (w <= 0) continue;
+        const double lit = lambert > 0 ? 1.0 : 0.0;
+        // d(n.h)/d(hx) with hz = sqrt(1 - hx^2 - hy^2).
+        const double slope = m.specular * lobe * m.sharpness;
+        const double hz = std::max(m.hz, 1e-3);
+        Eigen::Matrix<double, 8, 1> j;
+        j << 1.0, lit * s.ux, lit * s.uy, lit * s.uz, lobe, m.specular * lobe * q * m.sharpness,
+            slope * (s.ux - s.uz * m.hx / hz), slope * (s.uy - s.uz * m.hy / hz);
+        jtj.noalias() += w * j * j.transpose();
+        jtr.noalias() += w * res * j;
+      }
+      for (int k = params; k < 8; ++k) {
+        jtj.row(k).setZero();
+        jtj.col(k).setZero();
+        jtj(k, k) = 1;
+        jtr(k) = 0;
+      }
+      bool improved = false;
+      for (int attempt = 0; attempt < 4 && !improved; ++attempt) {
+        Eigen::Matrix<double, 8, 8> damped = jtj;
+        damped.diagonal() += lambda * jtj.diagonal() + Eigen::Matrix<double, 8, 1>::Constant(1e-9);
+        const Eigen::Matrix<double, 8, 1> delta = damped.ldlt().solve(jtr);
+        if (!delta.allFinite()) return false;
+        ShadingModel trial = m;
+        trial.ambient += delta(0);
+        trial.lx += delta(1);
+        trial.ly += delta(2);
+        trial.lz += delta(3);
+        if (glossy) {
+          trial.specular = std::max(0.0, trial.specular + delta(4));
+          trial.sharpness =
+              std::clamp(trial.sharpness * std::exp(std::clamp(delta(5), -1.0, 1.0)), 1.0, 1000.0);
+          trial.hx += delta(6);
+          trial.hy += delta(7);
+          const double h2 = trial.hx * trial.hx + trial.hy * trial.hy;
+          if (h2 > 0.98) {
+            trial.hx *= std::sqrt(0.98 / h2);
+            trial.hy *= std::sqrt(0.98 / h2);
+          }
+          trial.hz = std::sqrt(1.0 - trial.hx * trial.hx - trial.hy * trial.hy);
+        }
+        const double trial_cost = cost_of(trial);
+        if (trial_cost <= cost) {
+          improved = true;
+          m = trial;
+          lambda = std::max(1e-6, 0.1 * lambda);
+          if (cost - trial_cost < 1e-4 * cost) it = kMaxShadingIterations;  // converged
+        } else {
+          lambda *= 10;
+        }
+      }
+      if (!improved) break;
+    }
+    scale = robust_scale(eval);
+    if (scale <= kMaxResidualShareOfContrast * rim_contrast) {
+      shading_scales_[static_cast<std::size_t>(shading_count_)] = scale;
+      shading_candidates_[static_cast<std::size_t>(shading_count_++)] = m;
+    }
+  }
+  return shading_count_ > 0;
+}
+
+bool CircleRefiner::PredictedEdgeOffset(const cv::Point2d& origin, int i, const Circle& c,
+                                        double rho_guess, double sigma_px, double* offset_px,
+                                        double* width_px, const cv::Mat* gray, double* mismatch) {
+  const Ray& ray = rays_[static_cast<std::size_t>(i)];
+  const cv::Point2d& d = directions_[static_cast<std::size_t>(i)];
+  const EdgePoint& e = ray.edges[0];
+  const double rho_edge = (e.x - origin.x) * d.x + (e.y - origin.y) * d.y;
+  // The rim of `c` on this ray.
+  const double wx = origin.x - c.cx, wy = origin.y - c.cy;
+  const double wd = wx * d.x + wy * d.y;
+  const double disc = wd * wd - (wx * wx + wy * wy) + c.r * c.r;
+  if (!(disc > 0)) return false;
+  const double rim = -wd + std::sqrt(disc);
+  // Fine cells with the rim on a cell boundary (the step is exact), blurred by the PSF's
+  // integral over each cell.
+  constexpr double kCellPx = 0.25;
+  const double sigma = std::max(0.2, sigma_px);
+  if (std::abs(sigma - blur_kernel_sigma_) > 1e-9) {
+    const int half = static_cast<int>(std::ceil(3.0 * sigma / kCellPx));
+    blur_kernel_.assign(static_cast<std::size_t>(2 * half + 1), 0.0);
+    double sum = 0;
+    for (int m = -half; m <= half; ++m) {
+      const double a = (m - 0.5) * kCellPx / (sigma * std::sqrt(2.0));
+      const double b = (m + 0.5) * kCellPx / (sigma * std::sqrt(2.0));
+      const double w = 0.5 * (std::erf(b) - std::erf(a));
+      blur_kernel_[static_cast<std::size_t>(m + half)] = w;
+      sum += w;
+    }
+    for (double& w : blur_kernel_) w /= sum;
+    blur_kernel_sigma_ = sigma;
+  }
+  const int half = static_cast<int>(blur_kernel_.size() / 2);
+  const ProfileWindow window =
+      CrossingWindow(options_.psf_sigma_px, options_.profile_half_width_px, rho_guess);
+  // The locator's windows around its guess, and its moves on a model near the guess.
+  const double reach = window.half_width + window.gap + 1.0;
+  const int k_lo = static_cast<int>(std::floor((rho_guess - reach - rim) / kCellPx)) - half;
+  const int k_hi = static_cast<int>(std::ceil((rho_guess + reach - rim) / kCellPx)) + half;
+  const int cells = k_hi - k_lo + 1;
+  if (cells < 2 * half + 2) return false;
+  model_cells_.resize(static_cast<std::size_t>(cells));
+  for (int k = k_lo; k <= k_hi; ++k) {
+    const double s = rim + (k + 0.5) * kCellPx;
+    double v = 0;
+    if (k < 0) {
+      const double ux = (origin.x + s * d.x - c.cx) / c.r;
+      const double uy = (origin.y + s * d.y - c.cy) / c.r;
+      v = shading_.Eval(ux, uy);
+    } else {
+      v = ray.outside_level + ray.outside_slope * (s - rho_edge);
+    }
+    model_cells_[static_cast<std::size_t>(k - k_lo)] = v;
+  }
+  // Blurred values at the centres of cells half..cells-1-half.
+  const int blurred = cells - 2 * half;
+  model_blurred_.resize(static_cast<std::size_t>(blurred));
+  for (int j = 0; j < blurred; ++j) {
+    double sum = 0;
+    for (int m = 0; m <= 2 * half; ++m) {
+      sum += blur_kernel_[static_cast<std::size_t>(m)] *
+             model_cells_[static_cast<std::size_t>(j + 2 * half - m)];
+    }
+    model_blurred_[static_cast<std::size_t>(j)] = sum;
+  }
+  const double first_centre = rim + (k_lo + half + 0.5) * kCellPx;
+  const double step = options_.sample_step_px;
+  auto fill = [&](double rho0, double rho1) {
+    const int count = static_cast<int>(std::floor((rho1 - rho0) / step + 1e-9)) + 1;
+    profile_.resize(static_cast<std::size_t>(std::max(0, count)));
+    for (int k = 0; k < count; ++k) {
+      const double x = (rho0 + k * step - first_centre) / kCellPx;
+      const int j = static_cast<int>(std::floor(x));
+      if (j < 0 || j + 1 >= blurred) return false;
+      const double f = x - j;
+      profile_[static_cast<std::size_t>(k)] = model_blurred_[static_cast<std::size_t>(j)] +
+                                              f * (model_blurred_[static_cast<std::size_t>(j + 1)] -
+                                                   model_blurred_[static_cast<std::size_t>(j)]);
+    }
+    return count >= 7;
+  };
+  double rho = 0, contrast = 0, width = 0, level = 0, slope = 0;
+  if (!LocateCrossing(fill, rho_guess, &rho, &contrast, &width, &level, &slope)) return false;
+  *offset_px = rho - rim;
+  *width_px = width;
+  if (gray != nullptr) {
+    // The image's blurred limb against the model's, the model moved onto the corrected edge:
+    // the samples from just outside the rim to `gap` inside, where the shading's form beyond
+    // the interior fit (the limb) decides the offset.
+    const double shift = rho_edge - *offset_px - rim;
+    double sum = 0;
+    int count = 0;
+    for (double t = -window.gap - 0.5; t <= 0.5 + 1e-9; t += step) {
+      const double at = rho_edge - *offset_px + t;
+      double observed = 0;
+      if (!Sample(*gray, origin.x + at * d.x, origin.y + at * d.y, &observed)) continue;
+      const double x = (at - shift - first_centre) / kCellPx;
+      const int j = static_cast<int>(std::floor(x));
+      if (j < 0 || j + 1 >= blurred) continue;
+      const double f = x - j;
+      const double predicted = model_blurred_[static_cast<std::size_t>(j)] +
+                               f * (model_blurred_[static_cast<std::size_t>(j + 1)] -
+                                    model_blurred_[static_cast<std::size_t>(j)]);
+      sum += (observed - predicted) * (observed - predicted);
+      ++count;
+    }
+    if (count < 3) return false;
+    *mismatch = std::sqrt(sum / count);
+  }
   return true;
 }
 
@@ -879,7 +1231,10 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
       ray.active = -1;
       if (model) {
         double rho = 0, contrast = 0, width = 0;
-        if (!ShadedProfileEdge(gray, c.cx, c.cy, dx, dy, c.r, &rho, &contrast, &width)) continue;
+        if (!ShadedProfileEdge(gray, c.cx, c.cy, dx, dy, c.r, &rho, &contrast, &width,
+                               &ray.outside_level, &ray.outside_slope)) {
+          continue;
+        }
         widths_.push_back(width);
         // Inverse-variance weighting of the edge location (its variance ~ 1 / contrast^2),
         // capped so that a few very strong rays cannot outvote the rest.
@@ -929,6 +1284,106 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
                         : ConsensusStart(c, initial, tolerance);
     }
     if (!FitCircle(initial, radius_sigma_px, &fitted, &rms, &converged)) return false;
+    // Only without a radius prior (a raw candidate, the refiner's own contract): measured on
+    // the engine presets, the correction under a tracker's prior moved approach to P@1 0.925,
+    // median 0.385 -> 0.338 px, but athlete's median 0.227 -> 0.237 and occlusion 0.980 ->
+    // 0.973 with two failure events (its textured matte balls with a broad highlight: the
+    // model's limb, extrapolated from the interior, is wrong there and the limb check does
+    // not always catch it). Until the model is fitted to the limb itself, the tracked path
+    // stays as it was.
+    if (model && arc_mode && options_.shading_correction && !options_.limb_model &&
+        FitShading(gray, fitted)) {
+      // The crossing estimator is exact for locally linear sides only; a shaded sphere's
+      // interior is not (the Lambert limb, the highlight's tail at small r), which puts the
+      // lit side's rim outside and the dark limb's inside. On the fitted photometric model of
+      // this very disc the same estimator's offset on each ray is known: remove it, refit.
+      constexpr double kMaxCorrectionPx = 1.0;
+      const cv::Point2d origin(c.cx, c.cy);
+      // The PSF: the sigma whose blurred model shows the locator the transition width it
+      // measured on the image (its width is not the sigma itself: it averages the slope over
+      // the crossing and includes the limb's darkening); calibrated on a quarter of the rays.
+      // Of the fitted models (the disc's interior cannot always tell a matte ball lit from
+      // the front from a glossy one lit from the side) the one whose blurred limb matches
+      // the image's is used; none when neither does.
+      constexpr int kCalibrationStride = 4;
+      // The limb may miss the image by noise and the codec's error, as the interior does.
+      constexpr double kMaxLimbMismatchScales = 2.5;
+      const double measured_width = last_sigma_px_;
+      double psf_sigma = measured_width;
+      double best_mismatch = std::numeric_limits<double>::infinity();
+      double best_scale = 0;
+      for (int k = 0; k < shading_count_; ++k) {
+        shading_ = shading_candidates_[static_cast<std::size_t>(k)];
+        double sigma = measured_width;
+        double mismatch = std::numeric_limits<double>::infinity();
+        for (int round = 0; round < 2; ++round) {
+          scratch_.clear();
+          widths_.clear();
+          for (int i = 0; i < n; i += kCalibrationStride) {
+            const Ray& ray = rays_[static_cast<std::size_t>(i)];
+            if (ray.count == 0) continue;
+            double offset = 0, width = 0, miss = 0;
+            if (PredictedEdgeOffset(origin, i, fitted, c.r, sigma, &offset, &width,
+                                    round == 1 ? &gray : nullptr, &miss)) {
+              scratch_.push_back(width);
+              widths_.push_back(miss);
+            }
+          }
+          if (scratch_.size() < 3) break;
+          if (round == 1) {
+            auto mid = widths_.begin() + static_cast<std::ptrdiff_t>(widths_.size() / 2);
+            std::nth_element(widths_.begin(), mid, widths_.end());
+            mismatch = *mid;
+            break;
+          }
+          auto mid = scratch_.begin() + static_cast<std::ptrdiff_t>(scratch_.size() / 2);
+          std::nth_element(scratch_.begin(), mid, scratch_.end());
+          sigma = std::clamp(sigma * measured_width / std::max(*mid, 1e-3), 0.2,
+                             options_.max_edge_sigma_px);
+        }
+        if (mismatch < best_mismatch) {
+          best_mismatch = mismatch;
+          psf_sigma = sigma;
+          best_scale = shading_scales_[static_cast<std::size_t>(k)];
+          shading_candidates_[0] = shading_candidates_[static_cast<std::size_t>(k)];
+        }
+      }
+      shading_ = shading_candidates_[0];
+      const bool describes = best_mismatch <= kMaxLimbMismatchScales * best_scale;
+      int corrected = 0;
+      for (int i = 0; i < n; ++i) {
+        Ray& ray = rays_[static_cast<std::size_t>(i)];
+        ray.shading_offset_px = 0;
+        if (ray.count == 0 || !describes) continue;
+        double offset = 0, width = 0;
+        if (!PredictedEdgeOffset(origin, i, fitted, c.r, psf_sigma, &offset, &width)) continue;
+        offset = std::clamp(offset, -kMaxCorrectionPx, kMaxCorrectionPx);
+        const cv::Point2d& d = directions_[static_cast<std::size_t>(i)];
+        ray.edges[0].x -= offset * d.x;
+        ray.edges[0].y -= offset * d.y;
+        ray.shading_offset_px = offset;
+        ++corrected;
+      }
+      Circle refit = fitted;
+      double refit_rms = 0;
+      bool refit_converged = false;
+      if (corrected >= 5 &&
+          FitCircle(initial, radius_sigma_px, &refit, &refit_rms, &refit_converged)) {
+        fitted = refit;
+        rms = refit_rms;
+        converged = refit_converged;
+      } else if (corrected > 0) {
+        // Back to the uncorrected edges and their fit (the rays' selection with them).
+        for (int i = 0; i < n; ++i) {
+          Ray& ray = rays_[static_cast<std::size_t>(i)];
+          if (ray.count == 0) continue;
+          const cv::Point2d& d = directions_[static_cast<std::size_t>(i)];
+          ray.edges[0].x += ray.shading_offset_px * d.x;
+          ray.edges[0].y += ray.shading_offset_px * d.y;
+        }
+        if (!FitCircle(initial, radius_sigma_px, &fitted, &rms, &converged)) return false;
+      }
+    }
     c = fitted;
     if (pass == 0) {
       // Edges weaker than a share of this marker's typical rim contrast are noise; in a dark

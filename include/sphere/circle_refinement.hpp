@@ -17,6 +17,7 @@
 // of Nalwa and Binford 1986, "On detecting edges".)
 #pragma once
 
+#include <array>
 #include <optional>
 #include <string_view>
 #include <vector>
@@ -55,6 +56,9 @@ class CircleRefiner {
     double psf_sigma_px = 0.8;           // px, 0..5, expected blur; sets the model's step width and
                                          // corrects the blurred disc's inward 50 % contour shift
     bool limb_model = false;  // kShadedProfile: refine each crossing with the blurred limb model
+    bool shading_correction = true;    // kShadedProfile: fit a photometric model of the shaded
+                                       // sphere to the disc and remove the edge locator's offset
+                                       // it predicts on each ray (see the .cpp)
     double max_edge_sigma_px = 1.5;    // px, (0, 10]: a wider transition (Gaussian sigma) is
                                        // shading or a soft shadow, not the rim (final pass)
     double min_edge_contrast = 6;      // gray levels, >= 0, weaker steps are not edges
@@ -112,6 +116,24 @@ class CircleRefiner {
     int count = 0;
     int active = -1;         // index into edges used by the last fit, -1 when none
     double active_dist = 0;  // px, distance of edges[active] from the last fit's centre
+    // Model pass: the locator's outside side, v = outside_level + outside_slope * (rho - edge
+    // rho), rho along the ray from the pass's centre (gray levels, gray levels / px).
+    double outside_level = 0, outside_slope = 0;
+    double shading_offset_px = 0;  // px, the shading correction applied to edges[0]
+  };
+  // Photometric model of the shaded sphere over its disc, in terms of the unit surface normal
+  // n (from the disc geometry): ambient + max(0, light . n) + specular exp(sharpness (n.h - 1)),
+  // h the half vector between the light and the (distant) camera. Gray levels.
+  struct ShadingModel {
+    double ambient = 0;
+    double lx = 0, ly = 0, lz = 0;  // albedo * diffuse * unit direction to the light
+    double specular = 0, sharpness = 0;
+    double hx = 0, hy = 0, hz = 1;
+    double Eval(double ux, double uy) const;  // (ux, uy) = (p - centre) / r, inside the disc
+  };
+  struct ShadeSample {
+    double ux = 0, uy = 0, uz = 0;  // unit normal
+    double value = 0;               // gray levels
   };
   bool SampleRay(const cv::Mat& gray, double cx, double cy, double dx, double dy, double rho0,
                  double rho1);
@@ -121,7 +143,23 @@ class CircleRefiner {
   // Half-contrast crossing of a blurred step with linear sides; `width_px` is the apparent
   // Gaussian sigma of the transition.
   bool ShadedProfileEdge(const cv::Mat& gray, double cx, double cy, double dx, double dy,
-                         double rho_guess, double* rho, double* contrast, double* width_px);
+                         double rho_guess, double* rho, double* contrast, double* width_px,
+                         double* outside_level, double* outside_slope);
+  // The crossing estimator itself, on profiles from `fill(rho0, rho1)` (into profile_).
+  template <typename Fill>
+  bool LocateCrossing(Fill&& fill, double rho_guess, double* rho, double* contrast,
+                      double* width_px, double* outside_level, double* outside_slope);
+  // Fits shading_candidates_ to the disc of `c` (rays with an inlier edge only); false when
+  // no model describes the disc.
+  bool FitShading(const cv::Mat& gray, const Circle& c);
+  // Where LocateCrossing puts the rim of the ray (from `origin`, direction i) on the blurred
+  // shading_ model of `c` blurred by sigma_px, minus where it is: the estimator's own offset
+  // there; `width_px` the transition width it reports. With `gray`, `mismatch` is the RMS
+  // difference (gray levels) between the image's profile inside the rim and the model's
+  // placed on the corrected edge.
+  bool PredictedEdgeOffset(const cv::Point2d& origin, int i, const Circle& c, double rho_guess,
+                           double sigma_px, double* offset_px, double* width_px,
+                           const cv::Mat* gray = nullptr, double* mismatch = nullptr);
   // Least-squares fit of the PSF-blurred limb model (see the .cpp) along one ray, from
   // `rho_guess`; updates rho and contrast.
   bool LimbModelEdge(const cv::Mat& gray, double cx, double cy, double dx, double dy,
@@ -155,6 +193,14 @@ class CircleRefiner {
   double inlier_px_ = 0;         // inlier threshold of the last FitCircle
   double last_sigma_px_ = 0.8;   // blur estimated by the last model pass
   double min_normal_cos_ = 0;    // cos(max_normal_angle_deg)
+  ShadingModel shading_;         // the model PredictedEdgeOffset uses
+  std::array<ShadingModel, 2> shading_candidates_;  // FitShading's: matte and glossy starts
+  std::array<double, 2> shading_scales_{};          // their robust residual, gray levels
+  int shading_count_ = 0;
+  std::vector<ShadeSample> shade_samples_;
+  std::vector<double> model_cells_, model_blurred_;  // PredictedEdgeOffset's fine grid
+  std::vector<double> blur_kernel_;                  // cell weights of the PSF on that grid
+  double blur_kernel_sigma_ = -1;                    // px, sigma blur_kernel_ was built for
 };
 
 }  // namespace sphere
