@@ -339,7 +339,7 @@ bool CircleRefiner::FitShading(const cv::Mat& gray, const Circle& c) {
   const double margin = std::max(1.0, 2.5 * last_sigma_px_);
   const double rho_max = c.r - margin;
   if (rho_max < 2.0) return false;
-  const int per_ray = std::clamp(static_cast<int>(std::lround(rho_max / 1.25)), 3, 8);
+  const int per_ray = std::clamp(static_cast<int>(std::lround(rho_max / 1.5)), 3, 6);
   shade_samples_.clear();
   int rays_used = 0;
   double contrast_sum = 0;
@@ -454,17 +454,23 @@ bool CircleRefiner::FitShading(const cv::Mat& gray, const Circle& c) {
   // the codec's blocks pass, texture, a pattern or an occluder inside the disc do not).
   constexpr double kMaxResidualShareOfContrast = 0.15;
   shading_count_ = 0;
+  // A start that explains the disc far worse than the other kind does not win: not refined.
+  constexpr double kMaxStartScaleRatio = 2.0;
   for (std::size_t kind = 0; kind < starts.size(); ++kind) {
     if (!(best_start[kind] < std::numeric_limits<double>::infinity())) continue;
+    if (best_start[kind] > kMaxStartScaleRatio * best_start[1 - kind]) continue;
     ShadingModel m = starts[kind];
     const bool glossy = kind == 1 && m.specular > 0;
     const int params = glossy ? 8 : 4;
     scale = best_start[kind];
     auto eval = [&](const ShadeSample& s) { return m.Eval(s.ux, s.uy); };
     double lambda = 1e-3;
+    double cost = 0;
     for (int it = 0; it < kMaxShadingIterations; ++it) {
-      if (it < 3) scale = robust_scale(eval);
-      const double cost = cost_of(m);
+      if (it < 3) {
+        scale = robust_scale(eval);
+        cost = cost_of(m);
+      }
       Eigen::Matrix<double, 8, 8> jtj = Eigen::Matrix<double, 8, 8>::Zero();
       Eigen::Matrix<double, 8, 1> jtr = Eigen::Matrix<double, 8, 1>::Zero();
       for (const ShadeSample& s : shade_samples_) {
@@ -481,9 +487,10 @@ bool CircleRefiner::FitShading(const cv::Mat& gray, const Circle& c) {
         Eigen::Matrix<double, 8, 1> j;
         j << 1.0, lit * s.ux, lit * s.uy, lit * s.uz, lobe, m.specular * lobe * q * m.sharpness,
             slope * (s.ux - s.uz * m.hx / hz), slope * (s.uy - s.uz * m.hy / hz);
-        jtj.noalias() += w * j * j.transpose();
+        jtj.selfadjointView<Eigen::Lower>().rankUpdate(j, w);
         jtr.noalias() += w * res * j;
       }
+      jtj.triangularView<Eigen::StrictlyUpper>() = jtj.transpose();
       for (int k = params; k < 8; ++k) {
         jtj.row(k).setZero();
         jtj.col(k).setZero();
@@ -520,6 +527,7 @@ bool CircleRefiner::FitShading(const cv::Mat& gray, const Circle& c) {
           m = trial;
           lambda = std::max(1e-6, 0.1 * lambda);
           if (cost - trial_cost < 1e-4 * cost) it = kMaxShadingIterations;  // converged
+          cost = trial_cost;
         } else {
           lambda *= 10;
         }
@@ -553,7 +561,7 @@ bool CircleRefiner::PredictedEdgeOffset(const cv::Point2d& origin, int i, const 
   constexpr double kCellPx = 0.25;
   const double sigma = std::max(0.2, sigma_px);
   if (std::abs(sigma - blur_kernel_sigma_) > 1e-9) {
-    const int half = static_cast<int>(std::ceil(3.0 * sigma / kCellPx));
+    const int half = static_cast<int>(std::ceil(2.5 * sigma / kCellPx));
     blur_kernel_.assign(static_cast<std::size_t>(2 * half + 1), 0.0);
     double sum = 0;
     for (int m = -half; m <= half; ++m) {
@@ -1312,11 +1320,13 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
       double psf_sigma = measured_width;
       double best_mismatch = std::numeric_limits<double>::infinity();
       double best_scale = 0;
+      // The blur is the camera's, not the model's: calibrated once, on the first model.
+      double calibrated_sigma = -1;
       for (int k = 0; k < shading_count_; ++k) {
         shading_ = shading_candidates_[static_cast<std::size_t>(k)];
-        double sigma = measured_width;
+        double sigma = calibrated_sigma > 0 ? calibrated_sigma : measured_width;
         double mismatch = std::numeric_limits<double>::infinity();
-        for (int round = 0; round < 2; ++round) {
+        for (int round = calibrated_sigma > 0 ? 1 : 0; round < 2; ++round) {
           scratch_.clear();
           widths_.clear();
           for (int i = 0; i < n; i += kCalibrationStride) {
@@ -1340,6 +1350,7 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
           std::nth_element(scratch_.begin(), mid, scratch_.end());
           sigma = std::clamp(sigma * measured_width / std::max(*mid, 1e-3), 0.2,
                              options_.max_edge_sigma_px);
+          calibrated_sigma = sigma;
         }
         if (mismatch < best_mismatch) {
           best_mismatch = mismatch;
