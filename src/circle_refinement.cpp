@@ -86,6 +86,11 @@ CircleRefiner::CircleRefiner(const Options& options) : options_(options) {
   if (options_.limb_model) BuildLimbTables();
   profile_.reserve(256);
   derivative_.reserve(256);
+  // The shading model's buffers: at most 6 samples per ray, and a profile's fine cells.
+  shade_samples_.reserve(rays_.size() * 6);
+  model_cells_.reserve(512);
+  model_blurred_.reserve(512);
+  blur_kernel_.reserve(64);
 }
 
 namespace {
