@@ -15,6 +15,15 @@
 // not depend on the light direction; rays are weighted by their step contrast and rays with
 // no usable contrast are dropped instead of pulled. (Model-based edge location in the spirit
 // of Nalwa and Binford 1986, "On detecting edges".)
+//
+// The crossing itself is exact only for locally linear sides; a shaded sphere's interior is not
+// (the Lambert limb steepens towards the rim, and at small r the inside window reaches the
+// highlight's tail), so the lit side's edges still sat ~0.25 px outside the rim at r < 12. With
+// shading_correction, a photometric model of the disc (ambient + max(0, L.n) + a Blinn-like
+// lobe exp(m (n.h - 1)), n from the disc geometry; Phong 1975, Blinn 1977) is fitted to its
+// interior, blurred by a PSF calibrated on the measured edge width, and the locator's own
+// offset on that model is subtracted ray by ray before a refit; the correction is skipped when
+// the model's blurred limb does not match the image's. Raw candidates only (no radius prior).
 #pragma once
 
 #include <array>
