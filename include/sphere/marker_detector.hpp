@@ -26,7 +26,14 @@ class MarkerDetector {
     DetectorSource source = DetectorSource::kBoth;
     HsvDetector::Options hsv;      // used in ROI mode (and full frame, see downscale below)
     HoughDetector::Options hough;  // idem
-    CircleRefiner::Options refinement;
+    // Without the refiner's shading correction (~0.1 ms per corrected disc): a full-frame scan
+    // refines ~10 raw candidates a frame, which put it from 4.9 to 6.3 ms (budget 5 ms). On
+    // again once it runs only on the circles the detector accepts.
+    CircleRefiner::Options refinement = [] {
+      CircleRefiner::Options o;
+      o.shading_correction = false;
+      return o;
+    }();
     int max_candidates = 3;   // 1..1000, written to `out`, best first
     double min_score = 0.35;  // 0..1, candidates scoring less are dropped
     // Score = weighted mean of the terms below (terms without data, e.g. no prior, drop out).
