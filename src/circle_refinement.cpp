@@ -1223,10 +1223,6 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
         // error: 2.5 sigma of that sum covers ~99 % of rays.
         half = std::min(half, std::max(2.0, 2.5 * std::hypot(centre_sigma_px, r_sigma)));
       }
-      // The profile must hold the 7 samples a gradient peak needs (SampleRay), at the coarse
-      // first-pass step: a confident prior (sigma < ~0.8 px) gave 5 and failed every ray.
-      const double step0 = std::max(options_.sample_step_px, std::min(1.0, 0.1 * c.r));
-      half = std::min(c.r * options_.search_band, std::max(half, 0.3 * c.r) + 2.0 * step0);
       band_lo = c.r - half;
       band_hi = c.r + half;
     } else {
