@@ -164,6 +164,9 @@ TimedRows RunHoughBaseline(const Clip& clip) {
   std::vector<Track> tracks;
   for (const GroundTruthRow& row : clip.initial) tracks.push_back({row.id, row.circle});
   HoughDetector::Options hough;
+  // The thesis's Hough as it was: our detector's re-fit of each circle to its rim is a
+  // refinement, which this baseline does not have.
+  hough.rim_refit = false;
   std::optional<HoughDetector> detector;
   auto configure = [&hough, &detector, &tracks] {
     double r_min = 1e9, r_max = 0.0;

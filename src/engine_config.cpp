@@ -33,6 +33,7 @@ void VisitEngineOptions(Visitor& v, Engine::Options* o) {
   v.Field("engine.look_prior_sigma_radii", &o->look_prior_sigma_radii);
   v.Field("engine.blur_speed_px_per_frame", &o->blur_speed_px_per_frame);
   v.Field("engine.blur_max_edge_sigma_px", &o->blur_max_edge_sigma_px);
+  v.Field("engine.turn_min_speed_px_per_frame", &o->turn_min_speed_px_per_frame);
   v.Field("engine.full_frame_search_interval", &o->full_frame_search_interval);
   v.Field("engine.min_separation_radii", &o->min_separation_radii);
   v.Field("engine.acquisition_tile_px", &o->acquisition_tile_px);

@@ -235,6 +235,8 @@ class Inputs {
               "%YAML:1.0\n---\ndetection:\n  min_shading_snr: -1\n");
     WriteText(Path("merged_hough_string.yaml"),
               "%YAML:1.0\n---\ndetection:\n  merged_blob_hough: \"yes\"\n");
+    WriteText(Path("zero_turn_speed.yaml"),
+              "%YAML:1.0\n---\nengine:\n  turn_min_speed_px_per_frame: 0\n");
     WriteText(Path("negative_edge_sigma.json"),
               "{ \"detection\": { \"refinement\": { \"max_edge_sigma_px\": -2.0 } } }\n");
     fs::copy_file(SPHERE_SOURCE_DIR "/tests/fuzz/corpus/config/crash_length_error.yaml",
@@ -535,6 +537,13 @@ const std::vector<BadInput>& BadInputs() {
        },
        2,
        {"merged_hough_string.yaml", "detection.merged_blob_hough", "true, false"}},
+      {"YAML config: engine.turn_min_speed_px_per_frame of 0",
+       [](const Inputs& in) {
+         return std::vector<std::string>{in.Path("clip.avi"), "--config",
+                                         in.Path("zero_turn_speed.yaml")};
+       },
+       2,
+       {"zero_turn_speed.yaml", "turn_min_speed_px_per_frame", "> 0"}},
       {"JSON config: negative detection.refinement.max_edge_sigma_px",
        [](const Inputs& in) {
          return std::vector<std::string>{in.Path("clip.avi"), "--config",
