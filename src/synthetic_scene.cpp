@@ -155,6 +155,18 @@ Circle MarkerSpec::At(double t_s) const {
   }
   const std::vector<Keyframe>& keys = keyframes;
   if (keys.empty()) return start;
+  if (t_s < 0.0 && keys.size() > 1 && keys.front().time_s <= 0.0) {
+    // Only frame 0's exposure reaches before the clip: the marker was already moving then. Held
+    // still, it drew frame 0's ball ~speed x exposure / 8 ahead of its ground truth (0.6 px at
+    // 10 px/frame), the one frame whose truth initialises the trackers.
+    const double segment_s = keys[1].time_s - keys[0].time_s;
+    const double dt_s = t_s - keys[0].time_s;
+    const Circle& k0 = keys[0].circle;
+    return Circle{
+        k0.cx + Tangent(keys, 0, GetX, segment_s) / segment_s * dt_s,
+        k0.cy + Tangent(keys, 0, GetY, segment_s) / segment_s * dt_s,
+        std::max(kMinRadiusPx, k0.r + Tangent(keys, 0, GetR, segment_s) / segment_s * dt_s)};
+  }
   if (t_s <= keys.front().time_s) return keys.front().circle;
   if (t_s >= keys.back().time_s) return keys.back().circle;
   const auto upper = std::upper_bound(keys.begin(), keys.end(), t_s,

@@ -174,6 +174,29 @@ TEST(SceneRenderer, BlurredMarkerCentroidIsMidExposureTruth) {
   EXPECT_NEAR(m.cy, truth[0].circle.cy, kMaxCentroidErrorPx);
 }
 
+// Frame 0's exposure starts before the clip: a keyframed marker moving at t = 0 must be drawn
+// moving then too, or frame 0 (whose truth initialises every tracker) is drawn ahead of its truth.
+TEST(SceneRenderer, KeyframedMarkerOnFrameZeroIsDrawnAtItsTruth) {
+  for (const Interpolation interpolation : {Interpolation::kLinear, Interpolation::kSmooth}) {
+    // 10 px per frame along x, 5 up: evenly spaced collinear keys, so both interpolations
+    // move at constant velocity.
+    const MarkerSpec marker = MarkerSpec::FromKeyframes(
+        0,
+        {{0.0, {150.2, 120.6, 9.0}}, {0.5, {1350.2, -479.4, 9.0}}, {1.0, {2550.2, -1079.4, 9.0}}},
+        interpolation);
+    SceneOptions options = IdealScene(marker, 8);
+    options.camera.motion_blur = true;
+    const SceneRenderer renderer(options);
+    cv::Mat bgr;
+    std::vector<GroundTruthRow> truth;
+    renderer.Render(0, &bgr, &truth);
+    const cv::Mat gray = Gray(bgr);
+    const Moments m = ContrastMoments(gray, gray.at<double>(0, 0));
+    EXPECT_NEAR(m.cx, truth[0].circle.cx, kMaxCentroidErrorPx) << ToString(interpolation);
+    EXPECT_NEAR(m.cy, truth[0].circle.cy, kMaxCentroidErrorPx) << ToString(interpolation);
+  }
+}
+
 // A marker moving at 20 px/frame with a half-frame exposure is smeared over 10 px along x.
 TEST(SceneRenderer, MotionBlurSpreadsAlongTheMotion) {
   constexpr double kSpeedPxPerS = 20.0 * 240.0;
@@ -346,9 +369,11 @@ TEST(MarkerSpec, KeyframesPassThroughKeysWithSmoothMotion) {
   EXPECT_DOUBLE_EQ(m.At(1.0).cx, 100.0);
   EXPECT_DOUBLE_EQ(m.At(2.0).cy, 100.0);
   EXPECT_DOUBLE_EQ(m.At(3.0).cy, 100.0);  // held after the last key
-  EXPECT_DOUBLE_EQ(m.At(-1.0).cx, 0.0);
-  // Continuous velocity across a key.
+  // Continuous velocity across a key, and into the time before the clip (frame 0's exposure).
   constexpr double kDt = 1e-4;
+  const double v_before_clip = (m.At(0.0).cx - m.At(-kDt).cx) / kDt;
+  const double v_in_clip = (m.At(kDt).cx - m.At(0.0).cx) / kDt;
+  EXPECT_NEAR(v_before_clip, v_in_clip, 0.1);
   const double v_before = (m.At(1.0).cx - m.At(1.0 - kDt).cx) / kDt;
   const double v_after = (m.At(1.0 + kDt).cx - m.At(1.0).cx) / kDt;
   EXPECT_NEAR(v_before, v_after, 0.1);

@@ -41,7 +41,9 @@ namespace sphere::synth {
 // How a marker's circle moves over time.
 enum class MotionKind {
   kLinear,     // start + velocity * t, radius + radius_rate * t (static when both are zero)
-  kKeyframes,  // interpolated between keyframes; held constant before the first / after the last
+  kKeyframes,  // interpolated between keyframes; held constant before the first / after the last,
+               // except before t = 0 (frame 0's exposure), where a marker keyed at t = 0 keeps
+               // its velocity at t = 0
 };
 const char* ToString(MotionKind kind);
 std::optional<MotionKind> MotionKindFromString(std::string_view text);
