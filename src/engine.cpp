@@ -119,6 +119,20 @@ constexpr double kAnchorSearchMarginPx = 2.0;
 // Floor of a dim fit's position sigma, as a share of its radius, while the anchor's look is
 // matched: about its bias (2 px on 11 px markers).
 constexpr double kDimFitSigmaRadii = 0.15;
+// A smeared marker's position is measured by its anchor's look too, while it travels at most
+// this many radii per frame. Why: a circle fitted to a smeared disc rests on its leading and
+// trailing rims, ramps whose crossing moves with the shading and the background behind them
+// (on the exits preset, H.264, markers at 8..12 px/frame: fits 0.84 px sd along the motion
+// and 0.72 px across it, with per-marker biases of 0.5..0.7 px that the filter follows; the
+// frame-to-frame look inherits the filtered error). A straight smear is symmetric about the
+// mid-exposure centre, in the anchor's look and in this frame alike, so their correlation
+// still peaks at the centre whatever the two smears' lengths and directions (the anchor's
+// match there: 0.19 px sd across the motion). Beyond a radius a frame the look is mostly the
+// streak, which a curved path bends (the fast preset's 1.5..1.9 radii a frame on arcs: its
+// matches were 1.2..2.3 px off), and only the fit and the frame-to-frame look are used. (A
+// radius a frame, plus a margin for the filter's speed noise: exits' markers travel up to 1.03
+// radii a frame.)
+constexpr double kMaxAnchorTravelRadii = 1.2;
 
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
@@ -1342,13 +1356,17 @@ struct Engine::Impl {
   // The position of dim marker `t` by its anchor's look, matched near the prediction, as a
   // measurement; false when the anchor is missing, of another scale, or not found.
   bool DimAnchorMeasurement(const Track& t, CircleMeasurement* m) {
+    return AnchorMeasurementAround(t, t.filter.circle(), m) && t.filter.Gate(*m);
+  }
+  // The anchor's match searched for around `around` (ungated).
+  bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m) {
     if (t.anchor_look.empty()) return false;
     const Circle predicted = t.filter.circle();
     if (std::abs(std::log(std::max(predicted.r, 0.5) / std::max(t.anchor_centre.r, 0.5))) >
         kMaxAnchorScaleLogRatio)
       return false;
     const double reach_px = 3.0 * t.filter.PositionSigmaPx() + kAnchorSearchMarginPx;
-    const cv::Rect window = SearchWindow(predicted.cx, predicted.cy, reach_px, frame_size);
+    const cv::Rect window = SearchWindow(around.cx, around.cy, reach_px, frame_size);
     Circle matched;
     double correlation = 0.0;
     if (window.area() == 0 ||
@@ -1359,7 +1377,7 @@ struct Engine::Impl {
     m->circle.r = predicted.r;
     m->position_sigma_px = kLookPositionSigmaPx;
     m->radius_sigma_px = kLookRadiusSigmaPx;
-    return t.filter.Gate(*m);
+    return true;
   }
 
   // Updates the filter's position with this frame's look match (the radius is left to the
@@ -1682,6 +1700,13 @@ struct Engine::Impl {
           m.position_sigma_px = std::max(m.position_sigma_px, kDimFitSigmaRadii * d.circle.r);
           m.radius_sigma_px = std::max(m.radius_sigma_px, kDimFitSigmaRadii * d.circle.r);
         }
+        // A smeared whole disc: its anchor's look, matched around the fit (the prediction of a
+        // fast marker is the noisier guess), measures the position (kMaxAnchorTravelRadii).
+        if (fast && whole_disc && rim_inside >= 1.0 && d.refined &&
+            t.filter.velocity_px_s().norm() * (time_s - last_time_s) <=
+                kMaxAnchorTravelRadii * d.circle.r &&
+            AnchorMeasurementAround(t, d.circle, &anchored) && t.filter.Gate(anchored))
+          t.filter.Update(anchored, false);
         if (t.look_match && t.look_is_fine) {
           // The look's shift from the last frame is the finer position (a streak matches a
           // streak); the fit of a smeared rim is unbiased but coarse, and anchors the chain
