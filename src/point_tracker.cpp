@@ -285,7 +285,73 @@ bool PointTracker::EstimateSimilarity(double* scale_from_seed, cv::Point2d* cent
     dy_.push_back(kept_points_[i].y - *scale_from_seed * kept_offsets_[i].y);
   }
   *centre = {Median(&dx_), Median(&dy_)};
+  if (options_.rim_normal_flow) RefineOnNormalFlow(scale_from_seed, centre);
   return true;
+}
+
+bool PointTracker::IsRimPoint(std::size_t kept) const {
+  return kept_index_[kept] < static_cast<std::size_t>(options_.rim_points);
+}
+
+double PointTracker::SimilarityResidual(std::size_t kept, double scale_from_seed,
+                                        const cv::Point2d& centre) const {
+  const cv::Point2d& offset = kept_offsets_[kept];
+  const cv::Point2d error = kept_points_[kept] - (centre + scale_from_seed * offset);
+  if (!options_.rim_normal_flow || !IsRimPoint(kept)) return cv::norm(error);
+  return std::abs(error.dot(offset)) / std::max(cv::norm(offset), 1e-9);
+}
+
+void PointTracker::RefineOnNormalFlow(double* scale_from_seed, cv::Point2d* centre) {
+  // Aperture problem (Lucas & Kanade 1981; Horn & Schunck 1981): the window of a rim point holds
+  // one edge, the rim, so LK measures its displacement across the rim well and along it only by
+  // whatever shading the window also holds. Measured on a growing ball, the along-rim errors
+  // were up to 1.5 px where the across-rim ones stayed below 0.7, and the medians of the pairwise
+  // ratios and of the offsets took them in. So a rim point votes with its radial component only
+  // (point-to-line, as point-to-plane ICP), an inner point (the shading's 2-D pattern) with
+  // both, in a least-squares similarity (centre, scale) under Tukey's biweight, started from the
+  // medians. The robust scale is fixed from the start's residuals: re-estimating it on each
+  // step let the fit shrink onto ever fewer points (the approach preset then moved by several %).
+  constexpr double kTukeyC = 4.685;
+  constexpr double kMadToSigma = 1.4826;
+  constexpr int kMaxIterations = 10;
+  constexpr double kConvergedPx = 1e-3;
+  const double floor_px =
+      options_.outlier_floor_patch_px * seed_radius_px_ / options_.normalized_radius_px;
+  sorted_residuals_.clear();
+  for (std::size_t i = 0; i < kept_points_.size(); ++i) {
+    sorted_residuals_.push_back(SimilarityResidual(i, *scale_from_seed, *centre));
+  }
+  const double cutoff = kTukeyC * std::max(floor_px, kMadToSigma * Median(&sorted_residuals_));
+  for (int iteration = 0; iteration < kMaxIterations; ++iteration) {
+    cv::Matx33d normal = cv::Matx33d::zeros();
+    cv::Vec3d rhs(0.0, 0.0, 0.0);
+    auto add = [&](double weight, const cv::Vec3d& row, double value) {
+      normal += weight * (row * row.t());
+      rhs += weight * value * row;
+    };
+    for (std::size_t i = 0; i < kept_points_.size(); ++i) {
+      const double u = SimilarityResidual(i, *scale_from_seed, *centre) / cutoff;
+      if (u >= 1.0) continue;
+      const double weight = (1.0 - u * u) * (1.0 - u * u);
+      const cv::Point2d& o = kept_offsets_[i];
+      const cv::Point2d& p = kept_points_[i];
+      if (IsRimPoint(i)) {
+        const cv::Point2d n = o * (1.0 / std::max(cv::norm(o), 1e-9));
+        add(weight, cv::Vec3d(n.x, n.y, n.dot(o)), n.dot(p));
+      } else {
+        add(weight, cv::Vec3d(1.0, 0.0, o.x), p.x);
+        add(weight, cv::Vec3d(0.0, 1.0, o.y), p.y);
+      }
+    }
+    cv::Vec3d solution;
+    // Too few or degenerate votes (all rim points on one side): keep the medians' answer.
+    if (!cv::solve(normal, rhs, solution, cv::DECOMP_CHOLESKY) || !(solution[2] > 0.0)) return;
+    const double moved = std::hypot(solution[0] - centre->x, solution[1] - centre->y) +
+                         seed_radius_px_ * std::abs(solution[2] - *scale_from_seed);
+    *centre = {solution[0], solution[1]};
+    *scale_from_seed = solution[2];
+    if (moved < kConvergedPx) break;
+  }
 }
 
 PointTrackResult PointTracker::Update(const cv::Mat& frame) {
