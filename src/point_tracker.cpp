@@ -322,6 +322,8 @@ void PointTracker::RefineOnNormalFlow(double* scale_from_seed, cv::Point2d* cent
     sorted_residuals_.push_back(SimilarityResidual(i, *scale_from_seed, *centre));
   }
   const double cutoff = kTukeyC * std::max(floor_px, kMadToSigma * Median(&sorted_residuals_));
+  const cv::Point2d start_centre = *centre;
+  const double start_scale = *scale_from_seed;
   for (int iteration = 0; iteration < kMaxIterations; ++iteration) {
     cv::Matx33d normal = cv::Matx33d::zeros();
     cv::Vec3d rhs(0.0, 0.0, 0.0);
@@ -348,6 +350,17 @@ void PointTracker::RefineOnNormalFlow(double* scale_from_seed, cv::Point2d* cent
     if (!cv::solve(normal, rhs, solution, cv::DECOMP_CHOLESKY) || !(solution[2] > 0.0)) return;
     const double moved = std::hypot(solution[0] - centre->x, solution[1] - centre->y) +
                          seed_radius_px_ * std::abs(solution[2] - *scale_from_seed);
+    // The fit removes the along-rim errors, a fraction of the points' spread: an answer further
+    // from the medians than the inliers' cutoff means too few votes constrain some direction
+    // (e.g. rim points left on one side only), and the medians are kept. (A safety bound: it
+    // never acted on the tracker tests nor on the fast preset.)
+    if (std::hypot(solution[0] - start_centre.x, solution[1] - start_centre.y) +
+            seed_radius_px_ * std::abs(solution[2] - start_scale) >
+        cutoff) {
+      *centre = start_centre;
+      *scale_from_seed = start_scale;
+      return;
+    }
     *centre = {solution[0], solution[1]};
     *scale_from_seed = solution[2];
     if (moved < kConvergedPx) break;

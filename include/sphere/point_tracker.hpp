@@ -1,7 +1,9 @@
 // Point tracker for a marker's translation and scale: pyramidal Lucas-Kanade (Bouguet 2000,
 // internal/patch_lk.hpp, allocation-free) on points seeded on the marker, a forward-backward error
 // check (Kalal, Mikolajczyk & Matas 2010), translation from the median displacement and scale from
-// the median ratio of pairwise distances (MedianFlow, Kalal et al. 2010).
+// the median ratio of pairwise distances (MedianFlow, Kalal et al. 2010), then refined by robust
+// least squares in which a rim point counts by its displacement across the rim only (the
+// aperture problem; Options::rim_normal_flow).
 //
 // Points are tracked in a small scale-normalised patch (the marker's radius maps to
 // Options::normalized_radius_px), so the cost is the same for a 7 px and a 42 px marker.
