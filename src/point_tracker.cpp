@@ -314,7 +314,7 @@ void PointTracker::RefineOnNormalFlow(double* scale_from_seed, cv::Point2d* cent
   constexpr double kTukeyC = 4.685;
   constexpr double kMadToSigma = 1.4826;
   constexpr int kMaxIterations = 10;
-  constexpr double kConvergedPx = 1e-3;
+  constexpr double kConvergedPx = 1e-4;
   const double floor_px =
       options_.outlier_floor_patch_px * seed_radius_px_ / options_.normalized_radius_px;
   sorted_residuals_.clear();
