@@ -4,6 +4,8 @@
 // with 6 markers on 848x480 H.264, and >= 70 % of the decode-only throughput.
 //
 //   tracker_app_bench [CLIP.mp4 GT.csv]   (default: the sample in data/)
+#include <sys/resource.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -21,6 +23,16 @@ namespace {
 double Median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v[v.size() / 2];
+}
+
+// s, CPU time of every thread of this process so far (user + system). Why beside the fps: on
+// the shared 2-core machine other jobs move wall-clock throughput by +-20 % between runs, while
+// the CPU a run spends moves only by what they do to the caches.
+double ProcessCpuS() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  const auto seconds = [](const timeval& t) { return t.tv_sec + 1e-6 * t.tv_usec; };
+  return seconds(usage.ru_utime) + seconds(usage.ru_stime);
 }
 
 double DecodeOnlyFps(const std::string& clip) {
@@ -60,11 +72,15 @@ int main(int argc, char** argv) {
   constexpr int kRepetitions = 5;
   constexpr double kMinFps = 480.0;
   constexpr double kMinShareOfDecode = 0.70;
-  std::vector<double> decode, tracker;
+  std::vector<double> decode, tracker, decode_cpu_s, tracker_cpu_s;
   std::int64_t frames = 0;
   for (int i = 0; i < kRepetitions; ++i) {
+    double cpu_start_s = ProcessCpuS();
     decode.push_back(DecodeOnlyFps(clip));
+    decode_cpu_s.push_back(ProcessCpuS() - cpu_start_s);
+    cpu_start_s = ProcessCpuS();
     tracker.push_back(TrackerFps(clip, gt, &frames));
+    tracker_cpu_s.push_back(ProcessCpuS() - cpu_start_s);
   }
   const double d = Median(decode), t = Median(tracker);
   std::printf("clip %s, %lld frames, %d repetitions (medians)\n", clip.c_str(),
@@ -74,5 +90,16 @@ int main(int argc, char** argv) {
               t >= kMinFps ? "met" : "NOT met");
   std::printf("ratio            %8.2f       budget >= %.2f: %s\n", t / d, kMinShareOfDecode,
               t / d >= kMinShareOfDecode ? "met" : "NOT met");
+  // The least disturbed repetition of each, and the CPU per frame: what a loaded machine does
+  // to the medians shows here as a gap between best and median, not in the CPU.
+  const double best_d = *std::max_element(decode.begin(), decode.end());
+  const double best_t = *std::max_element(tracker.begin(), tracker.end());
+  std::printf("best of %d       %8.1f / %.1f fps, ratio %.2f\n", kRepetitions, best_t, best_d,
+              best_t / best_d);
+  if (frames > 0) {
+    const double per_frame_ms = 1e3 / static_cast<double>(frames);
+    std::printf("CPU per frame    decode only %.3f ms, sphere_tracker %.3f ms (all threads)\n",
+                Median(decode_cpu_s) * per_frame_ms, Median(tracker_cpu_s) * per_frame_ms);
+  }
   return 0;
 }
