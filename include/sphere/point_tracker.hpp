@@ -1,9 +1,7 @@
 // Point tracker for a marker's translation and scale: pyramidal Lucas-Kanade (Bouguet 2000,
 // internal/patch_lk.hpp, allocation-free) on points seeded on the marker, a forward-backward error
 // check (Kalal, Mikolajczyk & Matas 2010), translation from the median displacement and scale from
-// the median ratio of pairwise distances (MedianFlow, Kalal et al. 2010), then refined by robust
-// least squares in which a rim point counts by its displacement across the rim only (the
-// aperture problem; Options::rim_normal_flow).
+// the median ratio of pairwise distances (MedianFlow, Kalal et al. 2010).
 //
 // Points are tracked in a small scale-normalised patch (the marker's radius maps to
 // Options::normalized_radius_px), so the cost is the same for a 7 px and a 42 px marker.
@@ -82,11 +80,6 @@ class PointTracker {
     double outlier_factor = 3.0;
     // patch px, > 0: residuals below this are never outliers (LK's own noise level).
     double outlier_floor_patch_px = 0.15;
-    // true: a rim point constrains the similarity by its displacement across the rim only
-    // (the aperture problem: along the rim its LK window holds little structure), an inner
-    // point by both components; the centre and scale are then a robust least-squares fit from
-    // the medians' start. false: the medians alone.
-    bool rim_normal_flow = true;
     // true: a point that fails a check stays dropped until the next reseed (it is likely on
     // an occluder or on background next to the rim). false: every reference point is tried
     // again on each frame; on the approach preset that gave larger scale errors (a point
@@ -134,15 +127,6 @@ class PointTracker {
   void ToEdgeStrength(cv::Mat* patch);
   // Scale since the seed and centre from kept_offsets_/kept_points_; false when too few.
   bool EstimateSimilarity(double* scale_from_seed, cv::Point2d* centre);
-  // Robust least squares on the rim points' normal flow and the inner points' flow, from the
-  // given start (see Options::rim_normal_flow).
-  void RefineOnNormalFlow(double* scale_from_seed, cv::Point2d* centre);
-  // kept_points_[kept] was seeded on the rim ring (not the inner one).
-  bool IsRimPoint(std::size_t kept) const;
-  // px: distance of kept_points_[kept] from the similarity's prediction; for a rim point with
-  // Options::rim_normal_flow, its radial component only.
-  double SimilarityResidual(std::size_t kept, double scale_from_seed,
-                            const cv::Point2d& centre) const;
 
   Options options_;
   bool initialized_ = false;
