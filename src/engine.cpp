@@ -80,6 +80,16 @@ constexpr double kMaxTurnPerStepRad = 0.5;
 // their radii's sum for seconds, both whole), and measurements are noisy by a pixel or two.
 constexpr double kHidingOverlap = 0.75;
 
+// A marker whose disc comes within this many times the sum of its and another marker's radii
+// of the other's is measured with the other's rim and look in its rays and window (a crossing,
+// before the hidden one is hidden enough for ResolveOverlappingMeasurements to drop it): the
+// fit and the look shift are pulled towards the other marker, across the motion. Measured on
+// the fast preset: a marker 20 px from another (radii 12 + 12) was fitted 1.3 px off across its
+// motion; the turn rate those fits set (0.17 rad/frame against the orbit's 0.15) carried its
+// coast behind the other 14 px off in 5 frames. Such a measurement updates the filter but not
+// the turn rate (UpdateTurnRate).
+constexpr double kNeighbourBiasRadii = 1.25;
+
 // A dim marker's fit on a short arc (MeasurementOf). On a dim frame the dark limb of a ball
 // sinks into the background and the rays there find no rim: what is fitted is the lit cap,
 // pulled towards the light by the shading, by more than the residual of its points shows; and
@@ -1088,7 +1098,11 @@ struct Engine::Impl {
 
   // After a measurement: the heading change of the filtered velocity since the last measured
   // frame updates the turn rate (both velocities must be fast enough to have a heading).
-  void UpdateTurnRate(Track* t, double time_s) {
+  // A measurement biased by a neighbour (`reliable` false, NearOtherMarker) changes neither
+  // the turn rate nor the velocity it is measured from: the next clean measurement's heading
+  // change, over the whole span since the last clean one, is the turn over that span.
+  void UpdateTurnRate(Track* t, double time_s, bool reliable = true) {
+    if (!reliable && t->has_turn_velocity) return;
     const Eigen::Vector2d v = t->filter.velocity_px_s();
     const double dt_s = time_s - t->turn_velocity_time_s;
     const double frame_dt_s = std::max(time_s - last_time_s, 1e-6);
@@ -1285,7 +1299,7 @@ struct Engine::Impl {
     t->quality = 0.5 * t->look_correlation;
     t->last_measured = t->filter.circle();
     t->last_measured_time_s = time_s;
-    UpdateTurnRate(t, time_s);
+    UpdateTurnRate(t, time_s, !NearOtherMarker(*t, t->filter.circle()));
     StoreLook(t);
     return true;
   }
@@ -1468,6 +1482,18 @@ struct Engine::Impl {
       if (distance >= options.min_separation_radii * std::max({oc.r, other.marker_r, c.r}))
         continue;
       if (other.status == MarkerStatus::kMeasured || distance < own_distance) return true;
+    }
+    return false;
+  }
+
+  // Whether circle `c` of marker `self` lies so near another followed marker's disc that the
+  // other's rim and look bias its measurement (kNeighbourBiasRadii).
+  bool NearOtherMarker(const Track& self, const Circle& c) const {
+    for (const Track& other : tracks) {
+      if (&other == &self || other.status == MarkerStatus::kLost) continue;
+      const Circle oc = other.filter.circle();
+      const double radii_px = std::max(c.r, self.marker_r) + std::max(oc.r, other.marker_r);
+      if (Distance(oc, c) < kNeighbourBiasRadii * radii_px) return true;
     }
     return false;
   }
@@ -1662,6 +1688,7 @@ struct Engine::Impl {
         // prediction 3-4 px off while the marker left). Its sigma grows with the missing rim,
         // to a radius for half a rim, and it shows no manoeuvre.
         const double rim_inside = RimInsideShare(d.circle);
+        const bool near_other = NearOtherMarker(t, d.circle);
         const bool shows_manoeuvre =
             d.refined && rim_inside >= 1.0 &&
             std::abs(d.circle.r - expected_r) / expected_r <= kWholeDiscRadiusChange;
@@ -1706,7 +1733,7 @@ struct Engine::Impl {
         t.quality = d.score;
         t.last_measured = d.circle;
         t.last_measured_time_s = time_s;
-        UpdateTurnRate(&t, time_s);
+        UpdateTurnRate(&t, time_s, !near_other);
         StoreLook(&t);
         // A bright, whole, well-supported fit of a sharp disc is where the marker is.
         if (!fast && whole_disc && rim_contrast_gray >= kDimRimContrastGray &&
