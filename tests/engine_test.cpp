@@ -193,6 +193,54 @@ TEST(EngineTest, FollowsTwoMovingMarkersWithSubPixelAccuracyAndTheirIds) {
   for (const MarkerMetrics& mm : m.markers) EXPECT_EQ(mm.gt_id, mm.output_id);
 }
 
+// Issue 6, fast markers: two markers at 20 px/frame (240 fps, half-frame exposure, so smeared
+// over 10 px) on circular orbits that touch, heading the same way where they meet and bending
+// apart, the second in front of the first, which coasts behind it on its turn. The
+// measurements beside the other marker before they meet are pulled towards it; when they set
+// the hidden marker's turn rate, its coast ends pixels off its orbit (on the fast preset 14 px
+// after 5 frames: a failure event).
+synth::SceneOptions TouchingOrbitsScene(int frames) {
+  synth::SceneOptions o;
+  o.frame_size = {640, 480};
+  o.frame_count = frames;
+  o.seed = 5;
+  constexpr double kSpeedPxPerFrame = 20.0;
+  constexpr double kOrbitPx = 150.0;
+  const double omega_rad_s = kSpeedPxPerFrame * o.fps / kOrbitPx;
+  const double duration_s = frames / o.fps;
+  // Both pass (320, 240) heading up at frame 20; the orbits' centres lie on either side.
+  const double meeting_s = 20.0 / o.fps;
+  for (int id = 0; id < 2; ++id) {
+    const double sense = id == 0 ? 1.0 : -1.0;
+    const cv::Point2d centre(id == 0 ? 320.0 + kOrbitPx : 320.0 - kOrbitPx, 240.0);
+    const double phase = id == 0 ? CV_PI : 0.0;
+    std::vector<synth::Keyframe> keys;
+    for (double t = 0.0; t <= duration_s + 1e-9; t += 0.25 / o.fps) {
+      const double a = phase + sense * omega_rad_s * (t - meeting_s);
+      keys.push_back({t, Circle{centre.x + kOrbitPx * std::cos(a),
+                                centre.y + kOrbitPx * std::sin(a), id == 0 ? 12.0 : 13.0}});
+    }
+    o.markers.push_back(synth::MarkerSpec::FromKeyframes(id, keys));
+  }
+  return o;
+}
+
+TEST(EngineTest, FastMarkerCoastingBehindAnotherStaysOnItsOrbit) {
+  const testing::RenderedSequence seq = testing::Render(TouchingOrbitsScene(40), true);
+  std::vector<Circle> circles;
+  std::vector<int> ids;
+  seq.FirstFrameCircles(&circles, &ids);
+  ASSERT_EQ(circles.size(), 2u);
+  auto engine = Engine::Create({});
+  engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
+  std::string error;
+  const std::vector<TrajectoryRow> output = testing::TrackRestOfSequence(*engine, seq, &error);
+  ASSERT_TRUE(error.empty()) << error;
+  const SequenceMetrics m = Evaluate(seq.truth, output);
+  EXPECT_EQ(m.failure_events, 0) << m.BriefReport();
+  EXPECT_EQ(m.identity_switches, 0) << m.BriefReport();
+}
+
 // A marker sweeps out of the frame's left edge and comes back, while a ball of the same size
 // and look rests deep inside the frame, within re-acquisition reach of the exit point. The
 // marker must come back with its id, and the ball must never be reported as the marker
