@@ -50,6 +50,10 @@ constexpr double kMaxFitToLookRadii = 0.5;
 // Correlation a look match beyond the gate needs to be taken for a manoeuvre (or to veto a
 // fit far from it).
 constexpr double kManoeuvreLookCorrelation = 0.7;
+// A coasting marker whose position sigma is at most this share of its radius is taken back at
+// the score of any measurement (MeasurementCost): the filter's gate (chi^2, 3 dof, 0.999: ~4
+// sigma) then spans about a radius around the prediction.
+constexpr double kTightCoastSigmaRadii = 0.3;
 // Floor of the 1-sigma of a smeared disc's fitted centre, as a share of its radius. The fit
 // anchors the chain of look shifts (each is relative to the last estimate, so their errors
 // add up); measured on the same preset from the true centre, fits are unbiased (< 0.2 px
@@ -1139,8 +1143,17 @@ struct Engine::Impl {
     // after a coast it is taken back at the score of any measurement; its look and the gate
     // of its prediction guard it.
     const bool fast_coast = coasting && IsFast(t, time_s - last_time_s);
-    const double min_score =
-        coasting && !fast_coast ? options.min_reacquire_score : options.min_detection_score;
+    // The re-acquisition bar guards a window the coast has widened, where a look-alike of the
+    // marker's size may wait. While the prediction is still sharp (kTightCoastSigmaRadii) its
+    // gate spans about a radius, where no other disc of that size fits without overlapping the
+    // marker: a detection there is the marker, and its score says how dark the frame is, not
+    // who it is (brightness preset, seed 11, gain ~0.15: the marker's fits scored 0.36..0.63
+    // from frame to frame; one frame without a fit and the next ones at 0.36, 0.6 px from the
+    // truth, were refused until the coast's still prediction had lost it).
+    const bool tight_coast =
+        coasting && t.filter.PositionSigmaPx() <= kTightCoastSigmaRadii * reference_r;
+    const double min_score = coasting && !fast_coast && !tight_coast ? options.min_reacquire_score
+                                                                     : options.min_detection_score;
     if (d.score < min_score || !(d.circle.r > kMinOutputRadiusPx)) return kForbiddenCost;
     if (std::abs(d.circle.r - reference_r) > options.max_radius_change * reference_r + 0.75)
       return kForbiddenCost;
