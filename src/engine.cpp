@@ -1375,7 +1375,11 @@ struct Engine::Impl {
   bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m) {
     if (t.anchor_look.empty()) return false;
     const Circle predicted = t.filter.circle();
-    if (std::abs(std::log(std::max(predicted.r, 0.5) / std::max(t.anchor_centre.r, 0.5))) >
+    // Its scale is the marker's whole-disc size's, not the filter's radius: that follows a dim
+    // marker's fits of the lit cap (brightness seed 11, marker 0 of r 12.3 px: 10.8 -> 8.6 px
+    // within a dozen frames), and the anchor, still matched within 0.5 px, was then refused as
+    // of another scale while the fits were 2-4 px off.
+    if (std::abs(std::log(std::max(t.marker_r, 0.5) / std::max(t.anchor_centre.r, 0.5))) >
         kMaxAnchorScaleLogRatio)
       return false;
     const double reach_px = 3.0 * t.filter.PositionSigmaPx() + kAnchorSearchMarginPx;
@@ -1705,10 +1709,12 @@ struct Engine::Impl {
         const double rim_contrast_gray = RimContrastOf(d.circle);
         const bool fast = IsFast(t, time_s - last_time_s);
         CircleMeasurement anchored;
-        // Only a whole disc of the marker's size: a partly hidden one is dim too, and its look
-        // is not the anchor's.
-        if (!fast && whole_disc && shows_manoeuvre && rim_contrast_gray < kDimRimContrastGray &&
-            DimAnchorMeasurement(t, &anchored)) {
+        // Only a whole disc (IsWholeDisc, inside the frame): a partly hidden one is dim too, and
+        // its look is not the anchor's. Its radius need not agree with the filter's: a dim fit's
+        // is its lit cap's, 1-3 px small, and refused there the anchor left the position to
+        // fits 2-4 px towards the light (seed 11: brightness and lowlight, marker 0).
+        if (!fast && whole_disc && rim_inside >= 1.0 && d.refined &&
+            rim_contrast_gray < kDimRimContrastGray && DimAnchorMeasurement(t, &anchored)) {
           t.filter.Update(anchored, false);
           m.position_sigma_px = std::max(m.position_sigma_px, kDimFitSigmaRadii * d.circle.r);
           m.radius_sigma_px = std::max(m.radius_sigma_px, kDimFitSigmaRadii * d.circle.r);
