@@ -50,6 +50,10 @@ constexpr double kMaxFitToLookRadii = 0.5;
 // Correlation a look match beyond the gate needs to be taken for a manoeuvre (or to veto a
 // fit far from it).
 constexpr double kManoeuvreLookCorrelation = 0.7;
+// A coasting marker whose position sigma is at most this share of its radius is taken back at
+// the score of any measurement (MeasurementCost): the filter's gate (chi^2, 3 dof, 0.999: ~4
+// sigma) then spans about a radius around the prediction.
+constexpr double kTightCoastSigmaRadii = 0.3;
 // Floor of the 1-sigma of a smeared disc's fitted centre, as a share of its radius. The fit
 // anchors the chain of look shifts (each is relative to the last estimate, so their errors
 // add up); measured on the same preset from the true centre, fits are unbiased (< 0.2 px
@@ -1153,8 +1157,17 @@ struct Engine::Impl {
     // after a coast it is taken back at the score of any measurement; its look and the gate
     // of its prediction guard it.
     const bool fast_coast = coasting && IsFast(t, time_s - last_time_s);
-    const double min_score =
-        coasting && !fast_coast ? options.min_reacquire_score : options.min_detection_score;
+    // The re-acquisition bar guards a window the coast has widened, where a look-alike of the
+    // marker's size may wait. While the prediction is still sharp (kTightCoastSigmaRadii) its
+    // gate spans about a radius, where no other disc of that size fits without overlapping the
+    // marker: a detection there is the marker, and its score says how dark the frame is, not
+    // who it is (brightness preset, seed 11, gain ~0.15: the marker's fits scored 0.36..0.63
+    // from frame to frame; one frame without a fit and the next ones at 0.36, 0.6 px from the
+    // truth, were refused until the coast's still prediction had lost it).
+    const bool tight_coast =
+        coasting && t.filter.PositionSigmaPx() <= kTightCoastSigmaRadii * reference_r;
+    const double min_score = coasting && !fast_coast && !tight_coast ? options.min_reacquire_score
+                                                                     : options.min_detection_score;
     if (d.score < min_score || !(d.circle.r > kMinOutputRadiusPx)) return kForbiddenCost;
     if (std::abs(d.circle.r - reference_r) > options.max_radius_change * reference_r + 0.75)
       return kForbiddenCost;
@@ -1376,7 +1389,11 @@ struct Engine::Impl {
   bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m) {
     if (t.anchor_look.empty()) return false;
     const Circle predicted = t.filter.circle();
-    if (std::abs(std::log(std::max(predicted.r, 0.5) / std::max(t.anchor_centre.r, 0.5))) >
+    // Its scale is the marker's whole-disc size's, not the filter's radius: that follows a dim
+    // marker's fits of the lit cap (brightness seed 11, marker 0 of r 12.3 px: 10.8 -> 8.6 px
+    // within a dozen frames), and the anchor, still matched within 0.5 px, was then refused as
+    // of another scale while the fits were 2-4 px off.
+    if (std::abs(std::log(std::max(t.marker_r, 0.5) / std::max(t.anchor_centre.r, 0.5))) >
         kMaxAnchorScaleLogRatio)
       return false;
     const double reach_px = 3.0 * t.filter.PositionSigmaPx() + kAnchorSearchMarginPx;
@@ -1719,10 +1736,12 @@ struct Engine::Impl {
         const double rim_contrast_gray = RimContrastOf(d.circle);
         const bool fast = IsFast(t, time_s - last_time_s);
         CircleMeasurement anchored;
-        // Only a whole disc of the marker's size: a partly hidden one is dim too, and its look
-        // is not the anchor's.
-        if (!fast && whole_disc && shows_manoeuvre && rim_contrast_gray < kDimRimContrastGray &&
-            DimAnchorMeasurement(t, &anchored)) {
+        // Only a whole disc (IsWholeDisc, inside the frame): a partly hidden one is dim too, and
+        // its look is not the anchor's. Its radius need not agree with the filter's: a dim fit's
+        // is its lit cap's, 1-3 px small, and refused there the anchor left the position to
+        // fits 2-4 px towards the light (seed 11: brightness and lowlight, marker 0).
+        if (!fast && whole_disc && rim_inside >= 1.0 && d.refined &&
+            rim_contrast_gray < kDimRimContrastGray && DimAnchorMeasurement(t, &anchored)) {
           t.filter.Update(anchored, false);
           m.position_sigma_px = std::max(m.position_sigma_px, kDimFitSigmaRadii * d.circle.r);
           m.radius_sigma_px = std::max(m.radius_sigma_px, kDimFitSigmaRadii * d.circle.r);
