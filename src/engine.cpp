@@ -133,6 +133,10 @@ constexpr double kDimFitSigmaRadii = 0.15;
 // radius a frame, plus a margin for the filter's speed noise: exits' markers travel up to 1.03
 // radii a frame.)
 constexpr double kMaxAnchorTravelRadii = 1.2;
+// Correlation at which the match of a marker's last look shows the whole marker: a wholly
+// visible marker matches at 0.9..1.0 frame to frame, one 30 % hidden at ~0.7
+// (kMinAnchorCorrelation).
+constexpr double kWholeLookCorrelation = 0.9;
 
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
@@ -1702,11 +1706,31 @@ struct Engine::Impl {
         }
         // A smeared whole disc: its anchor's look, matched around the fit (the prediction of a
         // fast marker is the noisier guess), measures the position (kMaxAnchorTravelRadii).
-        if (fast && whole_disc && rim_inside >= 1.0 && d.refined &&
+        // An unrefined fit (a Hough proposal whose smeared rim the refiner did not take) does
+        // too: it only places the search, which reaches 3 sigma + a margin around it, and the
+        // match must still correlate and pass the gate. Without it, a shaded ball smeared over
+        // a mid-gray background (exits, seed 11: r 9 px at 0.7..0.9 radii a frame, every fit
+        // unrefined) was placed by proposals on the lit cap, 1.3 px towards the light and
+        // 1.2 px small for 50 frames, and the frame-to-frame look chained on from there.
+        if (fast && whole_disc && rim_inside >= 1.0 &&
             t.filter.velocity_px_s().norm() * (time_s - last_time_s) <=
                 kMaxAnchorTravelRadii * d.circle.r &&
             AnchorMeasurementAround(t, d.circle, &anchored) && t.filter.Gate(anchored))
           t.filter.Update(anchored, false);
+        // A fit smaller than the marker and off its prediction is a part of its disc (the lit
+        // cap of a ball whose shaded limb sinks into a background as dark, or a disc smeared
+        // by a motion the filter does not know yet): its centre lies towards the visible part
+        // by up to the radius it lacks. A strong match of the marker's whole last look is not
+        // pulled so, and takes the position; the partial fit keeps a say as loose as its
+        // possible offset. (On exits, seed 11, a marker starting at 0.9 radii a frame was fitted
+        // at frame 1 as a 7.6 px cap of its 9.1 px disc, 2.7 px behind; its look matched at
+        // 0.94, 0.3 px off. Trusted at its 0.5 px residual, the fit set the velocity and the
+        // look chain 2..3.5 px behind for 30 frames.)
+        if (!whole_disc && rim_inside >= 1.0 && t.look_match && !t.look_is_fine &&
+            t.look_correlation >= kWholeLookCorrelation && UpdateByLook(&t, true)) {
+          m.position_sigma_px =
+              std::max(m.position_sigma_px, 0.5 * std::max(t.marker_r - d.circle.r, 0.0));
+        }
         if (t.look_match && t.look_is_fine) {
           // The look's shift from the last frame is the finer position (a streak matches a
           // streak); the fit of a smeared rim is unbiased but coarse, and anchors the chain
