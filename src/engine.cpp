@@ -137,6 +137,9 @@ constexpr double kMaxAnchorTravelRadii = 1.2;
 // visible marker matches at 0.9..1.0 frame to frame, one 30 % hidden at ~0.7
 // (kMinAnchorCorrelation).
 constexpr double kWholeLookCorrelation = 0.9;
+// Share of blur_speed_px_per_frame below which a fast marker counts as slow again (IsFast):
+// the filtered speed of a marker moving steadily is noisy by a few percent frame to frame.
+constexpr double kLeaveFastSpeedShare = 0.8;
 
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
@@ -327,6 +330,7 @@ struct Engine::Impl {
     // The look match is finer than this frame's fit (a smeared disc) and is fused with it;
     // otherwise it only seeds the fit, or stands in for a missing one.
     bool look_is_fine = false;
+    bool was_fast = false;  // IsFast as of the last frame's estimate (its hysteresis)
     // The marker's look where its position was known well (Init's circle, or a bright, whole
     // fit): a dim marker's fits are biased (DimAnchorMeasurement), and a match of this look
     // is not, nor does it drift like a chain of frame-to-frame matches.
@@ -462,8 +466,14 @@ struct Engine::Impl {
   }
 
   // A marker travelling so far per frame that its rims are smeared into ramps.
+  // With hysteresis: a marker whose speed hovers about the threshold is smeared alike on every
+  // frame, and its filtered speed's noise must not switch it between the sharp and the smeared
+  // model from frame to frame (on exits, seed 11, a marker at 5.0..5.1 px a frame alternated:
+  // every other frame its smeared rim was fitted as a sharp one, 1..1.5 px behind, and trusted
+  // at 0.2..0.4 px).
   bool IsFast(const Track& t, double dt_s) const {
-    return t.filter.velocity_px_s().norm() * dt_s > options.blur_speed_px_per_frame;
+    return t.filter.velocity_px_s().norm() * dt_s >
+           options.blur_speed_px_per_frame * (t.was_fast ? kLeaveFastSpeedShare : 1.0);
   }
   // The detector for a marker moving at its filtered velocity over dt_s.
   MarkerDetector* DetectorFor(const Track& t, double dt_s) {
@@ -1770,6 +1780,8 @@ struct Engine::Impl {
         MarkLost(&t, time_s);
       }
     }
+    for (Track& t : tracks)
+      t.was_fast = t.status != MarkerStatus::kLost && IsFast(t, time_s - last_time_s);
     if (any_lost) Reacquire(time_s);
   }
 
