@@ -133,6 +133,12 @@ constexpr double kDimFitSigmaRadii = 0.15;
 // radius a frame, plus a margin for the filter's speed noise: exits' markers travel up to 1.03
 // radii a frame.)
 constexpr double kMaxAnchorTravelRadii = 1.2;
+// AnchorScaleAt's scales: kAnchorScaleSteps each side of the filter's, kAnchorScaleStep apart
+// in ln s (a dim marker's filtered radius has been seen 10..20 % off, kMaxAnchorScaleLogRatio).
+constexpr int kAnchorScaleSteps = 4;
+constexpr double kAnchorScaleStep = 0.05;
+// 1-sigma of AnchorScaleAt's radius, as a share of the radius.
+constexpr double kAnchorScaleSigmaRadii = 0.05;
 
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
@@ -1353,10 +1359,66 @@ struct Engine::Impl {
     t->anchor_centre = c;
   }
 
-  // The position of dim marker `t` by its anchor's look, matched near the prediction, as a
-  // measurement; false when the anchor is missing, of another scale, or not found.
+  // The position of dim marker `t` by its anchor's look, matched near the prediction, and its
+  // radius by the scale of that look (AnchorScaleAt; left to the filter when it has no peak),
+  // as a measurement; false when the anchor is missing, of another scale, or not found.
   bool DimAnchorMeasurement(const Track& t, CircleMeasurement* m) {
-    return AnchorMeasurementAround(t, t.filter.circle(), m) && t.filter.Gate(*m);
+    if (!AnchorMeasurementAround(t, t.filter.circle(), m) || !t.filter.Gate(*m)) return false;
+    const double scale = AnchorScaleAt(t, m->circle);
+    if (scale > 0) {
+      m->circle.r = scale * t.anchor_centre.r;
+      m->radius_sigma_px = kAnchorScaleSigmaRadii * m->circle.r;
+    }
+    return true;
+  }
+
+  // The marker's scale relative to its anchor's look, centred at `at`: the scale s at which
+  // the frame, sampled at s times the anchor's offsets from its centre, correlates best with
+  // the anchor (a parabola through the best of kAnchorScaleSteps scales and its neighbours,
+  // in ln s); 0 when the best lies at the end of the scales searched (no peak inside) or the
+  // frame cannot be sampled. Why: a dim marker's fits are biased small, consistently (its
+  // dark limb sinks into the background), and the filter follows them down (lowlight
+  // preset, seed 11: 12 -> 6.4 px in 100 frames; its anchor's look was then refused at that
+  // scale, kMaxAnchorScaleLogRatio, and the lit cap's fits carried the centre 2-5 px towards
+  // the light). A sphere under the same light looks the same at any size: its look's scale is
+  // the unbiased measure of its radius, as its look's shift is of its position.
+  double AnchorScaleAt(const Track& t, const Circle& at) const {
+    const cv::Mat& look = t.anchor_look;
+    const int half = look.cols / 2;
+    const double ox = std::lround(t.anchor_centre.cx) - half - t.anchor_centre.cx;
+    const double oy = std::lround(t.anchor_centre.cy) - half - t.anchor_centre.cy;
+    const double s0 = std::max(at.r, 0.5) / std::max(t.anchor_centre.r, 0.5);
+    const double reach = s0 * std::exp(kAnchorScaleStep * kAnchorScaleSteps) * (half + 1.5) * 1.5;
+    EnsureGrayAround(at.cx, at.cy, reach);
+    double scores[2 * kAnchorScaleSteps + 1];
+    int best = -1;
+    for (int k = -kAnchorScaleSteps; k <= kAnchorScaleSteps; ++k) {
+      const double s = s0 * std::exp(kAnchorScaleStep * k);
+      double sa = 0, sb = 0, saa = 0, sbb = 0, sab = 0;
+      const double n = static_cast<double>(look.total());
+      for (int y = 0; y < look.rows; ++y) {
+        const std::uint8_t* row = look.ptr<std::uint8_t>(y);
+        for (int x = 0; x < look.cols; ++x) {
+          const double b = SampleGray(gray, at.cx + s * (x + ox), at.cy + s * (y + oy));
+          if (b < 0) return 0.0;
+          const double a = row[x];
+          sa += a;
+          sb += b;
+          saa += a * a;
+          sbb += b * b;
+          sab += a * b;
+        }
+      }
+      const double va = saa - sa * sa / n, vb = sbb - sb * sb / n;
+      const double ncc = va > 0 && vb > 0 ? (sab - sa * sb / n) / std::sqrt(va * vb) : -1.0;
+      scores[k + kAnchorScaleSteps] = ncc;
+      if (best < 0 || ncc > scores[best]) best = k + kAnchorScaleSteps;
+    }
+    if (best <= 0 || best >= 2 * kAnchorScaleSteps) return 0.0;
+    const double l = scores[best - 1], c = scores[best], r = scores[best + 1];
+    const double curvature = l - 2 * c + r;
+    const double offset = curvature < 0 ? std::clamp(0.5 * (l - r) / curvature, -0.5, 0.5) : 0.0;
+    return s0 * std::exp(kAnchorScaleStep * (best - kAnchorScaleSteps + offset));
   }
   // The anchor's match searched for around `around` (ungated).
   bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m) {
@@ -1692,9 +1754,13 @@ struct Engine::Impl {
         const double rim_contrast_gray = RimContrastOf(d.circle);
         const bool fast = IsFast(t, time_s - last_time_s);
         CircleMeasurement anchored;
-        // Only a whole disc of the marker's size: a partly hidden one is dim too, and its look
-        // is not the anchor's.
-        if (!fast && whole_disc && shows_manoeuvre && rim_contrast_gray < kDimRimContrastGray &&
+        // Only a disc inside the frame whose look is the anchor's whole look (a partly hidden
+        // marker is dim too; kMinAnchorCorrelation refuses its match). Not asked to be of the
+        // marker's size (IsWholeDisc, shows_manoeuvre): a dim fit shrinks onto the lit cap by
+        // 10..20 %, so that test refused the anchor exactly when the fit was most biased, and
+        // the fits then drew the filter's radius down unopposed (lowlight preset, seed 7: a
+        // 10.1 px marker at 8.0 px within 12 frames, its centre 2 px off).
+        if (!fast && d.refined && rim_inside >= 1.0 && rim_contrast_gray < kDimRimContrastGray &&
             DimAnchorMeasurement(t, &anchored)) {
           t.filter.Update(anchored, false);
           m.position_sigma_px = std::max(m.position_sigma_px, kDimFitSigmaRadii * d.circle.r);
