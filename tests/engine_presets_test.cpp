@@ -4,6 +4,7 @@
 #include <cmath>
 #include <iostream>
 #include <map>
+#include <string>
 
 #include <gtest/gtest.h>
 
@@ -120,6 +121,32 @@ INSTANTIATE_TEST_SUITE_P(Presets, EnginePresetTest,
                          ::testing::Values("athlete", "approach", "occlusion", "fast", "brightness",
                                            "distractors", "exits", "lowlight"),
                          [](const auto& info) { return info.param; });
+
+// The lowlight preset on other renderings than kSeed's: dim markers whose fits shrink onto
+// their lit caps. On seed 11 a marker's filtered radius followed those fits from 12 to 6.4 px
+// and its centre went 2-5 px towards the light for most of the clip (P@2 0.860); its radius
+// is now measured by the scale of its anchor's look.
+// px: median |r_hat - r| (not an issue 6 target; it is the drift itself: 0.79 px on seed 7 and
+// 0.63 px on seed 11 while the radius followed the dim fits, 0.14 and 0.18 px since).
+constexpr double kMaxMedianRadiusErrorPxLowlight = 0.4;
+
+class EngineLowlightSeedTest : public ::testing::TestWithParam<std::uint64_t> {};
+
+TEST_P(EngineLowlightSeedTest, MeetsTheLowlightTargets) {
+  const testing::RenderedSequence seq =
+      testing::RenderPreset("lowlight", kFramesPerPreset, GetParam());
+  const EngineRun run = RunEngine(seq);
+  const SequenceMetrics& m = run.metrics;
+  std::cout << "lowlight seed " << GetParam() << ": " << m.BriefReport() << "\n";
+  EXPECT_GE(m.precision_at_2px, kMinPrecisionAt2PxHard);
+  EXPECT_LE(m.median_error_px, kMaxMedianErrorPxHard);
+  EXPECT_LE(m.ghost_rate, kMaxGhostRate);
+  EXPECT_EQ(m.failure_events, 0);
+  EXPECT_LE(m.median_radius_error_px, kMaxMedianRadiusErrorPxLowlight);
+}
+
+INSTANTIATE_TEST_SUITE_P(Seeds, EngineLowlightSeedTest, ::testing::Values(7u, 11u),
+                         [](const auto& info) { return "seed" + std::to_string(info.param); });
 
 }  // namespace
 }  // namespace sphere
