@@ -122,14 +122,14 @@ INSTANTIATE_TEST_SUITE_P(Presets, EnginePresetTest,
                                            "distractors", "exits", "lowlight"),
                          [](const auto& info) { return info.param; });
 
-// The lowlight preset on other renderings than kSeed's: dim markers whose fits shrink onto
-// their lit caps. On seed 11 a marker's filtered radius followed those fits from 12 to 6.4 px
-// and its centre went 2-5 px towards the light for most of the clip (P@2 0.860); its radius
-// is now measured by the scale of its anchor's look.
 // px: median |r_hat - r| (not an issue 6 target; it is the drift itself: 0.79 px on seed 7 and
 // 0.63 px on seed 11 while the radius followed the dim fits, 0.14 and 0.18 px since).
 constexpr double kMaxMedianRadiusErrorPxLowlight = 0.4;
 
+// The lowlight preset on other renderings than kSeed's: dim markers whose fits shrink onto
+// their lit caps. On seed 11 a marker's filtered radius followed those fits from 12 to 6.4 px
+// and its centre went 2-5 px towards the light for most of the clip (P@2 0.860); its radius
+// is now measured by the scale of its anchor's look.
 class EngineLowlightSeedTest : public ::testing::TestWithParam<std::uint64_t> {};
 
 TEST_P(EngineLowlightSeedTest, MeetsTheLowlightTargets) {
