@@ -1364,16 +1364,10 @@ struct Engine::Impl {
         if (Distance(oc, c) < std::max(c.r, t->marker_r) + std::max(oc.r, other.marker_r)) return;
       }
     }
-    const int half = std::max(2, static_cast<int>(std::lround(c.r)));
-    const cv::Rect square(static_cast<int>(std::lround(c.cx)) - half,
-                          static_cast<int>(std::lround(c.cy)) - half, 2 * half + 1, 2 * half + 1);
-    if ((square & cv::Rect(0, 0, frame_size.width, frame_size.height)) != square) {
+    if (!CopyGraySquare(c, &t->look_storage, &t->look)) {
       t->look = cv::Mat();  // a marker at the border: its look is cut, not worth matching
       return;
     }
-    t->look = internal::ScratchMat(&t->look_storage, square.size(), CV_8U);
-    gray_lazy.Ensure(square);
-    gray(square).copyTo(t->look);
     t->look_centre = c;
     double sum = 0.0, squares = 0.0;
     for (int y = 0; y < t->look.rows; ++y) {
@@ -1390,14 +1384,20 @@ struct Engine::Impl {
 
   // Keeps the look around `c` as the marker's anchor (see Track::anchor_look).
   void StoreAnchor(Track* t, const Circle& c) {
+    if (CopyGraySquare(c, &t->anchor_look_storage, &t->anchor_look)) t->anchor_centre = c;
+  }
+
+  // Copies the gray (2r+1)-square around `c` into `out`, backed by the grow-only `storage`;
+  // false, with `out` untouched, when the square leaves the frame.
+  bool CopyGraySquare(const Circle& c, cv::Mat* storage, cv::Mat* out) {
     const int half = std::max(2, static_cast<int>(std::lround(c.r)));
     const cv::Rect square(static_cast<int>(std::lround(c.cx)) - half,
                           static_cast<int>(std::lround(c.cy)) - half, 2 * half + 1, 2 * half + 1);
-    if ((square & cv::Rect(0, 0, frame_size.width, frame_size.height)) != square) return;
-    t->anchor_look = internal::ScratchMat(&t->anchor_look_storage, square.size(), CV_8U);
+    if ((square & cv::Rect(0, 0, frame_size.width, frame_size.height)) != square) return false;
+    *out = internal::ScratchMat(storage, square.size(), CV_8U);
     gray_lazy.Ensure(square);
-    gray(square).copyTo(t->anchor_look);
-    t->anchor_centre = c;
+    gray(square).copyTo(*out);
+    return true;
   }
 
   // The position of dim marker `t` by its anchor's look, matched near the prediction, and its
