@@ -102,8 +102,7 @@ class CircleRefiner {
   // unknown, the first pass searches search_band). Why: a tracker's prediction is good to a
   // pixel or two, and the wide first search then finds a specular highlight or a clutter
   // edge stronger than a low-contrast rim on many rays; the rim itself is only searched
-  // where the prior allows it (+-2.5 sigma of centre and radius, but never less than
-  // +-0.3 r: a confident prior narrows the search, it must not make every ray fail).
+  // where the prior allows it (+-2.5 sigma of centre and radius, at least +-2 px).
   bool Refine(const cv::Mat& gray, const Circle& initial, double radius_sigma_px,
               double centre_sigma_px, RefinedCircle* out);
 
