@@ -1215,9 +1215,6 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
     const bool last = pass == options_.passes - 1;
     const bool model = last && options_.edge_locator == EdgeLocator::kShadedProfile;
     double band_lo = 0, band_hi = 0;
-    // The first, wide search only needs to land within a pixel or so: sample it coarser.
-    ray_step_px_ = pass == 0 ? std::max(options_.sample_step_px, std::min(1.0, 0.1 * c.r))
-                             : options_.sample_step_px;
     if (pass == 0) {
       double half = c.r * options_.search_band;
       if (centre_sigma_px > 0) {
@@ -1225,21 +1222,6 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
         // A ray from the prior centre meets the rim at r + (centre error . direction) + radius
         // error: 2.5 sigma of that sum covers ~99 % of rays.
         half = std::min(half, std::max(2.0, 2.5 * std::hypot(centre_sigma_px, r_sigma)));
-        // A confident prior must not narrow the band below where a rim can still be, and
-        // GradientPeaks finds a peak only with (derivative half-width + 1) samples beyond it on
-        // each side. Without this a prior of centre sigma < ~0.8 px gave 5 samples at the 1 px
-        // step and every ray failed (the detector then fell back to mask and Hough). The rim
-        // can be +-0.3 r from the prior radius whatever the prior's sigma says: the pass's
-        // gradient peak on a small shaded sphere lies inside the rim (measured on approach:
-        // 6.6 px against the final pass's 7.4 px at r 7.7), and a growing marker's radius
-        // prior lags. Above that floor the band stays the prior's 2.5 sigma: padding that as
-        // well admitted a marker's own cast shadow (its penumbra 4-5 px outside the dark limb
-        // on 15 of 48 rays at r 12, sigma 2 px in detector_bench), which with the lit arc
-        // makes a better supported circle than the rim and moved the fit by 2.4 px.
-        const int peak_support = std::max(1, static_cast<int>(std::lround(1.0 / ray_step_px_))) + 1;
-        constexpr double kMinBandRadiusShare = 0.3;
-        half = std::min(c.r * options_.search_band,
-                        std::max(half, kMinBandRadiusShare * c.r + peak_support * ray_step_px_));
       }
       band_lo = c.r - half;
       band_hi = c.r + half;
@@ -1251,6 +1233,9 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
     band_lo = std::max(band_lo, 1.0);
     int with_edges = 0;
     widths_.clear();
+    // The first, wide search only needs to land within a pixel or so: sample it coarser.
+    ray_step_px_ = pass == 0 ? std::max(options_.sample_step_px, std::min(1.0, 0.1 * c.r))
+                             : options_.sample_step_px;
     for (int i = 0; i < n; ++i) {
       const double dx = directions_[static_cast<std::size_t>(i)].x;
       const double dy = directions_[static_cast<std::size_t>(i)].y;
