@@ -191,6 +191,39 @@ TEST(CircleRefinerTest, HalfOccludedMarker) {
   }
 }
 
+// A tracker at 240 fps predicts a marker to a fraction of a pixel: that confidence must narrow
+// the search, not make it fail. Before the band's floor, a centre sigma of 0.5 px gave the
+// first pass fewer samples per ray than a gradient peak needs, every ray failed, and Refine
+// returned false for r >= ~8 px (the detector then fell back to mask and Hough candidates).
+// Clean renderer frames: on H.264 the tracked path (no shading correction under a radius
+// prior) is measured at median 0.43 px on these seeds, against ~0.3 px without the prior.
+TEST(CircleRefinerTest, ConfidentPriorRefines) {
+  constexpr double kCentreSigmaPx = 0.5;
+  constexpr double kRadiusSigmaShare = 0.08;  // MarkerDetector's prior_radius_sigma_ratio
+  constexpr double kPriorOffsetXPx = 0.3, kPriorOffsetYPx = -0.2, kPriorRadiusRatio = 1.02;
+  constexpr double kMaxMedianCentreErrorPx = 0.25;
+  constexpr double kMaxP95CentreErrorPx = 0.75;
+  const std::vector<RenderedTrial> trials = RenderTrials(12, 2, false, 3, 0.0);
+  CircleRefiner refiner{CircleRefiner::Options{}};
+  std::vector<double> errors;
+  int failures = 0;
+  for (const RenderedTrial& t : trials) {
+    const Circle prior{t.truth.cx + kPriorOffsetXPx, t.truth.cy + kPriorOffsetYPx,
+                       t.truth.r * kPriorRadiusRatio};
+    RefinedCircle fit;
+    const bool ok =
+        refiner.Refine(t.gray, prior, kRadiusSigmaShare * prior.r, kCentreSigmaPx, &fit);
+    failures += !ok;
+    EXPECT_TRUE(ok) << "r=" << t.truth.r;
+    errors.push_back(ok ? std::hypot(fit.circle.cx - t.truth.cx, fit.circle.cy - t.truth.cy) : 1e3);
+  }
+  const double median = Quantile(errors, 0.5), p95 = Quantile(errors, 0.95);
+  std::printf("confident prior (sigma %.1f px): %d of %zu failed, median %.3f p95 %.3f px\n",
+              kCentreSigmaPx, failures, trials.size(), median, p95);
+  EXPECT_LE(median, kMaxMedianCentreErrorPx);
+  EXPECT_LE(p95, kMaxP95CentreErrorPx);
+}
+
 TEST(CircleRefinerTest, FailsWithoutACircle) {
   CircleRefiner refiner{CircleRefiner::Options{}};
   cv::Mat flat(80, 80, CV_8UC1, cv::Scalar(100));
