@@ -175,8 +175,8 @@ TEST(EngineTest, FrameOfAnotherSizeOrTypeGivesAnErrorStatusNotACrash) {
   EXPECT_EQ(good.markers_found, 2);
 }
 
-TEST(EngineTest, FollowsTwoMovingMarkersWithSubPixelAccuracyAndTheirIds) {
-  const testing::RenderedSequence seq = testing::Render(TwoMarkerScene(60), true);
+// Tracks a two-marker sequence with the default engine from its frame-0 truth and scores it.
+void TrackTwoMarkersFromFrameZero(const testing::RenderedSequence& seq, SequenceMetrics* m) {
   std::vector<Circle> circles;
   std::vector<int> ids;
   seq.FirstFrameCircles(&circles, &ids);
@@ -186,7 +186,13 @@ TEST(EngineTest, FollowsTwoMovingMarkersWithSubPixelAccuracyAndTheirIds) {
   std::string error;
   const std::vector<TrajectoryRow> output = testing::TrackRestOfSequence(*engine, seq, &error);
   ASSERT_TRUE(error.empty()) << error;
-  const SequenceMetrics m = Evaluate(seq.truth, output);
+  *m = Evaluate(seq.truth, output);
+}
+
+TEST(EngineTest, FollowsTwoMovingMarkersWithSubPixelAccuracyAndTheirIds) {
+  const testing::RenderedSequence seq = testing::Render(TwoMarkerScene(60), true);
+  SequenceMetrics m;
+  ASSERT_NO_FATAL_FAILURE(TrackTwoMarkersFromFrameZero(seq, &m));
   EXPECT_EQ(m.failure_events, 0);
   EXPECT_EQ(m.identity_switches, 0);
   EXPECT_LE(m.median_error_px, kMaxStaticCentreErrorPx) << m.BriefReport();
@@ -227,16 +233,8 @@ synth::SceneOptions TouchingOrbitsScene(int frames) {
 
 TEST(EngineTest, FastMarkerCoastingBehindAnotherStaysOnItsOrbit) {
   const testing::RenderedSequence seq = testing::Render(TouchingOrbitsScene(40), true);
-  std::vector<Circle> circles;
-  std::vector<int> ids;
-  seq.FirstFrameCircles(&circles, &ids);
-  ASSERT_EQ(circles.size(), 2u);
-  auto engine = Engine::Create({});
-  engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
-  std::string error;
-  const std::vector<TrajectoryRow> output = testing::TrackRestOfSequence(*engine, seq, &error);
-  ASSERT_TRUE(error.empty()) << error;
-  const SequenceMetrics m = Evaluate(seq.truth, output);
+  SequenceMetrics m;
+  ASSERT_NO_FATAL_FAILURE(TrackTwoMarkersFromFrameZero(seq, &m));
   EXPECT_EQ(m.failure_events, 0) << m.BriefReport();
   EXPECT_EQ(m.identity_switches, 0) << m.BriefReport();
 }
