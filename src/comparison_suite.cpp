@@ -42,6 +42,9 @@ constexpr double kHoughGateMarginPx = 20.0;
 // Radius range of the Hough baseline, as shares of the smallest and largest followed radius.
 constexpr double kHoughRadiusLow = 0.7;
 constexpr double kHoughRadiusHigh = 1.5;
+// Largest change of a marker's radius the Hough baseline accepts between frames, as a ratio:
+// at 240 fps a ball approaching the camera grows by a few percent a frame.
+constexpr double kHoughSizeChangeMax = 1.25;
 // Share of the marker radius over which its brightness (V) is averaged: the rim is blurred
 // into the background.
 constexpr double kValueDiscShare = 0.7;
@@ -205,6 +208,11 @@ TimedRows RunHoughBaseline(const Clip& clip) {
         const CircleCandidate* best = nullptr;
         double best_d = gate_px;
         for (const CircleCandidate& c : candidates) {
+          // A marker's own size bounds what it can become from one frame to the next; without
+          // this a neighbouring larger circle (a wheel, a distractor) is taken, widens the
+          // shared radius range and the baseline runs away to ever larger, slower searches.
+          const double size_ratio = c.circle.r / track.last.r;
+          if (size_ratio * kHoughSizeChangeMax < 1.0 || size_ratio > kHoughSizeChangeMax) continue;
           const double d = std::hypot(c.circle.cx - track.last.cx, c.circle.cy - track.last.cy);
           if (d <= best_d) {
             best_d = d;
