@@ -4,6 +4,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <numeric>
 #include <stdexcept>
 
@@ -81,6 +82,21 @@ void Morph(const cv::Mat& src, const std::vector<cv::Point>& offsets, bool erode
   }
 }
 
+// First index in [from, end) where row[i] is non-zero (`foreground`) or zero (otherwise);
+// `end` when there is none. Eight pixels at a time across uniform stretches.
+int NextWhere(const std::uint8_t* row, int from, int end, bool foreground) {
+  int i = from;
+  const std::uint64_t uniform = foreground ? 0 : ~std::uint64_t{0};
+  while (i + 8 <= end) {
+    std::uint64_t word;
+    std::memcpy(&word, row + i, sizeof(word));
+    if (word != uniform) break;
+    i += 8;
+  }
+  while (i < end && (row[i] != 0) != foreground) ++i;
+  return i;
+}
+
 int FindRoot(const std::vector<int>& parent, int i) {
   while (parent[static_cast<std::size_t>(i)] != i) i = parent[static_cast<std::size_t>(i)];
   return i;
@@ -133,37 +149,40 @@ int ConnectedComponents(const cv::Mat& mask, cv::Mat* labels, std::vector<int>* 
     int* l = labels->ptr<int>(y);
     const int* up = y > 0 ? labels->ptr<int>(y - 1) : nullptr;
     const int block_row = (y / 2) * blocks_per_row;
-    for (int x = 0; x < cols; ++x) {
-      if (m[x] == 0) {
-        l[x] = 0;
-        continue;
+    // Run by run instead of pixel by pixel (the same components; provisional labels differ,
+    // which no caller reads but through `parent`): a run of foreground is one set, joined
+    // with every labelled pixel above it and diagonally beyond its ends. Most of a mask is
+    // long runs of either value, and a run costs one fill and one scan of the row above.
+    int x = 0;
+    while (x < cols) {
+      const int run_start = NextWhere(m, x, cols, true);
+      std::fill(l + x, l + run_start, 0);
+      if (run_start >= cols) break;
+      const int run_end = NextWhere(m, run_start, cols, false);  // one past the run
+      int label = 0;
+      if (up != nullptr) {
+        const int lo = std::max(0, run_start - 1), hi = std::min(cols, run_end + 1);
+        int last = 0;
+        for (int u = lo; u < hi; ++u) {
+          const int above = up[u];
+          if (above == 0 || above == last) continue;
+          last = above;
+          label = label == 0 ? above : Union(parent, label, above);
+        }
       }
-      const int a = up != nullptr && x > 0 ? up[x - 1] : 0;
-      const int b = up != nullptr ? up[x] : 0;
-      const int c = up != nullptr && x + 1 < cols ? up[x + 1] : 0;
-      const int d = x > 0 ? l[x - 1] : 0;
-      int label;
-      // b touches a, c and d; a touches d: only c with a (or d) can be two sets yet.
-      if (b != 0) {
-        label = b;
-      } else if (c != 0) {
-        label = a != 0 ? Union(parent, c, a) : d != 0 ? Union(parent, c, d) : c;
-      } else if (a != 0) {
-        label = a;
-      } else if (d != 0) {
-        label = d;
-      } else {
+      if (label == 0) {
         label = static_cast<int>(parent->size());
         parent->push_back(label);
-        label_stats->push_back({x, y, x, y, 0, block_row + x / 2});
+        label_stats->push_back({run_start, y, run_start, y, 0, block_row + run_start / 2});
       }
-      l[x] = label;
+      std::fill(l + run_start, l + run_end, label);
       std::array<int, kLabelStats>& st = (*label_stats)[static_cast<std::size_t>(label)];
-      st[kLeft] = std::min(st[kLeft], x);
-      st[kRight] = std::max(st[kRight], x);
-      st[kBottom] = y;  // rows come in order; kTop was set by the label's first pixel
-      ++st[kArea];
-      st[kFirstBlock] = std::min(st[kFirstBlock], block_row + x / 2);
+      st[kLeft] = std::min(st[kLeft], run_start);
+      st[kRight] = std::max(st[kRight], run_end - 1);
+      st[kBottom] = y;  // rows come in order; kTop was set by the label's first run
+      st[kArea] += run_end - run_start;
+      st[kFirstBlock] = std::min(st[kFirstBlock], block_row + run_start / 2);
+      x = run_end;
     }
   }
   // Parents never exceed their label, so one forward pass leaves every label on its root.
@@ -436,20 +455,25 @@ void HsvDetector::ComputeMask(const cv::Mat& frame, const cv::Rect& roi) {
 }
 
 void HsvDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
-                         std::vector<CircleCandidate>* out) {
+                         std::vector<CircleCandidate>* out, std::size_t used) {
   internal::CheckFrameAndRoi("HsvDetector::Detect", frame, roi);
   ComputeMask(frame, roi);
-  DetectWithLastMask(frame, roi, out);
+  DetectWithLastMask(frame, roi, out, used);
 }
 
 void HsvDetector::DetectWithLastMask(const cv::Mat& frame, const cv::Rect& roi,
-                                     std::vector<CircleCandidate>* out) {
+                                     std::vector<CircleCandidate>* out, std::size_t used) {
   internal::CheckFrameAndRoi("HsvDetector::Detect", frame, roi);
   if (roi != roi_ || raw_mask_.empty()) ComputeMask(frame, roi);
   split_.clear();
   merged_boxes_.clear();
+  // Split discs follow every whole component in `out`: once the whole ones reach `used`, the
+  // caller drops every split disc, and their search (erosions and labellings of the merged
+  // components, a third of a cluttered full-frame call) would be wasted.
+  const std::size_t split_below =
+      used >= kAllCandidates - out->size() ? kAllCandidates : out->size() + used;
   if (options_.extra_signatures.empty()) {
-    ComponentsOf(raw_mask_, roi, out);
+    ComponentsOf(raw_mask_, roi, out, split_below);
     out->insert(out->end(), split_.begin(), split_.end());
     return;
   }
@@ -464,7 +488,7 @@ void HsvDetector::DetectWithLastMask(const cv::Mat& frame, const cv::Rect& roi,
     } else {
       SignatureMask(hsv_, sig, &sig_mask_);
     }
-    ComponentsOf(sig_mask_, roi, out);
+    ComponentsOf(sig_mask_, roi, out, split_below);
   }
   // Discs split out of merged components after every signature's whole ones: they are the
   // weaker evidence, and a caller refining only the first candidates should reach those first.
@@ -472,7 +496,7 @@ void HsvDetector::DetectWithLastMask(const cv::Mat& frame, const cv::Rect& roi,
 }
 
 void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
-                               std::vector<CircleCandidate>* out) {
+                               std::vector<CircleCandidate>* out, std::size_t split_below) {
   const int scale = options_.downscale;
   mask_ = internal::ScratchMat(&mask_storage_, raw.size(), CV_8U);
   if (!kernel_.empty()) {
@@ -536,6 +560,7 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
     c.colour_score = ColourScore(c.circle);
     out->push_back(c);
   }
+  if (out->size() >= split_below) return;
   // Largest merged components first, as for the whole ones.
   std::sort(merged_.begin(), merged_.end(), [&](int a, int b) {
     return stats_.at<int>(a, cv::CC_STAT_AREA) > stats_.at<int>(b, cv::CC_STAT_AREA);

@@ -435,11 +435,14 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   };
   double best_score = 0.0;
   for (const CircleCandidate& c : refined_) best_score = std::max(best_score, c.score);
+  // refine_from reads at most max_refined candidates from the start of raw_.
+  const auto max_refined = static_cast<std::size_t>(options_.max_refined);
   if (use_hsv) {
     if (mask_computed) {
-      hsv.DetectWithLastMask(frame, roi, &raw_);  // ColourScore above only read the mask
+      // ColourScore above only read the mask.
+      hsv.DetectWithLastMask(frame, roi, &raw_, max_refined);
     } else {
-      hsv.Detect(frame, roi, &raw_);
+      hsv.Detect(frame, roi, &raw_, max_refined);
     }
     best_score = std::max(best_score, refine_from(0, true, 0.0, false));
   }
@@ -454,7 +457,11 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   const bool merged_search = full && use_hsv && !use_hough &&
                              options_.source == DetectorSource::kBoth &&
                              options_.merged_blob_hough && !hsv.merged_boxes().empty();
-  if ((use_hough && !settled) || merged_search) {
+  // With the mask's candidates at max_refined, refine_from drops every Hough circle (the
+  // whole-frame Hough shares their budget): the search, most of a full_frame_hough call,
+  // would be wasted.
+  const bool hough_refinable = raw_.size() < max_refined;
+  if ((use_hough && !settled && hough_refinable) || merged_search) {
     const std::size_t first = raw_.size();
     if (use_hough) {
       hough.Detect(frame, roi, &raw_);

@@ -68,11 +68,17 @@ class HsvDetector {
 
   explicit HsvDetector(const Options& options);
 
+  // Detect's `used` default: the caller reads every candidate.
+  static constexpr std::size_t kAllCandidates = static_cast<std::size_t>(-1);
+
   // Appends candidates found in `roi` of `frame` (gray, BGR or BGRA; see frame_format.hpp) to
   // `out`, in frame coordinates, largest first, then the discs split out of merged components
   // (see split_merged_components). colour_score and fill_ratio are set.
+  // `used`: how many of the appended candidates the caller reads (it drops the rest); once that
+  // many whole components are found, the split discs that would follow them are not searched.
   // Throws std::invalid_argument for an empty or unusable frame or an roi not inside the frame.
-  void Detect(const cv::Mat& frame, const cv::Rect& roi, std::vector<CircleCandidate>* out);
+  void Detect(const cv::Mat& frame, const cv::Rect& roi, std::vector<CircleCandidate>* out,
+              std::size_t used = kAllCandidates);
 
   // Only the signature mask of `roi` (no morphology, no components): enough for ColourScore.
   // Same frame and roi rules as Detect.
@@ -82,7 +88,7 @@ class HsvDetector {
   // (a colour conversion of the window): the caller guarantees that `frame` is the one that
   // call saw, unchanged. A different roi computes the mask as Detect does.
   void DetectWithLastMask(const cv::Mat& frame, const cv::Rect& roi,
-                          std::vector<CircleCandidate>* out);
+                          std::vector<CircleCandidate>* out, std::size_t used = kAllCandidates);
 
   // Share (0..1) of the pixels of `circle`'s disc, inside the last Detect's roi, that matched
   // the signature (before morphology). 0 when the disc misses that roi.
@@ -102,7 +108,9 @@ class HsvDetector {
   const Options& options() const { return options_; }
 
  private:
-  void ComponentsOf(const cv::Mat& raw, const cv::Rect& roi, std::vector<CircleCandidate>* out);
+  // Splits merged components only while out holds fewer than `split_below` candidates.
+  void ComponentsOf(const cv::Mat& raw, const cv::Rect& roi, std::vector<CircleCandidate>* out,
+                    std::size_t split_below);
   // Discs in the eroded component `label` of the last ComponentsOf (see split_merged_components).
   void DiscsInMergedComponent(int label, const cv::Rect& roi, std::vector<CircleCandidate>* out);
   // Adds component `label`'s box to merged_boxes_ (frame coordinates).
