@@ -561,11 +561,19 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
     out->push_back(c);
   }
   if (out->size() >= split_below) return;
+  // Split discs beyond what the caller reads are dropped too: the search stops once split_
+  // holds them (this signature's whole components are all in out already; a later
+  // signature's only move the cut earlier).
+  split_cap_ =
+      std::min(static_cast<std::size_t>(options_.max_candidates), split_below - out->size());
   // Largest merged components first, as for the whole ones.
   std::sort(merged_.begin(), merged_.end(), [&](int a, int b) {
     return stats_.at<int>(a, cv::CC_STAT_AREA) > stats_.at<int>(b, cv::CC_STAT_AREA);
   });
-  for (int i : merged_) DiscsInMergedComponent(i, roi, &split_);
+  for (int i : merged_) {
+    if (split_.size() >= split_cap_) break;
+    DiscsInMergedComponent(i, roi, &split_);
+  }
 }
 
 void HsvDetector::RecordMergedBox(int label, const cv::Rect& roi) {
@@ -647,10 +655,6 @@ void HsvDetector::DiscsInMergedComponent(int label, const cv::Rect& roi,
   // surroundings, are settled and not eroded further.
   constexpr double kDeeperErosion = 1.25;
   const std::size_t first_found = out->size();
-  for (int y = 0; y < bh; ++y) {
-    std::uint8_t* m = core_mask_.ptr<std::uint8_t>(y);
-    for (int x = 0; x < bw; ++x) m[x] = 255;
-  }
   // Deeper erosion is for a few markers overlapping each other; a component larger than
   // kMaxOverlappingDiscs of the largest markers is a surface (a wall, a sleeve) whose marker,
   // if any, the first erosion already parts from it. Eroding such a surface step by step cost
@@ -663,16 +667,23 @@ void HsvDetector::DiscsInMergedComponent(int label, const cv::Rect& roi,
                                    : std::min<double>(deepest, 3.0 * max_r);
   for (double depth = erosion; 3.0 * depth < max_depth; depth *= kDeeperErosion) {
     const int threshold = static_cast<int>(std::lround(3.0 * depth));
+    const bool first_depth = depth == erosion;  // the whole component is left to erode
     bool any = false;
     for (int y = 0; y < bh; ++y) {
       const int* d = distance_.ptr<int>(y);
       std::uint8_t* m = core_mask_.ptr<std::uint8_t>(y);
       for (int x = 0; x < bw; ++x) {
-        m[x] = m[x] != 0 && d[x] >= threshold ? 255 : 0;
+        m[x] = (first_depth || m[x] != 0) && d[x] >= threshold ? 255 : 0;
         any = any || m[x] != 0;
       }
     }
     if (!any || !CoresToDiscs(bx, by, depth, first_found, roi, out)) return;
+    // Nothing left to erode (every core settled), or no deeper erosion to come: done.
+    const bool deeper = 3.0 * depth * kDeeperErosion < max_depth;
+    if (!deeper || std::none_of(unresolved_.begin(), unresolved_.end(),
+                                [](std::uint8_t u) { return u != 0; })) {
+      return;
+    }
     // What is left to erode: the pixels of this depth's cores that were not disc-shaped.
     for (int y = 0; y < bh; ++y) {
       const int* l = core_labels_.ptr<int>(y);
@@ -737,7 +748,7 @@ bool HsvDetector::CoresToDiscs(int bx, int by, double erosion, std::size_t first
     const double ring_share = (outer * kRingOuter * kRingOuter - inner * kRingInner * kRingInner) /
                               (kRingOuter * kRingOuter - kRingInner * kRingInner);
     if (ring_share > options_.split_max_ring_share) continue;
-    if (out->size() >= static_cast<std::size_t>(options_.max_candidates)) return false;
+    if (out->size() >= split_cap_) return false;
     c.fill_ratio = std::min(1.0, area / (CV_PI * r_box * r_box));
     c.colour_score = ColourScore(c.circle);
     out->push_back(c);

@@ -137,6 +137,7 @@ class HsvDetector {
   // the components of its eroded core (own buffers: labels_/stats_ are still being read).
   std::vector<int> merged_;
   std::vector<CircleCandidate> split_;  // discs found in them, appended after all components
+  std::size_t split_cap_ = 0;           // split_ is full at this size (see ComponentsOf)
   std::vector<cv::Rect> merged_boxes_;  // see merged_boxes()
   cv::Mat distance_, core_mask_, core_labels_, core_stats_;
   cv::Mat distance_storage_, core_mask_storage_, core_labels_storage_, core_stats_storage_;
