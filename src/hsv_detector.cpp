@@ -609,38 +609,44 @@ void HsvDetector::DiscsInMergedComponent(int label, const cv::Rect& roi,
   const int bw = stats_.at<int>(label, cv::CC_STAT_WIDTH);
   const int bh = stats_.at<int>(label, cv::CC_STAT_HEIGHT);
   const cv::Size size(bw, bh);
-  distance_ = internal::ScratchMat(&distance_storage_, size, CV_32S);
-  constexpr int kFar = 1 << 28;
+  // With a border of zeros (background) around the box, so that the passes need no bounds
+  // checks; distance_ is the box inside it.
+  cv::Mat padded = internal::ScratchMat(&distance_storage_, cv::Size(bw + 2, bh + 2), CV_32S);
+  std::fill(padded.ptr<int>(0), padded.ptr<int>(0) + bw + 2, 0);
+  std::fill(padded.ptr<int>(bh + 1), padded.ptr<int>(bh + 1) + bw + 2, 0);
+  for (int y = 1; y <= bh; ++y) {
+    padded.ptr<int>(y)[0] = 0;
+    padded.ptr<int>(y)[bw + 1] = 0;
+  }
+  distance_ = padded(cv::Rect(1, 1, bw, bh));
   // Forward pass; pixels outside the box and of other components are background.
   for (int y = 0; y < bh; ++y) {
     const int* l = labels_.ptr<int>(by + y) + bx;
-    int* d = distance_.ptr<int>(y);
-    const int* up = y > 0 ? distance_.ptr<int>(y - 1) : nullptr;
+    int* d = padded.ptr<int>(y + 1) + 1;
+    const int* up = padded.ptr<int>(y) + 1;
+    int last_label = 0;  // labels come in runs: one look-up of its set per run
+    bool last_inside = false;
     for (int x = 0; x < bw; ++x) {
-      if (l[x] == 0 || parent_[static_cast<std::size_t>(l[x])] != root) {
+      if (l[x] != last_label) {
+        last_label = l[x];
+        last_inside = last_label != 0 && parent_[static_cast<std::size_t>(last_label)] == root;
+      }
+      if (!last_inside) {
         d[x] = 0;
         continue;
       }
-      int v = kFar;
-      v = std::min(v, (x > 0 ? d[x - 1] : 0) + 3);
-      v = std::min(v, (up != nullptr ? up[x] : 0) + 3);
-      v = std::min(v, (up != nullptr && x > 0 ? up[x - 1] : 0) + 4);
-      v = std::min(v, (up != nullptr && x + 1 < bw ? up[x + 1] : 0) + 4);
-      d[x] = v;
+      d[x] = std::min(std::min(d[x - 1], up[x]) + 3, std::min(up[x - 1], up[x + 1]) + 4);
     }
   }
   core_mask_ = internal::ScratchMat(&core_mask_storage_, size, CV_8U);
   int deepest = 0;  // chamfer distance of the component's innermost pixel
   for (int y = bh - 1; y >= 0; --y) {
-    int* d = distance_.ptr<int>(y);
-    const int* down = y + 1 < bh ? distance_.ptr<int>(y + 1) : nullptr;
+    int* d = padded.ptr<int>(y + 1) + 1;
+    const int* down = padded.ptr<int>(y + 2) + 1;
     for (int x = bw - 1; x >= 0; --x) {
       if (d[x] != 0) {
-        int v = d[x];
-        v = std::min(v, (x + 1 < bw ? d[x + 1] : 0) + 3);
-        v = std::min(v, (down != nullptr ? down[x] : 0) + 3);
-        v = std::min(v, (down != nullptr && x + 1 < bw ? down[x + 1] : 0) + 4);
-        v = std::min(v, (down != nullptr && x > 0 ? down[x - 1] : 0) + 4);
+        const int v = std::min(d[x], std::min(std::min(d[x + 1], down[x]) + 3,
+                                              std::min(down[x + 1], down[x - 1]) + 4));
         d[x] = v;
         deepest = std::max(deepest, v);
       }
