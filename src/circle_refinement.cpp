@@ -206,13 +206,16 @@ void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, do
     // Sharpness: the step across the peak against its slope. A ramp much wider than the blur
     // (the shading's terminator, a soft shadow) is not a rim.
     const int gap = 2 * half;
-    if (k - gap - half >= 0 && k + gap + half < n) {
-      double inner = 0, outer = 0;
+    double inner = 0, outer = 0;
+    const bool has_levels = k - gap - half >= 0 && k + gap + half < n;
+    if (has_levels) {
       for (int j = 0; j <= half; ++j) {
         inner += profile_[static_cast<std::size_t>(k - gap - j)];
         outer += profile_[static_cast<std::size_t>(k + gap + j)];
       }
-      const double step_height = std::abs(outer - inner) / (half + 1);
+      inner /= half + 1;
+      outer /= half + 1;
+      const double step_height = std::abs(outer - inner);
       if (step_height / (b * std::sqrt(2.0 * CV_PI)) > 1.25 * options_.max_edge_sigma_px) {
         continue;
       }
@@ -222,6 +225,9 @@ void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, do
     if (denom < 0) offset = std::clamp(0.5 * (a - c) / denom, -0.5, 0.5);
     const double rho = rho0 + (k + offset) * step;
     EdgePoint e{cx + rho * dx, cy + rho * dy, 1.0, -d * slope_to_step};
+    e.inside_level = inner;
+    e.outside_level = outer;
+    e.has_levels = has_levels;
     strongest = std::max(strongest, b);
     // Insert by strength, keeping at most max_edges.
     int pos = ray->count;
@@ -827,6 +833,56 @@ bool CircleRefiner::AlongNormal(const EdgePoint& e, const Circle& c) const {
   return std::abs(e.gx * ex + e.gy * ey) >= min_normal_cos_ * d;
 }
 
+void CircleRefiner::DropBackgroundSteps() {
+  // A rim's polarity (limb brighter or darker than what lies behind it) may change along the
+  // rim, but only one way: where the limb is darker than the background (a side-lit sphere's
+  // dark limb on a light surface). A step of the minority polarity whose limb side is at the
+  // level the rest of the rim sees outside is not that: the limb there has no contrast at all
+  // (a dim limb whose ambient level equals the background), and the step is a brighter (or
+  // darker) object beyond the rim, a pixel or two outside it, on the line the ray happens to
+  // cross next. Kept, such edges form a detached arc that a circle larger than the rim (a
+  // radius prior a few % high) explains as well as the rim, and the fit slides onto it.
+  double polarity = 0;
+  for (const Ray& ray : rays_) {
+    for (int j = 0; j < ray.count; ++j) polarity += ray.edges[j].contrast;
+  }
+  if (polarity == 0) return;
+  const double sign = polarity > 0 ? 1.0 : -1.0;
+  scratch_.clear();
+  for (const Ray& ray : rays_) {
+    for (int j = 0; j < ray.count; ++j) {
+      const EdgePoint& e = ray.edges[j];
+      if (e.has_levels && e.contrast * sign > 0) scratch_.push_back(e.outside_level);
+    }
+  }
+  // Too few majority edges to say what the background's level is.
+  constexpr std::size_t kMinBackgroundSamples = 5;
+  if (scratch_.size() < kMinBackgroundSamples) return;
+  auto mid = scratch_.begin() + static_cast<std::ptrdiff_t>(scratch_.size() / 2);
+  std::nth_element(scratch_.begin(), mid, scratch_.end());
+  const double background = *mid;
+  // Which side of the step departs from the background's level: for a dark limb on a
+  // uniform background the inside does (by the whole step), for a background step beyond a
+  // contrast-less limb the outside does. Dropped when the outside departs by at least half
+  // the step more than the inside.
+  constexpr double kMinLimbShareOfStep = 0.5;
+  for (Ray& ray : rays_) {
+    int kept = 0;
+    for (int j = 0; j < ray.count; ++j) {
+      const EdgePoint& e = ray.edges[j];
+      const bool minority = e.has_levels && e.contrast * sign < 0;
+      const double step = std::abs(e.outside_level - e.inside_level);
+      if (minority && step >= min_contrast_ &&
+          std::abs(e.outside_level - background) - std::abs(e.inside_level - background) >
+              kMinLimbShareOfStep * step) {
+        continue;
+      }
+      ray.edges[kept++] = e;
+    }
+    ray.count = kept;
+  }
+}
+
 namespace {
 // Circle through three points; false when they are (nearly) collinear.
 bool CircleThrough(double x1, double y1, double x2, double y2, double x3, double y3, Circle* c) {
@@ -1290,6 +1346,13 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
         if (check_normals) EdgeNormal(gray, &e);
       }
     }
+    // Only where a gradient pass keeps several hypotheses per ray to choose from, and only
+    // under a radius prior (the tracked path), where a detached arc can pull the fit: measured
+    // without a prior (raw candidates, whose support decides whether they exist), it cost
+    // recall on the real footage (av1 0.648 -> 0.630; a rim in front of a brighter surface
+    // loses those edges, which a raw candidate cannot spare), and applied in the final pass (one
+    // crossing per ray) as well, the brightness sweep's detection rate (0.992 -> 0.988).
+    if (!last && !arc_mode) DropBackgroundSteps();
     Circle fitted = c;
     if (pass < 1) {
       const double tolerance = pass == 0 ? std::max(1.0, 0.06 * c.r) : std::max(0.6, 0.03 * c.r);

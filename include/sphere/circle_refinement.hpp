@@ -117,6 +117,10 @@ class CircleRefiner {
     double weight = 0;      // relative confidence, > 0
     double contrast = 0;    // gray levels, signed step inside minus outside
     double gx = 0, gy = 0;  // unit image gradient at the point; (0, 0) when too weak to tell
+    // Gray levels of the step's two sides next to the point (inside: towards the centre);
+    // has_levels false when the ray was too short to measure them.
+    double inside_level = 0, outside_level = 0;
+    bool has_levels = false;
   };
   // Up to kMaxEdges edge hypotheses on one ray; the fit uses the one nearest the circle.
   static constexpr int kMaxEdges = 3;
@@ -182,6 +186,9 @@ class CircleRefiner {
   Circle ArcConsensusStart(const Circle& current, const Circle& initial, double tolerance_px);
   // Algebraic circle through each ray's edge nearest `around` (within tolerance_px).
   bool KasaFit(const Circle& around, double tolerance_px, Circle* out) const;
+  // Drops the edge hypotheses of the rim's minority polarity whose limb side is at the
+  // background's level (see the .cpp).
+  void DropBackgroundSteps();
   // Sets e->gx, e->gy from a Sobel gradient of `gray` at the point.
   static void EdgeNormal(const cv::Mat& gray, EdgePoint* e);
   // The edge's gradient is within max_normal_angle_deg of the normal of `c` (either sign).
