@@ -1347,11 +1347,11 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
       }
     }
     // Only where a gradient pass keeps several hypotheses per ray to choose from, and only
-    // under a radius prior (the tracked path), where a detached arc can pull the fit: measured
-    // without a prior (raw candidates, whose support decides whether they exist), it cost
-    // recall on the real footage (av1 0.648 -> 0.630; a rim in front of a brighter surface
-    // loses those edges, which a raw candidate cannot spare), and applied in the final pass (one
-    // crossing per ray) as well, the brightness sweep's detection rate (0.992 -> 0.988).
+    // under a radius prior (the tracked path), where a detached arc can pull the fit. Measured:
+    // also without a prior (raw candidates, whose support decides whether they exist) it cost
+    // recall on the real footage (av1 0.648 -> 0.630, not analysed further); in every pass, the
+    // final one (one crossing per ray) included, also the brightness sweep's ROI detection rate
+    // (0.992 -> 0.988).
     if (!last && !arc_mode) DropBackgroundSteps();
     Circle fitted = c;
     if (pass < 1) {
