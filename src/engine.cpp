@@ -1332,6 +1332,13 @@ struct Engine::Impl {
       // And only on a strong match: a marker still partly hidden matches weakly, and so do
       // pieces of background that the wide window of a coast takes in.
       if (t->look_correlation < kManoeuvreLookCorrelation) return false;
+      // Nor while its prediction lies behind another marker: it is expected hidden there, so a
+      // look found elsewhere is either the prediction off by more than that marker's radius
+      // or a look-alike in the coast's wide window (in the touching-orbits test a panel's
+      // corner 23 px away matched the hidden marker's smeared look at 0.80 and took it away
+      // for good). A marker that did come out sooner is taken back by a fit of its rim, which
+      // must still look like it and pass the gate (MeasurementCost).
+      if (HiddenBehindOtherMarker(*t)) return false;
     }
     // A fast marker's look found well beyond the gate is a turn the filter's noise level did
     // not allow for (the fit of its smeared rim was missed or gated out): the prediction is
@@ -1593,6 +1600,19 @@ struct Engine::Impl {
       if (distance >= options.min_separation_radii * std::max({oc.r, other.marker_r, c.r}))
         continue;
       if (other.status == MarkerStatus::kMeasured || distance < own_distance) return true;
+    }
+    return false;
+  }
+
+  // Whether the prediction of `self` puts its centre inside the disc of another marker that is
+  // measured (on this frame, or on the last one if not yet updated): that marker is in front
+  // of it, since a hidden marker is not measured.
+  bool HiddenBehindOtherMarker(const Track& self) const {
+    const Circle c = self.filter.circle();
+    for (const Track& other : tracks) {
+      if (&other == &self || other.status != MarkerStatus::kMeasured) continue;
+      const Circle oc = other.filter.circle();
+      if (Distance(oc, c) < std::max(oc.r, other.marker_r)) return true;
     }
     return false;
   }
