@@ -138,15 +138,22 @@ constexpr double kDimFitSigmaRadii = 0.15;
 // trailing rims, ramps whose crossing moves with the shading and the background behind them
 // (on the exits preset, H.264, markers at 8..12 px/frame: fits 0.84 px sd along the motion
 // and 0.72 px across it, with per-marker biases of 0.5..0.7 px that the filter follows; the
-// frame-to-frame look inherits the filtered error). A straight smear is symmetric about the
-// mid-exposure centre, in the anchor's look and in this frame alike, so their correlation
-// still peaks at the centre whatever the two smears' lengths and directions (the anchor's
-// match there: 0.19 px sd across the motion). Beyond a radius a frame the look is mostly the
-// streak, which a curved path bends (the fast preset's 1.5..1.9 radii a frame on arcs: its
-// matches were 1.2..2.3 px off), and only the fit and the frame-to-frame look are used. (A
-// radius a frame, plus a margin for the filter's speed noise: exits' markers travel up to 1.03
-// radii a frame.)
-constexpr double kMaxAnchorTravelRadii = 1.2;
+// frame-to-frame look inherits the filtered error; on the fast preset, 18..24 px/frame, fits
+// are 1.7..2.2 px off median, 1.9..2.6 px sd along the motion). A straight smear is symmetric
+// about the mid-exposure centre, in the anchor's look and in this frame alike, so their
+// correlation still peaks at the centre whatever the two smears' lengths and directions (the
+// anchor's match there: 0.19 px sd across the motion). This holds on the fast preset's arcs
+// too (1.2..2.7 radii a frame, orbits of 70..170 px: the smear's sagitta is a few tenths of a
+// pixel): its anchor matches are 0.27 / 0.60 / 1.13 px off median on seeds 7 / 2019 / 11,
+// against 0.32 / 0.66 / 1.11 px for the frame-to-frame look, and with them the three seeds'
+// P@2 went from 0.951 / 0.879 / 0.897 to 0.992 / 0.976 / 0.947. (An earlier bound of 1.2 radii a
+// frame rested on matches 1.2..2.3 px off there, measured while the renderer drew frame 0,
+// where the anchor is taken, 1.3..1.5 px ahead of its truth.) The bound that remains is the
+// anchor's square itself (a radius each side of the centre, StoreAnchor): the smear, at most a
+// frame's travel (exposure <= frame interval), must stay shorter than about the disc's diameter at
+// a typical half-frame shutter for the square to hold the streak's round ends; a longer
+// streak's middle defines no position along the motion.
+constexpr double kMaxAnchorTravelRadii = 3.0;
 // Correlation at which the match of a marker's last look shows the whole marker: a wholly
 // visible marker matches at 0.9..1.0 frame to frame, one 30 % hidden at ~0.7
 // (kMinAnchorCorrelation).
