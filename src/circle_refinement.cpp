@@ -112,20 +112,20 @@ inline bool Sample(const cv::Mat& gray, double x, double y, double* value) {
   return true;
 }
 
-// Least-squares line v = a + b t over samples k in [k0, k1] of `profile` (t_k = t0 + k step).
-bool FitLine(const std::vector<double>& profile, int k0, int k1, double t0, double step, double* a,
-             double* b) {
+// Least-squares line v = a + b t over samples k in [k0, k1] of `profile` (t_k = t0 + k step);
+// `positions` holds the sums of 1, t and t^2 over those k (CrossingGeometryFor).
+template <typename Sums>
+bool FitLine(const std::vector<double>& profile, int k0, int k1, double t0, double step,
+             const Sums& positions, double* a, double* b) {
   if (k1 - k0 + 1 < 3) return false;
-  double s = 0, st = 0, stt = 0, sv = 0, stv = 0;
+  double sv = 0, stv = 0;
   for (int k = k0; k <= k1; ++k) {
     const double t = t0 + k * step;
     const double v = profile[static_cast<std::size_t>(k)];
-    s += 1;
-    st += t;
-    stt += t * t;
     sv += v;
     stv += t * v;
   }
+  const double s = positions.s, st = positions.st, stt = positions.stt;
   const double det = s * stt - st * st;
   if (std::abs(det) < 1e-12) return false;
   *b = (s * stv - st * sv) / det;
@@ -264,6 +264,44 @@ ProfileWindow CrossingWindow(double psf_sigma_px, double profile_half_width_px, 
 }
 }  // namespace
 
+const CircleRefiner::CrossingGeometry& CircleRefiner::CrossingGeometryFor(double t0, double step,
+                                                                          double cross_half, int n,
+                                                                          int last_inside,
+                                                                          int first_outside) {
+  CrossingGeometry& g = crossing_geometry_;
+  if (g.t0 == t0 && g.step == step && g.cross_half == cross_half && g.n == n &&
+      g.last_inside == last_inside && g.first_outside == first_outside) {
+    return g;
+  }
+  g = CrossingGeometry{};
+  g.t0 = t0;
+  g.step = step;
+  g.cross_half = cross_half;
+  g.n = n;
+  g.last_inside = last_inside;
+  g.first_outside = first_outside;
+  // Each sum accumulates in the order of k, as when it was summed beside the samples' sums,
+  // so the fits are bit-identical to that.
+  auto add = [&](PositionSums* sums, int k) {
+    const double t = t0 + k * step;
+    sums->s += 1;
+    sums->st += t;
+    sums->stt += t * t;
+  };
+  for (int k = 0; k <= last_inside; ++k) add(&g.inside, k);
+  for (int k = first_outside; k <= n - 1; ++k) add(&g.outside, k);
+  // t grows with k, so the samples within cross_half of the crossing are one run.
+  g.crossing_first = n;
+  for (int k = 0; k < n; ++k) {
+    const double t = t0 + k * step;
+    if (std::abs(t) > cross_half + 1e-9) continue;
+    g.crossing_first = std::min(g.crossing_first, k);
+    g.crossing_last = k;
+    add(&g.crossing, k);
+  }
+  return g;
+}
+
 template <typename Fill>
 bool CircleRefiner::LocateCrossing(Fill&& fill, double rho_guess, double* rho, double* contrast,
                                    double* width_out, double* outside_level,
@@ -285,26 +323,25 @@ bool CircleRefiner::LocateCrossing(Fill&& fill, double rho_guess, double* rho, d
     const int last_inside = static_cast<int>(std::floor((-gap - t0) / step + 1e-9));
     const int first_outside = static_cast<int>(std::ceil((gap - t0) / step - 1e-9));
     if (first_outside + 2 >= n) return false;
+    const CrossingGeometry& geometry =
+        CrossingGeometryFor(t0, step, cross_half, n, last_inside, first_outside);
     double a_in = 0, b_in = 0, a_out = 0, b_out = 0;
-    if (!FitLine(profile_, 0, last_inside, t0, step, &a_in, &b_in) ||
-        !FitLine(profile_, first_outside, n - 1, t0, step, &a_out, &b_out)) {
+    if (!FitLine(profile_, 0, last_inside, t0, step, geometry.inside, &a_in, &b_in) ||
+        !FitLine(profile_, first_outside, n - 1, t0, step, geometry.outside, &a_out, &b_out)) {
       return false;
     }
     c = a_in - a_out;
     if (std::abs(c) < std::max(min_contrast_, 1e-6)) return false;
     // Residual after removing the two sides' mean; its zero is the edge (symmetric PSF).
-    double s = 0, st = 0, stt = 0, sg = 0, stg = 0;
-    for (int k = 0; k < n; ++k) {
+    double sg = 0, stg = 0;
+    for (int k = geometry.crossing_first; k <= geometry.crossing_last; ++k) {
       const double t = t0 + k * step;
-      if (std::abs(t) > cross_half + 1e-9) continue;
       const double mid = 0.5 * (a_in + a_out + (b_in + b_out) * t);
       const double g = profile_[static_cast<std::size_t>(k)] - mid;
-      s += 1;
-      st += t;
-      stt += t * t;
       sg += g;
       stg += t * g;
     }
+    const double s = geometry.crossing.s, st = geometry.crossing.st, stt = geometry.crossing.stt;
     const double det = s * stt - st * st;
     if (s < 3 || std::abs(det) < 1e-12) return false;
     const double beta = (s * stg - st * sg) / det;
@@ -1110,13 +1147,18 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
   // Of the circle last passed to select (its distances are kept, not computed again).
   auto residual = [&](const Ray& ray, const Circle& cc) { return ray.active_dist - cc.r; };
   auto median_abs_residual = [&](const Circle& cc) {
-    scratch_.clear();
+    // Written through a pointer: push_back was an out-of-line call per ray here (~1 % of the
+    // tracking thread's instructions).
+    scratch_.resize(rays_.size());
+    double* residuals = scratch_.data();
+    std::ptrdiff_t count = 0;
     for (const Ray& ray : rays_) {
-      if (ray.active >= 0) scratch_.push_back(std::abs(residual(ray, cc)));
+      if (ray.active >= 0) residuals[count++] = std::abs(residual(ray, cc));
     }
-    if (scratch_.empty()) return 1e300;
-    auto mid = scratch_.begin() + static_cast<std::ptrdiff_t>(scratch_.size() / 2);
-    std::nth_element(scratch_.begin(), mid, scratch_.end());
+    if (count == 0) return 1e300;
+    const auto end = scratch_.begin() + count;
+    auto mid = scratch_.begin() + count / 2;
+    std::nth_element(scratch_.begin(), mid, end);
     return *mid;
   };
   // Geometric fit, Tukey biweight by IRLS (Gauss-Newton steps on d_i = |p_i - c| - r).

@@ -136,6 +136,30 @@ HoughDetector::Options AllocationFree(HoughDetector::Options o) {
   o.allocation_free = true;
   return WithoutRimRefit(o);
 }
+// hsv.ColourScore(disc) for a disc over all of the mask of `roi`: the share of matched mask
+// pixels, counted whole instead of pixel by pixel against the disc (~2 % of the tracking
+// thread's instructions). The same two integers, so the same double, as ColourScore; a disc
+// that might leave out a corner pixel is scored by ColourScore itself.
+double WholeMaskColourScore(const HsvDetector& hsv, const Circle& disc, const cv::Rect& roi) {
+  const cv::Mat& mask = hsv.signature_mask();
+  const int s = hsv.options().downscale;
+  if (mask.empty() || mask.type() != CV_8UC1 || !(disc.r > 0)) return hsv.ColourScore(disc);
+  // ColourScore's own arithmetic at the four corners: rounding is monotonic, so every pixel
+  // between them is inside too.
+  const double cx = (disc.cx - roi.x - 0.5 * (s - 1)) / s;
+  const double cy = (disc.cy - roi.y - 0.5 * (s - 1)) / s;
+  const double r = disc.r / s;
+  for (const int y : {0, mask.rows - 1}) {
+    const double dy2 = (y - cy) * (y - cy);
+    for (const int x : {0, mask.cols - 1}) {
+      if ((x - cx) * (x - cx) + dy2 > r * r) return hsv.ColourScore(disc);
+    }
+  }
+  const long inside = static_cast<long>(mask.rows) * mask.cols;
+  const long hits = cv::countNonZero(mask);
+  return inside > 0 ? static_cast<double>(hits) / static_cast<double>(inside) : 0.0;
+}
+
 const MarkerDetector::Options& Validated(const MarkerDetector::Options& o) {
   o.Validate();
   return o;
@@ -332,8 +356,9 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     // instead of voting every candidate down. Measured as matched pixels against the
     // expected disc area (a disc covering the whole window gives the window's matched share).
     const double half_diagonal = 0.5 * std::hypot(roi.width, roi.height) + 1.0;
-    const double matched_share = hsv.ColourScore(
-        Circle{roi.x + 0.5 * (roi.width - 1), roi.y + 0.5 * (roi.height - 1), half_diagonal});
+    const double matched_share = WholeMaskColourScore(
+        hsv, Circle{roi.x + 0.5 * (roi.width - 1), roi.y + 0.5 * (roi.height - 1), half_diagonal},
+        roi);
     const double matched_px = matched_share * roi.area();
     colour_informative_ = matched_px >= kMinColourEvidence * CV_PI * prior->r * prior->r;
   }

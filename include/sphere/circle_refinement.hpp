@@ -197,6 +197,20 @@ class CircleRefiner {
   double ray_step_px_ = 0.5;             // sample spacing of the current pass
   double min_contrast_ = 6;              // edge contrast floor of the current pass
   std::vector<double> scratch_, widths_;
+  // LocateCrossing's sums over sample positions alone (not over the samples): the same for
+  // every ray and iteration of a pass, so kept for the last profile geometry.
+  struct PositionSums {
+    double s = 0, st = 0, stt = 0;
+  };
+  struct CrossingGeometry {
+    double t0 = 0, step = 0, cross_half = -1;
+    int n = -1, last_inside = -1, first_outside = -1;
+    PositionSums inside, outside, crossing;  // the two side fits' samples, the crossing's
+    int crossing_first = 0, crossing_last = -1;
+  };
+  const CrossingGeometry& CrossingGeometryFor(double t0, double step, double cross_half, int n,
+                                              int last_inside, int first_outside);
+  CrossingGeometry crossing_geometry_;
   std::vector<int> eligible_;    // rays the consensus draws triplets from
   std::vector<double> sectors_;  // consensus cost per angular sector of a hypothesis
   double inlier_px_ = 0;         // inlier threshold of the last FitCircle

@@ -87,6 +87,8 @@ class HsvDetector {
   // Share (0..1) of the pixels of `circle`'s disc, inside the last Detect's roi, that matched
   // the signature (before morphology). 0 when the disc misses that roi.
   double ColourScore(const Circle& circle) const;
+  // The mask ColourScore reads: the last ComputeMask's or Detect's roi, shrunk by downscale.
+  const cv::Mat& signature_mask() const { return raw_mask_; }
 
   // Bounding boxes (frame coordinates) of the last Detect's components rejected as a whole
   // (larger than max_radius_px or too ragged, and at least a min_radius_px disc in area),
