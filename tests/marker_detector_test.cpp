@@ -19,6 +19,7 @@
 #include "detector_renderer_trials.hpp"
 #include "detector_test_scenes.hpp"
 #include "sphere/synthetic_scene.hpp"
+#include "support/full_frame_scene.hpp"
 
 namespace sphere {
 namespace {
@@ -269,48 +270,9 @@ TEST(MarkerDetectorAcceptance, HalfOccludedMarker) {
 TEST(MarkerDetectorAcceptance, FullFrameSixMarkersTenDistractors) {
   constexpr double kMaxMatchPx = 3.0;
   constexpr double kMaxFalsePositivesPerFrame = 1.0;
-  constexpr double kSignatureCoverage = 0.6;
   constexpr int kFrames = 8;
-  synth::SceneOptions scene;
-  scene.frame_count = kFrames;
-  scene.seed = 5;
-  scene.clutter.ball_count = 0;  // the distractors below are the only other balls
-  cv::RNG rng(4);
-  for (int i = 0; i < 6; ++i) {
-    const Circle c{90.0 + 130.0 * i + rng.uniform(-10.0, 10.0), 140.0 + 200.0 * (i % 2),
-                   rng.uniform(8.0, 20.0)};
-    scene.markers.push_back(
-        synth::MarkerSpec::Linear(i, c, {rng.uniform(-300.0, 300.0), rng.uniform(-300.0, 300.0)}));
-  }
-  const std::vector<cv::Vec3d> colours{
-      {0.1, 0.2, 0.8}, {0.1, 0.7, 0.2}, {0.8, 0.3, 0.1}, {0.1, 0.6, 0.7}, {0.7, 0.1, 0.6}};
-  for (int i = 0; i < 10; ++i) {
-    synth::MarkerSpec d = synth::MarkerSpec::Static(
-        100 + i,
-        Circle{rng.uniform(40.0, 808.0), rng.uniform(40.0, 440.0), rng.uniform(8.0, 20.0)});
-    d.albedo_bgr = colours[static_cast<std::size_t>(i) % colours.size()];
-    scene.distractor_balls.push_back(d);
-  }
-  synth::SceneRenderer renderer(scene);
-  MarkerDetector::Options options;
-  options.max_candidates = 20;
-  {
-    // The signature "given": learned from the labelled markers of frame 0, as calibration does.
-    cv::Mat first;
-    std::vector<GroundTruthRow> rows;
-    renderer.Render(0, &first, &rows);
-    std::vector<Circle> discs;
-    for (const GroundTruthRow& row : rows) discs.push_back(row.circle);
-    options.hsv.signature = EstimateSignature({first}, {discs}, kSignatureCoverage);
-  }
-  options.hsv.min_radius_px = 6;
-  options.hsv.max_radius_px = 30;
-  options.hough.min_radius_px = 6;
-  options.hough.max_radius_px = 30;
-  // The checks a calibration chooses for such a scene (off by default: see their Options).
-  options.merged_blob_hough = true;
-  options.min_shading_snr = MarkerDetector::Options::kShadingSnr;
-  MarkerDetector detector(options);
+  synth::SceneRenderer renderer(testing::SixMarkersTenDistractorsScene(kFrames));
+  MarkerDetector detector(testing::SixMarkersTenDistractorsOptions(&renderer));
   int found = 0, expected = 0, false_positives = 0;
   cv::Mat bgr;
   std::vector<GroundTruthRow> truth;
@@ -318,24 +280,9 @@ TEST(MarkerDetectorAcceptance, FullFrameSixMarkersTenDistractors) {
   for (int f = 0; f < kFrames; ++f) {
     renderer.Render(f, &bgr, &truth);
     detector.Detect(bgr, cv::Rect(0, 0, bgr.cols, bgr.rows), std::nullopt, 0, &out);
-    for (const GroundTruthRow& row : truth) {
-      if (row.visible < 0.5) continue;
-      ++expected;
-      for (const CircleCandidate& c : out) {
-        if (std::hypot(c.circle.cx - row.circle.cx, c.circle.cy - row.circle.cy) <= kMaxMatchPx) {
-          ++found;
-          break;
-        }
-      }
-    }
-    for (const CircleCandidate& c : out) {
-      bool matched = false;
-      for (const GroundTruthRow& row : truth) {
-        matched |= std::hypot(c.circle.cx - row.circle.cx, c.circle.cy - row.circle.cy) <=
-                   std::max(kMaxMatchPx, 0.5 * row.circle.r);
-      }
-      false_positives += !matched;
-    }
+    for (const GroundTruthRow& row : truth) expected += row.visible >= 0.5;
+    found += testing::CountFoundMarkers(truth, out, kMaxMatchPx);
+    false_positives += testing::CountFalsePositives(truth, out, kMaxMatchPx);
   }
   const double fp_rate = static_cast<double>(false_positives) / kFrames;
   std::printf("full frame: found %d / %d markers, %.2f false positives per frame\n", found,

@@ -13,7 +13,7 @@ endfunction()
 sphere_add_benchmark(synthetic_bench SOURCES synthetic_bench.cpp LIBS sphere_synthetic)
 
 # detectors
-sphere_add_benchmark(detector_bench SOURCES detector_bench.cpp LIBS sphere_core)
+sphere_add_benchmark(detector_bench SOURCES detector_bench.cpp LIBS sphere_core sphere_synthetic)
 sphere_add_benchmark(window_search_bench SOURCES window_search_bench.cpp LIBS sphere_core)
 
 # trackers and filter

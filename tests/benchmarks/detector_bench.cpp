@@ -1,5 +1,5 @@
 // Detector speed against the budgets of issue 4: ROI detection + refinement <= 0.15 ms median
-// for r <= 20 px; full-frame 848x480 <= 5 ms.
+// for r <= 20 px; full-frame 848x480 <= 5 ms (BM_FullFrameSixMarkersTenDistractors).
 #include <benchmark/benchmark.h>
 
 #include <cmath>
@@ -9,6 +9,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "../detector_test_scenes.hpp"
+#include "../support/full_frame_scene.hpp"
 #include "sphere/marker_detector.hpp"
 
 namespace {
@@ -85,6 +86,53 @@ BENCHMARK(BM_RoiDetectFarPrior)
     ->Repetitions(5)
     ->ReportAggregatesOnly(true);
 
+// Issue 4's full-frame budget, timed on its acceptance scene and configuration
+// (FullFrameSixMarkersTenDistractors: 6 gray markers, 10 coloured distractor balls, the
+// signature learned from frame 0): each iteration detects one of its 8 rendered frames in turn.
+// found_per_frame counts markers with a candidate within 1.5 px of the truth (of
+// markers_per_frame visible); false_positives_per_frame, candidates near no marker (the
+// acceptance allows 1).
+void BM_FullFrameSixMarkersTenDistractors(benchmark::State& state) {
+  constexpr int kFrames = 8;
+  constexpr double kFoundWithinPx = 1.5;
+  sphere::synth::SceneRenderer renderer(sphere::testing::SixMarkersTenDistractorsScene(kFrames));
+  sphere::MarkerDetector detector(sphere::testing::SixMarkersTenDistractorsOptions(&renderer));
+  std::vector<cv::Mat> frames(kFrames);
+  std::vector<std::vector<sphere::GroundTruthRow>> truth(kFrames);
+  for (int f = 0; f < kFrames; ++f) renderer.Render(f, &frames[f], &truth[f]);
+  std::vector<sphere::CircleCandidate> out;
+  out.reserve(64);
+  int frame = 0;
+  for (auto _ : state) {
+    detector.Detect(frames[frame], cv::Rect(0, 0, frames[frame].cols, frames[frame].rows),
+                    std::nullopt, 0, &out);
+    benchmark::DoNotOptimize(out.data());
+    frame = (frame + 1) % kFrames;
+  }
+  int found = 0, visible = 0, false_positives = 0;
+  for (int f = 0; f < kFrames; ++f) {
+    detector.Detect(frames[f], cv::Rect(0, 0, frames[f].cols, frames[f].rows), std::nullopt, 0,
+                    &out);
+    for (const sphere::GroundTruthRow& row : truth[f]) visible += row.visible >= 0.5;
+    found += sphere::testing::CountFoundMarkers(truth[f], out, kFoundWithinPx);
+    false_positives += sphere::testing::CountFalsePositives(truth[f], out, kFoundWithinPx);
+  }
+  state.counters["markers_per_frame"] = static_cast<double>(visible) / kFrames;
+  state.counters["found_per_frame"] = static_cast<double>(found) / kFrames;
+  state.counters["false_positives_per_frame"] = static_cast<double>(false_positives) / kFrames;
+  state.counters["budget_ms"] = 5.0;
+}
+BENCHMARK(BM_FullFrameSixMarkersTenDistractors)
+    ->Unit(benchmark::kMillisecond)
+    ->Repetitions(5)
+    ->ReportAggregatesOnly(true);
+
+// What a user meets with no signature given (the tracker without a calibration: the default gray
+// signature and options): a full-frame search of gray markers on gray clutter. The markers merge
+// with the clutter's mask into one component and the refined candidates are used up by clutter
+// blobs first, so this row times that frame's cost but finds no marker (markers_found counts
+// candidates within 1.5 px of a drawn marker; candidates is how many were returned); issue 4's
+// budget is timed on its acceptance scene above.
 void BM_FullFrame848x480(benchmark::State& state) {
   std::vector<sphere::Circle> circles;
   for (int i = 0; i < 6; ++i)
@@ -102,7 +150,17 @@ void BM_FullFrame848x480(benchmark::State& state) {
     detector.Detect(frame, cv::Rect(0, 0, frame.cols, frame.rows), std::nullopt, 0, &out);
     benchmark::DoNotOptimize(out.data());
   }
-  state.counters["found"] = static_cast<double>(out.size());
+  int markers_found = 0;
+  for (const sphere::Circle& c : circles) {
+    for (const sphere::CircleCandidate& k : out) {
+      if (std::hypot(k.circle.cx - c.cx, k.circle.cy - c.cy) <= 1.5) {
+        ++markers_found;
+        break;
+      }
+    }
+  }
+  state.counters["candidates"] = static_cast<double>(out.size());
+  state.counters["markers_found"] = markers_found;
   state.counters["budget_ms"] = 5.0;
 }
 BENCHMARK(BM_FullFrame848x480)
