@@ -89,9 +89,9 @@ BENCHMARK(BM_RoiDetectFarPrior)
 // Issue 4's full-frame budget, timed on its acceptance scene and configuration
 // (FullFrameSixMarkersTenDistractors: 6 gray markers, 10 coloured distractor balls, the
 // signature learned from frame 0): each iteration detects one of its 8 rendered frames in turn.
-// found_per_frame counts markers with a candidate within 1.5 px of the truth (of
-// markers_per_frame visible); false_positives_per_frame, candidates near no marker (the
-// acceptance allows 1).
+// candidates_per_frame is how many it returns (max_candidates is 20); found_per_frame counts
+// markers with a candidate within 1.5 px of the truth (of markers_per_frame visible);
+// false_positives_per_frame, candidates near no marker (the acceptance allows 1).
 void BM_FullFrameSixMarkersTenDistractors(benchmark::State& state) {
   constexpr int kFrames = 8;
   constexpr double kFoundWithinPx = 1.5;
@@ -109,15 +109,17 @@ void BM_FullFrameSixMarkersTenDistractors(benchmark::State& state) {
     benchmark::DoNotOptimize(out.data());
     frame = (frame + 1) % kFrames;
   }
-  int found = 0, visible = 0, false_positives = 0;
+  int found = 0, visible = 0, false_positives = 0, candidates = 0;
   for (int f = 0; f < kFrames; ++f) {
     detector.Detect(frames[f], cv::Rect(0, 0, frames[f].cols, frames[f].rows), std::nullopt, 0,
                     &out);
+    candidates += static_cast<int>(out.size());
     for (const sphere::GroundTruthRow& row : truth[f]) visible += row.visible >= 0.5;
     found += sphere::testing::CountFoundMarkers(truth[f], out, kFoundWithinPx);
     false_positives += sphere::testing::CountFalsePositives(truth[f], out, kFoundWithinPx);
   }
   state.counters["markers_per_frame"] = static_cast<double>(visible) / kFrames;
+  state.counters["candidates_per_frame"] = static_cast<double>(candidates) / kFrames;
   state.counters["found_per_frame"] = static_cast<double>(found) / kFrames;
   state.counters["false_positives_per_frame"] = static_cast<double>(false_positives) / kFrames;
   state.counters["budget_ms"] = 5.0;
