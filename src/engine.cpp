@@ -154,6 +154,22 @@ constexpr double kDimFitSigmaRadii = 0.15;
 // a typical half-frame shutter for the square to hold the streak's round ends; a longer
 // streak's middle defines no position along the motion.
 constexpr double kMaxAnchorTravelRadii = 3.0;
+// A smeared marker's anchor is matched again over the disc inside its square only, this
+// share of the square's half side, and that match replaces the square's when the two differ
+// by more than kAnchorDiscDisagreementPx. Why: the square's corners and the blurred rim show
+// the background where the anchor was taken, and a shaded ball against another background
+// matches best off its centre, along the light (fast preset, seed 11: on a 70 px orbit, the
+// square's matches 1.5..2 px off, all one way, wherever the marker was far from where its
+// anchor was taken, and within 0.2 px where it came back there; the fits and the
+// frame-to-frame look, chained to the fused estimate, followed). The inner disc is the ball
+// alone (0.85: inside the rim's blur). Its match is coarser where the background does not
+// pull (seed 7: 0.66 px sd along the motion, against 0.35 px for the square), so it is taken
+// only beyond that scatter: seed 11's P@1 went from 0.49 to 0.80, seed 2019's from 0.68 to
+// 0.88, seed 7's stayed at 0.97 (0.96 with the disc's match always taken).
+constexpr double kAnchorDiscShare = 0.85;
+constexpr double kAnchorDiscDisagreementPx = 0.7;
+// Integer shifts searched each side of the square's match for the disc's match.
+constexpr int kAnchorDiscReachPx = 3;
 // Correlation at which the match of a marker's last look shows the whole marker: a wholly
 // visible marker matches at 0.9..1.0 frame to frame, one 30 % hidden at ~0.7
 // (kMinAnchorCorrelation).
@@ -1475,8 +1491,72 @@ struct Engine::Impl {
     const double offset = curvature < 0 ? std::clamp(0.5 * (l - r) / curvature, -0.5, 0.5) : 0.0;
     return s0 * std::exp(kAnchorScaleStep * (best - kAnchorScaleSteps + offset));
   }
-  // The anchor's match searched for around `around` (ungated).
-  bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m) {
+  // The anchor's match over its inner disc only (kAnchorDiscShare), by normalised
+  // cross-correlation at integer shifts within kAnchorDiscReachPx of the square's match
+  // `square` and a parabola through the best one's neighbours; false when the best lies at
+  // the end of the shifts searched or the shifted disc leaves the frame.
+  bool MatchAnchorDisc(const Track& t, const Circle& square, Circle* matched) const {
+    const cv::Mat& look = t.anchor_look;
+    const int half = look.cols / 2;
+    const int ax = static_cast<int>(std::lround(t.anchor_centre.cx));
+    const int ay = static_cast<int>(std::lround(t.anchor_centre.cy));
+    // The look's pixel (x, y) shows the frame's (x, y) + (ax - half, ay - half) + shift.
+    const int sx0 = static_cast<int>(std::lround(square.cx - t.anchor_centre.cx));
+    const int sy0 = static_cast<int>(std::lround(square.cy - t.anchor_centre.cy));
+    const int reach = kAnchorDiscReachPx;
+    const cv::Rect covered(ax - half + sx0 - reach, ay - half + sy0 - reach, look.cols + 2 * reach,
+                           look.rows + 2 * reach);
+    if ((covered & cv::Rect(0, 0, frame_size.width, frame_size.height)) != covered) return false;
+    gray_lazy.Ensure(covered);
+    const double disc_r = kAnchorDiscShare * half;
+    const double fx = ax - t.anchor_centre.cx, fy = ay - t.anchor_centre.cy;
+    constexpr int kSide = 2 * kAnchorDiscReachPx + 1;
+    double scores[kSide][kSide];
+    for (int dy = -reach; dy <= reach; ++dy) {
+      for (int dx = -reach; dx <= reach; ++dx) {
+        double sa = 0, sb = 0, saa = 0, sbb = 0, sab = 0, n = 0;
+        for (int y = 0; y < look.rows; ++y) {
+          const double ey = y - half + fy;
+          const std::uint8_t* look_row = look.ptr<std::uint8_t>(y);
+          const std::uint8_t* frame_row = gray.ptr<std::uint8_t>(ay - half + sy0 + dy + y);
+          for (int x = 0; x < look.cols; ++x) {
+            const double ex = x - half + fx;
+            if (ex * ex + ey * ey > disc_r * disc_r) continue;
+            const double a = look_row[x], b = frame_row[ax - half + sx0 + dx + x];
+            sa += a;
+            sb += b;
+            saa += a * a;
+            sbb += b * b;
+            sab += a * b;
+            n += 1;
+          }
+        }
+        const double va = n > 0 ? saa - sa * sa / n : 0.0, vb = n > 0 ? sbb - sb * sb / n : 0.0;
+        scores[dy + reach][dx + reach] =
+            va > 0 && vb > 0 ? (sab - sa * sb / n) / std::sqrt(va * vb) : -1.0;
+      }
+    }
+    int bx = 0, by = 0;
+    for (int y = 0; y < kSide; ++y)
+      for (int x = 0; x < kSide; ++x)
+        if (scores[y][x] > scores[by][bx]) bx = x, by = y;
+    if (bx == 0 || by == 0 || bx == kSide - 1 || by == kSide - 1) return false;
+    auto vertex = [](double minus, double centre, double plus) {
+      const double d = minus - 2.0 * centre + plus;
+      return d < 0 ? std::clamp(0.5 * (minus - plus) / d, -0.5, 0.5) : 0.0;
+    };
+    *matched = square;
+    matched->cx = t.anchor_centre.cx + sx0 + (bx - reach) +
+                  vertex(scores[by][bx - 1], scores[by][bx], scores[by][bx + 1]);
+    matched->cy = t.anchor_centre.cy + sy0 + (by - reach) +
+                  vertex(scores[by - 1][bx], scores[by][bx], scores[by + 1][bx]);
+    return true;
+  }
+
+  // The anchor's match searched for around `around` (ungated); with `disc`, corrected by
+  // its inner disc's match (MatchAnchorDisc, kAnchorDiscDisagreementPx).
+  bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m,
+                               bool disc = false) {
     if (t.anchor_look.empty()) return false;
     const Circle predicted = t.filter.circle();
     // Its scale is the marker's whole-disc size's, not the filter's radius: that follows a dim
@@ -1494,6 +1574,10 @@ struct Engine::Impl {
         !MatchLook(t, t.anchor_look, t.anchor_centre, window, &matched, &correlation) ||
         correlation < kMinAnchorCorrelation)
       return false;
+    Circle disc_matched;
+    if (disc && MatchAnchorDisc(t, matched, &disc_matched) &&
+        Distance(disc_matched, matched) > kAnchorDiscDisagreementPx)
+      matched = disc_matched;
     m->circle = matched;
     m->circle.r = predicted.r;
     m->position_sigma_px = kLookPositionSigmaPx;
@@ -1862,7 +1946,7 @@ struct Engine::Impl {
         if (fast && whole_disc && rim_inside >= 1.0 &&
             t.filter.velocity_px_s().norm() * (time_s - last_time_s) <=
                 kMaxAnchorTravelRadii * d.circle.r &&
-            AnchorMeasurementAround(t, d.circle, &anchored) && t.filter.Gate(anchored))
+            AnchorMeasurementAround(t, d.circle, &anchored, true) && t.filter.Gate(anchored))
           t.filter.Update(anchored, false);
         // A fit smaller than the marker and off its prediction is a part of its disc (the lit
         // cap of a ball whose shaded limb sinks into a background as dark, or a disc smeared
