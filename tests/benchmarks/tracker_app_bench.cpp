@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <iostream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -98,8 +99,21 @@ int main(int argc, char** argv) {
               best_t / best_d);
   if (frames > 0) {
     const double per_frame_ms = 1e3 / static_cast<double>(frames);
+    const double tracker_cpu_ms = Median(tracker_cpu_s) * per_frame_ms;
     std::printf("CPU per frame    decode only %.3f ms, sphere_tracker %.3f ms (all threads)\n",
-                Median(decode_cpu_s) * per_frame_ms, Median(tracker_cpu_s) * per_frame_ms);
+                Median(decode_cpu_s) * per_frame_ms, tracker_cpu_ms);
+    // However well decoding and tracking overlap, the job cannot take less wall time than its
+    // CPU time spread over every core, so the ratio cannot exceed cores x (decode-alone wall
+    // time per frame) / (sphere_tracker CPU per frame). A ceiling below the budget says the
+    // budget needs less CPU per frame (decode + track), which no balance between the threads
+    // gives. Meaningful on an otherwise idle machine only: other jobs stretch the decode-alone
+    // wall time, not the CPU, and push the ceiling up.
+    const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
+    const double ceiling = cores * (1e3 / d) / tracker_cpu_ms;
+    std::printf(
+        "ratio ceiling    %8.2f       (%u cores x %.3f ms decode-alone wall / %.3f ms CPU; "
+        "idle machine only)\n",
+        ceiling, cores, 1e3 / d, tracker_cpu_ms);
   }
   return 0;
 }
