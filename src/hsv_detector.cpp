@@ -392,6 +392,7 @@ void HsvDetector::Options::Validate() const {
 HsvDetector::HsvDetector(const Options& options) : options_(options) {
   options_.Validate();
   merged_boxes_.reserve(kMaxMergedBoxes);
+  smears_.reserve(static_cast<std::size_t>(options_.max_candidates));
   if (options_.morphology_kernel_px > 1) {
     kernel_ = cv::getStructuringElement(
         cv::MORPH_ELLIPSE, cv::Size(options_.morphology_kernel_px, options_.morphology_kernel_px));
@@ -466,6 +467,7 @@ void HsvDetector::DetectWithLastMask(const cv::Mat& frame, const cv::Rect& roi,
   internal::CheckFrameAndRoi("HsvDetector::Detect", frame, roi);
   if (roi != roi_ || raw_mask_.empty()) ComputeMask(frame, roi);
   split_.clear();
+  smears_.clear();
   merged_boxes_.clear();
   // Split discs follow every whole component in `out`: once the whole ones reach `used`, the
   // caller drops every split disc, and their search (erosions and labellings of the merged
@@ -475,6 +477,7 @@ void HsvDetector::DetectWithLastMask(const cv::Mat& frame, const cv::Rect& roi,
   if (options_.extra_signatures.empty()) {
     ComponentsOf(raw_mask_, roi, out, split_below);
     out->insert(out->end(), split_.begin(), split_.end());
+    out->insert(out->end(), smears_.begin(), smears_.end());
     return;
   }
   // Each signature on its own: a marker of one colour touching a surface of another's colour
@@ -492,7 +495,10 @@ void HsvDetector::DetectWithLastMask(const cv::Mat& frame, const cv::Rect& roi,
   }
   // Discs split out of merged components after every signature's whole ones: they are the
   // weaker evidence, and a caller refining only the first candidates should reach those first.
+  // Smears last: the coarsest evidence (no rim to refine), and a component taken for one may
+  // also be a marker merged with a strip of its colour, which the split discs look for.
   out->insert(out->end(), split_.begin(), split_.end());
+  out->insert(out->end(), smears_.begin(), smears_.end());
 }
 
 void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
@@ -525,6 +531,15 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
     if (r < min_r) continue;
     const double area = stats_.at<int>(i, cv::CC_STAT_AREA);
     const double fill = area / (CV_PI * r * r);
+    // A smear may also pass as a disc (a short one) or not (a long one, too ragged): it is
+    // proposed besides, as what it may be.
+    CircleCandidate smear;
+    if (options_.find_smears &&
+        smears_.size() < static_cast<std::size_t>(options_.max_candidates) &&
+        SmearOf(i, roi, &smear)) {
+      smear.colour_score = ColourScore(smear.circle);
+      smears_.push_back(smear);
+    }
     if (r > max_r || fill < options_.min_fill_ratio) {
       if (area >= CV_PI * min_r * min_r) {
         if (options_.split_merged_components) merged_.push_back(i);
@@ -574,6 +589,85 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
     if (split_.size() >= split_cap_) break;
     DiscsInMergedComponent(i, roi, &split_);
   }
+}
+
+bool HsvDetector::SmearOf(int label, const cv::Rect& roi, CircleCandidate* smear) const {
+  const int scale = options_.downscale;
+  const int bx = stats_.at<int>(label, cv::CC_STAT_LEFT);
+  const int by = stats_.at<int>(label, cv::CC_STAT_TOP);
+  const int bw = stats_.at<int>(label, cv::CC_STAT_WIDTH);
+  const int bh = stats_.at<int>(label, cv::CC_STAT_HEIGHT);
+  const double area = stats_.at<int>(label, cv::CC_STAT_AREA);
+  const double min_r = options_.min_radius_px / scale, max_r = options_.max_radius_px / scale;
+  // A smear is at least a min_radius_px disc swept along kMinSmearElongation of its width.
+  if (area < CV_PI * min_r * min_r || 0.5 * std::min(bw, bh) > max_r) return false;
+  const int root = roots_[static_cast<std::size_t>(label - 1)];
+  auto inside = [&](int x, int y) {
+    const int l = labels_.ptr<int>(by + y)[bx + x];
+    return l != 0 && parent_[static_cast<std::size_t>(l)] == root;
+  };
+  // The major axis from the second moments (Hu 1962), then the extents along both axes.
+  double n = 0, sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0, mirrored = 0;
+  for (int y = 0; y < bh; ++y) {
+    for (int x = 0; x < bw; ++x) {
+      if (!inside(x, y)) continue;
+      n += 1;
+      sx += x;
+      sy += y;
+      sxx += static_cast<double>(x) * x;
+      syy += static_cast<double>(y) * y;
+      sxy += static_cast<double>(x) * y;
+      // Mirrored through the box centre: a capsule is point-symmetric, the lit crescent of a
+      // shaded sphere or a corner of a surface is not.
+      mirrored += inside(bw - 1 - x, bh - 1 - y);
+    }
+  }
+  if (n < 1 || mirrored < Options::kMinSmearSymmetry * n) return false;
+  const double mx = sx / n, my = sy / n;
+  const double cxx = sxx / n - mx * mx, cyy = syy / n - my * my, cxy = sxy / n - mx * my;
+  const double angle = 0.5 * std::atan2(2.0 * cxy, cxx - cyy);
+  const double ux = std::cos(angle), uy = std::sin(angle);
+  double along_min = 1e300, along_max = -1e300, across_min = 1e300, across_max = -1e300;
+  for (int y = 0; y < bh; ++y) {
+    for (int x = 0; x < bw; ++x) {
+      if (!inside(x, y)) continue;
+      const double along = (x - mx) * ux + (y - my) * uy;
+      const double across = -(x - mx) * uy + (y - my) * ux;
+      along_min = std::min(along_min, along);
+      along_max = std::max(along_max, along);
+      across_min = std::min(across_min, across);
+      across_max = std::max(across_max, across);
+    }
+  }
+  // Extents of pixel centres: the pixels' own width adds one.
+  const double length = along_max - along_min + 1.0;
+  const double half_width = 0.5 * (across_max - across_min + 1.0);
+  const double elongation = length / (2.0 * half_width);
+  if (half_width < min_r || half_width > max_r || elongation < Options::kMinSmearElongation ||
+      elongation > Options::kMaxSmearElongation) {
+    return false;
+  }
+  const double capsule_area =
+      CV_PI * half_width * half_width + 2.0 * half_width * (length - 2.0 * half_width);
+  const double fill = area / capsule_area;
+  if (fill < options_.min_fill_ratio) return false;
+  // The radius from the area of a capsule of this length, A = 2 a L - (4 - pi) a^2: the
+  // extents across an oblique axis count the pixels' diagonals (up to 1.4 px per side).
+  const double k = 4.0 - CV_PI;
+  const double discriminant = length * length - k * area;
+  const double radius = discriminant > 0 ? (length - std::sqrt(discriminant)) / k : half_width;
+  // The middle of the oriented extents: the marker's position at mid-exposure.
+  const double along_mid = 0.5 * (along_min + along_max);
+  const double across_mid = 0.5 * (across_min + across_max);
+  const double cx = mx + along_mid * ux - across_mid * uy;
+  const double cy = my + along_mid * uy + across_mid * ux;
+  // Pixel u of the shrunk image covers full-resolution [s u - 0.5, s u + s - 0.5].
+  smear->circle.cx = roi.x + scale * (bx + cx) + 0.5 * (scale - 1);
+  smear->circle.cy = roi.y + scale * (by + cy) + 0.5 * (scale - 1);
+  smear->circle.r = scale * radius;
+  smear->smear_length_px = scale * std::max(0.0, length - 2.0 * radius);
+  smear->fill_ratio = std::min(1.0, fill);
+  return true;
 }
 
 void HsvDetector::RecordMergedBox(int label, const cv::Rect& roi) {

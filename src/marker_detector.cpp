@@ -90,6 +90,9 @@ constexpr double kMinColourEvidence = 0.2;
 // from the blob's radius times kWideSeedRadiusRatio (see Detect).
 constexpr double kMinFitToMaskRadius = 0.85;
 constexpr double kWideSeedRadiusRatio = 1.3;
+// Full frame: a smear candidate with a rim-fitted circle closer to its middle than this share
+// of its half-width is that circle's blob (see Detect).
+constexpr double kSmearExplainedShare = 0.5;
 // Share of a disc found by the merged-component search (see Detect) that must match the
 // signature: a marker's own disc matches at 0.6..1 (its dark limb and highlight fall out of
 // a gray signature), while a ball of another colour there matches nothing.
@@ -118,6 +121,8 @@ HsvDetector::Options Shrunk(HsvDetector::Options o, int factor) {
 // splitting merged components is for the full-frame search, which has no prior.
 HsvDetector::Options WithoutSplitting(HsvDetector::Options o) {
   o.split_merged_components = false;
+  // Likewise a smear: in a search window the prior-seeded refinement is the tracker's answer.
+  o.find_smears = false;
   return o;
 }
 // Every Hough circle is refined here (RefineCandidate), from its own centre, with the shaded
@@ -409,7 +414,11 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
       } else if (have_prior && std::abs(raw.circle.r - prior->r) < 0.3 * prior->r) {
         rs = radius_sigma;
       }
-      bool ok = RefineCandidate(seed, gray_region_, rs, 0.0, use_hsv ? &hsv : nullptr, prior,
+      // A smeared marker (HsvDetector's find_smears) has no circular rim: a circle fit locks
+      // onto one end of the streak. It is reported where it was at mid-exposure, as what it
+      // is, a coarse colour detection (below: unrefined, no edge support).
+      bool ok = raw.smear_length_px <= 0 &&
+                RefineCandidate(seed, gray_region_, rs, 0.0, use_hsv ? &hsv : nullptr, prior,
                                 prior_sigma_px, &c);
       // Full frame, no size prior: the mask of a shaded sphere lies inside its outline (the
       // dark limb falls outside the signature), so a fit well inside the mask's disc has
@@ -583,6 +592,24 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     std::size_t kept = 0;
     for (std::size_t i = 0; i < refined_.size(); ++i) {
       if (shading_snr_[i] >= options_.min_shading_snr) refined_[kept++] = refined_[i];
+    }
+    refined_.resize(kept);
+  }
+  // A smear where a rim-fitted circle agrees with its middle is that circle's blob (a short
+  // smear, or a round marker's shaded mask, also passes as a disc, and the refinement found
+  // its rim): the circle is the finer evidence, whatever the scores. Only a smear no fit
+  // explains (none, or one locked onto an end of the streak) stays to be ranked.
+  auto explained = [&](const CircleCandidate& smear) {
+    if (smear.smear_length_px <= 0) return false;
+    return std::any_of(refined_.begin(), refined_.end(), [&](const CircleCandidate& c) {
+      return c.refined && std::hypot(c.circle.cx - smear.circle.cx, c.circle.cy - smear.circle.cy) <
+                              kSmearExplainedShare * smear.circle.r;
+    });
+  };
+  {
+    std::size_t kept = 0;
+    for (std::size_t i = 0; i < refined_.size(); ++i) {
+      if (!explained(refined_[i])) refined_[kept++] = refined_[i];
     }
     refined_.resize(kept);
   }

@@ -1,5 +1,6 @@
 #include "sphere/hsv_detector.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <utility>
@@ -198,6 +199,64 @@ TEST(HsvDetectorTest, FindsAColouredDiscInGrayBgrAndBgraFrames) {
   ASSERT_EQ(out.size(), 1u);
   EXPECT_LT(std::hypot(out[0].circle.cx - truth.cx, out[0].circle.cy - truth.cy),
             kMaxCentreErrorPx);
+}
+
+// A ball moving during the exposure leaves a capsule: a disc swept along its path. It is
+// proposed at the capsule's middle (the ball at mid-exposure), as wide as the ball, with the
+// streak's length; a round disc is no smear.
+TEST(HsvDetectorTest, CapsuleIsReportedAsASmearAtItsMiddle) {
+  constexpr double kMaxCentreErrorPx = 1.0;
+  constexpr double kMaxRadiusErrorPx = 1.5;
+  constexpr double kMaxLengthErrorPx = 3.0;
+  constexpr double kRadiusPx = 10.0;
+  const cv::Point2d middle(100.4, 70.7);
+  HsvDetector::Options o;
+  o.signature = HsvSignature{5, 25, 120, 255, 120, 255};  // orange
+  o.max_radius_px = 30;
+  for (const double length_px : {15.0, 24.0, 40.0}) {
+    for (const double angle_rad : {0.0, 0.6, 1.9}) {
+      for (const int downscale : {1, 2}) {
+        o.downscale = downscale;
+        HsvDetector d(o);
+        cv::Mat img(cv::Size(200, 140), CV_8UC3, cv::Scalar(90, 90, 90));
+        const cv::Point2d half(0.5 * length_px * std::cos(angle_rad),
+                               0.5 * length_px * std::sin(angle_rad));
+        constexpr int kShift = 4;  // sub-pixel end points, 1/16 px
+        auto fixed = [](cv::Point2d p) { return cv::Point(cvRound(p.x * 16), cvRound(p.y * 16)); };
+        cv::line(img, fixed(middle - half), fixed(middle + half), cv::Scalar(40, 120, 230),
+                 static_cast<int>(2 * kRadiusPx), cv::LINE_AA, kShift);
+        std::vector<CircleCandidate> out;
+        d.Detect(img, cv::Rect(0, 0, img.cols, img.rows), &out);
+        const auto smear = std::find_if(
+            out.begin(), out.end(), [](const CircleCandidate& c) { return c.smear_length_px > 0; });
+        ASSERT_NE(smear, out.end()) << "length " << length_px << " angle " << angle_rad;
+        EXPECT_LT(std::hypot(smear->circle.cx - middle.x, smear->circle.cy - middle.y),
+                  kMaxCentreErrorPx)
+            << "length " << length_px << " angle " << angle_rad << " downscale " << downscale;
+        EXPECT_LT(std::abs(smear->circle.r - kRadiusPx), kMaxRadiusErrorPx);
+        EXPECT_LT(std::abs(smear->smear_length_px - length_px), kMaxLengthErrorPx);
+        EXPECT_GT(smear->colour_score, 0.9);
+      }
+    }
+  }
+  // A round disc: no smear.
+  o.downscale = 1;
+  HsvDetector d(o);
+  const cv::Mat disc = DiscImage({200, 140}, Circle{middle.x, middle.y, kRadiusPx},
+                                 cv::Scalar(40, 120, 230), cv::Scalar(90, 90, 90));
+  std::vector<CircleCandidate> out;
+  d.Detect(disc, cv::Rect(0, 0, disc.cols, disc.rows), &out);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(out[0].smear_length_px, 0.0);
+  // Off: no smear either.
+  o.find_smears = false;
+  o.downscale = 1;
+  HsvDetector off(o);
+  cv::Mat img(cv::Size(200, 140), CV_8UC3, cv::Scalar(90, 90, 90));
+  cv::line(img, cv::Point(80, 70), cv::Point(120, 70), cv::Scalar(40, 120, 230), 20, cv::LINE_AA);
+  off.Detect(img, cv::Rect(0, 0, img.cols, img.rows), &out);
+  EXPECT_TRUE(std::none_of(out.begin(), out.end(),
+                           [](const CircleCandidate& c) { return c.smear_length_px > 0; }));
 }
 
 TEST(HsvDetectorTest, HueWrapAroundFindsRed) {

@@ -291,6 +291,54 @@ TEST(MarkerDetectorAcceptance, FullFrameSixMarkersTenDistractors) {
   EXPECT_LE(fp_rate, kMaxFalsePositivesPerFrame);
 }
 
+// A ball moving 1 to 2 diameters during a long exposure (60 fps, shutter open all frame)
+// smears into a capsule; the full-frame search reports it at mid-exposure, where the
+// renderer's truth is, as an unrefined detection. Main before smears: 3, 0 and 1 of 12
+// found at 1, 1.5 and 2 diameters (a circle fit on one end of the streak, or none at all).
+TEST(MarkerDetectorAcceptance, FullFrameSmearedMarkerAtMidExposure) {
+  constexpr double kMaxCentreErrorRadii = 0.3;  // measured max 0.24
+  constexpr int kTrials = 6;
+  for (const double smear_diameters : {1.0, 1.5, 2.0}) {
+    for (int trial = 0; trial < kTrials; ++trial) {
+      synth::SceneOptions scene;
+      scene.fps = 60;
+      scene.frame_count = 2;
+      scene.seed = 100 + static_cast<std::uint64_t>(trial);
+      scene.camera.exposure_s = 1.0 / scene.fps;
+      const double r = 10 + 3 * (trial % 4);
+      const double speed = smear_diameters * 2 * r / scene.camera.exposure_s;
+      const double angle = 0.5 * trial;
+      synth::MarkerSpec marker = synth::MarkerSpec::Linear(
+          0, Circle{300.0 + 20 * (trial % 3), 200.0 + 10 * (trial % 5), r},
+          cv::Point2d(speed * std::cos(angle), speed * std::sin(angle)));
+      marker.albedo_bgr = cv::Vec3d(0.10, 0.40, 0.90);  // orange
+      scene.markers = {marker};
+      // The signature from the same ball at rest.
+      synth::SceneOptions still = scene;
+      still.markers[0].velocity_px_per_s = {0, 0};
+      cv::Mat bgr;
+      std::vector<GroundTruthRow> truth;
+      synth::SceneRenderer(still).Render(1, &bgr, &truth);
+      MarkerDetector::Options options;
+      options.max_candidates = 10;
+      const Circle disc = truth[0].circle;
+      options.hsv.signature =
+          EstimateSignature({bgr}, {{Circle{disc.cx, disc.cy, 0.75 * disc.r}}}, 0.9);
+      MarkerDetector detector(options);
+      synth::SceneRenderer(scene).Render(1, &bgr, &truth);
+      std::vector<CircleCandidate> out;
+      detector.Detect(bgr, cv::Rect(0, 0, bgr.cols, bgr.rows), std::nullopt, 0, &out);
+      double best = 1e9;
+      for (const CircleCandidate& c : out) {
+        best = std::min(
+            best, std::hypot(c.circle.cx - truth[0].circle.cx, c.circle.cy - truth[0].circle.cy));
+      }
+      EXPECT_LE(best, kMaxCentreErrorRadii * r)
+          << "smear " << smear_diameters << " diameters, trial " << trial << ", r " << r;
+    }
+  }
+}
+
 // Issue 4, "real balls": ../shared/data/real/av1, signatures learned from labelled discs of
 // the first frames (one per ball colour), full-frame detection on every frame.
 TEST(MarkerDetectorAcceptance, RealBallsAv1) {

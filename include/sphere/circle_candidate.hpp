@@ -13,6 +13,10 @@ struct CircleCandidate {
   double edge_support = 0.0;     // 0..1, share of angles with a consistent edge (refinement)
   double fit_residual_px = 0.0;  // px, RMS geometric residual of the refined fit
   bool refined = false;          // true when circle comes from the sub-pixel refinement
+  // HSV: > 0 when the component is a marker smeared along its motion during the exposure (a
+  // capsule): the streak's length in px; circle is then its middle (the marker at
+  // mid-exposure) and the streak's half-width (see HsvDetector::Options::find_smears).
+  double smear_length_px = 0.0;
 };
 
 }  // namespace sphere

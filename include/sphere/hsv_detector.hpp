@@ -63,6 +63,16 @@ class HsvDetector {
     bool split_merged_components = true;  // MarkerDetector: full-frame mode only
     double split_erosion_share = 0.6;     // 0.1..0.95, share of min_radius_px eroded
     double split_max_ring_share = 0.4;    // 0..1
+    // A component rejected as a whole that is a capsule (a disc swept along a line: a marker
+    // moving during the exposure) of half-width min_radius_px..max_radius_px is a smear
+    // candidate (CircleCandidate::smear_length_px), listed last (after the split discs): it
+    // is elongated by at least kMinSmearElongation, point-symmetric (kMinSmearSymmetry
+    // of its pixels mirrored through its centre are in it too) and fills min_fill_ratio of
+    // the capsule its oriented extents span.
+    bool find_smears = true;  // MarkerDetector: full-frame mode only
+    static constexpr double kMinSmearElongation = 1.25;
+    static constexpr double kMaxSmearElongation = 8.0;
+    static constexpr double kMinSmearSymmetry = 0.8;
     void Validate() const;
   };
 
@@ -73,7 +83,8 @@ class HsvDetector {
 
   // Appends candidates found in `roi` of `frame` (gray, BGR or BGRA; see frame_format.hpp) to
   // `out`, in frame coordinates, largest first, then the discs split out of merged components
-  // (see split_merged_components). colour_score and fill_ratio are set.
+  // (see split_merged_components), then the smears (see find_smears). colour_score and
+  // fill_ratio are set.
   // `used`: how many of the appended candidates the caller reads (it drops the rest); once that
   // many whole components are found, the split discs that would follow them are not searched.
   // Throws std::invalid_argument for an empty or unusable frame or an roi not inside the frame.
@@ -115,6 +126,9 @@ class HsvDetector {
                     std::size_t split_below);
   // Discs in the eroded component `label` of the last ComponentsOf (see split_merged_components).
   void DiscsInMergedComponent(int label, const cv::Rect& roi, std::vector<CircleCandidate>* out);
+  // True, with *smear set (frame coordinates), when component `label` of the last
+  // ComponentsOf is a smeared marker (see find_smears).
+  bool SmearOf(int label, const cv::Rect& roi, CircleCandidate* smear) const;
   // Adds component `label`'s box to merged_boxes_ (frame coordinates).
   void RecordMergedBox(int label, const cv::Rect& roi);
   // The discs among the cores in core_mask_ (a merged component's box at (bx, by) eroded by
@@ -138,9 +152,10 @@ class HsvDetector {
   // Splitting merged components: the rejected ones, a chamfer distance map of one of them and
   // the components of its eroded core (own buffers: labels_/stats_ are still being read).
   std::vector<int> merged_;
-  std::vector<CircleCandidate> split_;  // discs found in them, appended after all components
-  std::size_t split_cap_ = 0;           // split_ is full at this size (see ComponentsOf)
-  std::vector<cv::Rect> merged_boxes_;  // see merged_boxes()
+  std::vector<CircleCandidate> split_;   // discs found in them, appended after all components
+  std::size_t split_cap_ = 0;            // split_ is full at this size (see ComponentsOf)
+  std::vector<CircleCandidate> smears_;  // this signature's smear candidates (see find_smears)
+  std::vector<cv::Rect> merged_boxes_;   // see merged_boxes()
   cv::Mat distance_, core_mask_, core_labels_, core_stats_;
   cv::Mat distance_storage_, core_mask_storage_, core_labels_storage_, core_stats_storage_;
   std::vector<int> core_parent_, core_roots_;
