@@ -63,12 +63,13 @@ class HsvDetector {
     bool split_merged_components = true;  // MarkerDetector: full-frame mode only
     double split_erosion_share = 0.6;     // 0.1..0.95, share of min_radius_px eroded
     double split_max_ring_share = 0.4;    // 0..1
-    // A component rejected as a whole that is a capsule (a disc swept along a line: a marker
-    // moving during the exposure) of half-width min_radius_px..max_radius_px is a smear
-    // candidate (CircleCandidate::smear_length_px), listed last (after the split discs): it
-    // is elongated by at least kMinSmearElongation, point-symmetric (kMinSmearSymmetry
-    // of its pixels mirrored through its centre are in it too) and fills min_fill_ratio of
-    // the capsule its oriented extents span.
+    // A component that is a capsule (a disc swept along a line: a marker moving during the
+    // exposure) of radius min_radius_px..max_radius_px is also proposed as a smear
+    // (CircleCandidate::smear_length_px), listed last (after the split discs), whether or not
+    // it passed as a disc: it is elongated by kMinSmearElongation..kMaxSmearElongation
+    // (length over width of its oriented extents), point-symmetric (kMinSmearSymmetry of its
+    // pixels mirrored through its box centre are in it too) and fills min_fill_ratio of the
+    // capsule its extents span; its radius is that of a capsule of its length and area.
     bool find_smears = true;  // MarkerDetector: full-frame mode only
     static constexpr double kMinSmearElongation = 1.25;
     static constexpr double kMaxSmearElongation = 8.0;
@@ -154,7 +155,7 @@ class HsvDetector {
   std::vector<int> merged_;
   std::vector<CircleCandidate> split_;   // discs found in them, appended after all components
   std::size_t split_cap_ = 0;            // split_ is full at this size (see ComponentsOf)
-  std::vector<CircleCandidate> smears_;  // this signature's smear candidates (see find_smears)
+  std::vector<CircleCandidate> smears_;  // this call's smears, all signatures (see find_smears)
   std::vector<cv::Rect> merged_boxes_;   // see merged_boxes()
   cv::Mat distance_, core_mask_, core_labels_, core_stats_;
   cv::Mat distance_storage_, core_mask_storage_, core_labels_storage_, core_stats_storage_;
