@@ -108,6 +108,19 @@ constexpr double kNeighbourBiasRadii = 1.25;
 // filtered radius by 25 % within 12 frames (1-3 px off for 30 frames).
 constexpr double kWellSupportedEdgeShare = 0.7;  // share of rays from which the arc is whole
 constexpr double kDimRimContrastGray = 45.0;     // gray levels, rim step below which it is dim
+// A ball brighter than its surround whose inner disc (DiscMean, gray levels) is darker than
+// this is dim too, whatever its rim step: it is underexposed (IsDim). Why: the fit's weakest arc is
+// the shaded limb, lit by the ambient light alone (a fraction of the lit side's level), and its
+// step to the background is a fixed share of the disc's level for a given light and background, so
+// it fades with the exposure, into the sensor's noise and the codec's quantisation of dark
+// blocks, long before the mean rim step (dominated by the lit side) does. Measured over the
+// fits of all presets on seeds 7, 11 and 2019 with a rim step >= kDimRimContrastGray (H.264,
+// whole discs): those with a disc mean below 95 gray levels are within 1 px of the truth on
+// 72..77 % of the frames, 95..100 on 91 %, 100..115 on 98..99 %. The same scene at half its
+// exposure (brightness preset, seed 7, gain 0.45..0.65: rim steps of 50..60) gave fits 1..2 px
+// towards the light and 1..1.8 px small on three of six markers for ~20 frames, while at gain
+// 1 (athlete preset) those markers' fits were within 0.5 px.
+constexpr double kDimDiscGray = 100.0;
 
 // A dim marker's fit is biased, and consistently so (kDimRimContrastGray): its dark limb sinks
 // into the background, and on a dark, noisy frame the codec flattens what is left of it and
@@ -244,12 +257,13 @@ double SampleGray(const cv::Mat& gray, double x, double y) {
 // other edges (spokes, a wheel's rim, the outline of crossing limbs) steps up on some rays and
 // down on others.
 struct RimStep {
-  double polarity = 0.0;       // 0..1, share of rays stepping the majority's way by a true edge
-  double contrast_gray = 0.0;  // gray levels, mean |inside - outside| over the rays
+  double polarity = 0.0;        // 0..1, share of rays stepping the majority's way by a true edge
+  double contrast_gray = 0.0;   // gray levels, mean |inside - outside| over the rays
+  double mean_step_gray = 0.0;  // gray levels, mean inside - outside (> 0: brighter disc)
 };
 RimStep RimStepOf(const cv::Mat& gray, const Circle& c, double min_step_gray) {
   int up = 0, down = 0, rays = 0;
-  double contrast = 0.0;
+  double contrast = 0.0, signed_sum = 0.0;
   for (int k = 0; k < kRimRays; ++k) {
     const double a = 2.0 * CV_PI * k / kRimRays, ca = std::cos(a), sa = std::sin(a);
     const double in1 = SampleGray(gray, c.cx + 0.55 * c.r * ca, c.cy + 0.55 * c.r * sa);
@@ -260,6 +274,7 @@ RimStep RimStepOf(const cv::Mat& gray, const Circle& c, double min_step_gray) {
     const double step = 0.5 * (in1 + in2) - 0.5 * (out1 + out2);
     ++rays;
     contrast += std::abs(step);
+    signed_sum += step;
     if (step >= min_step_gray) ++up;
     if (step <= -min_step_gray) ++down;
   }
@@ -267,6 +282,7 @@ RimStep RimStepOf(const cv::Mat& gray, const Circle& c, double min_step_gray) {
   if (rays == 0) return r;
   r.polarity = static_cast<double>(std::max(up, down)) / rays;
   r.contrast_gray = contrast / rays;
+  r.mean_step_gray = signed_sum / rays;
   return r;
 }
 
@@ -562,8 +578,8 @@ struct Engine::Impl {
   mutable internal::LazyGray gray_lazy, prev_gray_lazy;
   cv::Mat gray, prev_gray;        // their images
   cv::Mat level_bgr, level_gray;  // FrameLevelOfFrame's samples
-  // RimContrastOf's circles of this frame and their rim contrast.
-  mutable std::vector<std::pair<Circle, double>> rim_contrast_cache;
+  // RimContrastOf's circles of this frame and their rim step.
+  mutable std::vector<std::pair<Circle, RimStep>> rim_contrast_cache;
   double frame_level = 1.0;  // gray levels, FrameLevel(gray) of this frame
   std::vector<CircleCandidate> roi_candidates;
   std::vector<Candidate> candidates;
@@ -623,16 +639,30 @@ struct Engine::Impl {
   // assignment's cost matrix asks for it for every marker a candidate might be, and the
   // update again (athlete sample: 33 calls for ~6 circles a frame, 7 % of the tracking
   // thread's instructions).
-  double RimContrastOf(const Circle& c) const {
-    for (const auto& [circle, contrast] : rim_contrast_cache) {
-      if (circle.cx == c.cx && circle.cy == c.cy && circle.r == c.r) return contrast;
+  double RimContrastOf(const Circle& c) const { return CachedRimStepOf(c).contrast_gray; }
+  RimStep CachedRimStepOf(const Circle& c) const {
+    for (const auto& [circle, step] : rim_contrast_cache) {
+      if (circle.cx == c.cx && circle.cy == c.cy && circle.r == c.r) return step;
     }
     // RimStepOf samples out to 1.5 r.
     EnsureGrayAround(c.cx, c.cy, 1.5 * std::abs(c.r) + 1.0);
-    const double contrast = RimStepOf(gray, c, 0.0).contrast_gray;
+    const RimStep step = RimStepOf(gray, c, 0.0);
     if (rim_contrast_cache.size() < rim_contrast_cache.capacity())
-      rim_contrast_cache.emplace_back(c, contrast);
-    return contrast;
+      rim_contrast_cache.emplace_back(c, step);
+    return step;
+  }
+
+  // Marker `t`'s fit `c` rests on a rim too dim to hold its shaded limb: a weak rim step
+  // (kDimRimContrastGray), or a ball brighter than its surround but underexposed
+  // (kDimDiscGray). Its disc level is the marker's running look (Track::appearance) at this
+  // frame's exposure (frame_level), not this fit's disc mean: that one moves with the fit
+  // itself (a fit shrunk onto the lit cap samples a brighter disc, one grown onto the
+  // shadow a darker one) and with a partial disc just out of an occlusion.
+  bool IsDim(const Track& t, const Circle& c) const {
+    const RimStep step = CachedRimStepOf(c);
+    if (step.contrast_gray < kDimRimContrastGray) return true;
+    return step.mean_step_gray > 0 && t.appearance >= 0 &&
+           t.appearance * frame_level < kDimDiscGray;
   }
 
   // Mean gray level over the inner disc (the marker's look, robust to its edge and shadow).
@@ -1920,7 +1950,7 @@ struct Engine::Impl {
           m.position_sigma_px = std::max(m.position_sigma_px, cut_sigma_px);
           m.radius_sigma_px = std::max(m.radius_sigma_px, cut_sigma_px);
         }
-        const double rim_contrast_gray = RimContrastOf(d.circle);
+        const bool dim = IsDim(t, d.circle);
         const bool fast = IsFast(t, time_s - last_time_s);
         CircleMeasurement anchored;
         // Only a disc inside the frame whose look is the anchor's whole look (a partly hidden
@@ -1929,8 +1959,7 @@ struct Engine::Impl {
         // 10..20 %, so that test refused the anchor exactly when the fit was most biased, and
         // the fits then drew the filter's radius down unopposed (lowlight preset, seed 7: a
         // 10.1 px marker at 8.0 px within 12 frames, its centre 2 px off).
-        if (!fast && d.refined && rim_inside >= 1.0 && rim_contrast_gray < kDimRimContrastGray &&
-            DimAnchorMeasurement(t, &anchored)) {
+        if (!fast && d.refined && rim_inside >= 1.0 && dim && DimAnchorMeasurement(t, &anchored)) {
           t.filter.Update(anchored, false);
           m.position_sigma_px = std::max(m.position_sigma_px, kDimFitSigmaRadii * d.circle.r);
           m.radius_sigma_px = std::max(m.radius_sigma_px, kDimFitSigmaRadii * d.circle.r);
@@ -1989,8 +2018,7 @@ struct Engine::Impl {
         UpdateTurnRate(&t, time_s, !near_other);
         StoreLook(&t);
         // A bright, whole, well-supported fit of a sharp disc is where the marker is.
-        if (!fast && whole_disc && rim_contrast_gray >= kDimRimContrastGray &&
-            d.edge_support >= kWellSupportedEdgeShare)
+        if (!fast && whole_disc && !dim && d.edge_support >= kWellSupportedEdgeShare)
           StoreAnchor(&t, t.filter.circle());
       } else if (t.look_match && MeasureByLook(&t, time_s)) {
         // Measured by the look alone: position only, coarse.
