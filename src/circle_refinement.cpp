@@ -94,6 +94,11 @@ CircleRefiner::CircleRefiner(const Options& options) : options_(options) {
 }
 
 namespace {
+// px, half-width the first pass searches at least around the rim a confident prior predicts
+// (Refine): about 2.5 sigma of the smallest prior the engine hands over (0.5 px on the centre,
+// 8 % of a 5 px radius). Measured on the engine's guard: 1.0 cost occlusion (seed 11) P@1
+// 0.98 -> 0.91; 2.0 moved approach's r 7 px frames from 0.36 to 0.51 px (median error).
+constexpr double kMinPriorSearchPx = 1.5;
 // std::hypot guards against overflow at a large cost; pixel distances cannot overflow.
 inline double Dist(double dx, double dy) { return std::sqrt(dx * dx + dy * dy); }
 
@@ -1313,13 +1318,25 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
     const bool last = pass == options_.passes - 1;
     const bool model = last && options_.edge_locator == EdgeLocator::kShadedProfile;
     double band_lo = 0, band_hi = 0;
+    // The first, wide search only needs to land within a pixel or so: sample it coarser.
+    ray_step_px_ = pass == 0 ? std::max(options_.sample_step_px, std::min(1.0, 0.1 * c.r))
+                             : options_.sample_step_px;
     if (pass == 0) {
       double half = c.r * options_.search_band;
       if (centre_sigma_px > 0) {
         const double r_sigma = radius_sigma_px > 0 ? radius_sigma_px : 0.1 * c.r;
         // A ray from the prior centre meets the rim at r + (centre error . direction) + radius
         // error: 2.5 sigma of that sum covers ~99 % of rays.
-        half = std::min(half, std::max(2.0, 2.5 * std::hypot(centre_sigma_px, r_sigma)));
+        const double allowed = std::max(2.0, 2.5 * std::hypot(centre_sigma_px, r_sigma));
+        // GradientPeaks finds peaks only (stencil + 1) samples in from each end of the profile
+        // (its derivative stencil and both neighbours must be inside), so a profile of +-2.5 px
+        // (a 0.5 px prior) at the 1 px step searched nothing and every ray failed (71 % of the
+        // engine's prediction-seeded fits). The floor is a floor of the searched band.
+        // Wider priors keep searching that margin inside `allowed`: searching all of it lost a
+        // dim marker at its first frames (lowlight, seed 11) where it was otherwise kept.
+        const int stencil = std::max(1, static_cast<int>(std::lround(1.0 / ray_step_px_)));
+        const double margin = (stencil + 1) * ray_step_px_;
+        half = std::min(half, std::max(allowed, kMinPriorSearchPx + margin));
       }
       band_lo = c.r - half;
       band_hi = c.r + half;
@@ -1331,9 +1348,6 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
     band_lo = std::max(band_lo, 1.0);
     int with_edges = 0;
     widths_.clear();
-    // The first, wide search only needs to land within a pixel or so: sample it coarser.
-    ray_step_px_ = pass == 0 ? std::max(options_.sample_step_px, std::min(1.0, 0.1 * c.r))
-                             : options_.sample_step_px;
     for (int i = 0; i < n; ++i) {
       const double dx = directions_[static_cast<std::size_t>(i)].x;
       const double dy = directions_[static_cast<std::size_t>(i)].y;

@@ -86,6 +86,9 @@ namespace {
 // Share of the prior disc's area that the window's signature mask must reach for the colour
 // term to count (see Detect).
 constexpr double kMinColourEvidence = 0.2;
+// Share of a prior-seeded fit's rays on its rim below which it is refined again under a wider
+// prior (see Detect): half the rim, the refiner's contract for a partly hidden marker.
+constexpr double kMinSeededRimShare = 0.5;
 // Full frame: a fit from a mask blob smaller than this share of the blob's radius is retried
 // from the blob's radius times kWideSeedRadiusRatio (see Detect).
 constexpr double kMinFitToMaskRadius = 0.85;
@@ -366,8 +369,21 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     PrepareGray(frame, roi, prior->r);
     CircleCandidate seed, refined;
     seed.circle = *prior;
-    const bool seed_ok = RefineCandidate(seed, gray_region_, radius_sigma, prior_sigma_px,
-                                         use_hsv ? &hsv : nullptr, prior, prior_sigma_px, &refined);
+    bool seed_ok = RefineCandidate(seed, gray_region_, radius_sigma, prior_sigma_px,
+                                   use_hsv ? &hsv : nullptr, prior, prior_sigma_px, &refined);
+    // A seeded fit holding less than half of its rim may have followed a prior that was off by
+    // more than its sigma (the band it searched then misses the rim on one side, and the fit
+    // settles between the rim and the prior). Refined again under twice that sigma (a wider
+    // band), the fit with more rim support is kept. Measured: in the brightness sweep a prior
+    // 2.2 px off (sigma 1 px) in a frame at gain ~0.2 was fitted 2.6 px off at support 0.35.
+    if (seed_ok && refined.edge_support < kMinSeededRimShare) {
+      CircleCandidate wider;
+      if (RefineCandidate(seed, gray_region_, radius_sigma, 2.0 * prior_sigma_px,
+                          use_hsv ? &hsv : nullptr, prior, prior_sigma_px, &wider) &&
+          wider.edge_support > refined.edge_support) {
+        refined = wider;
+      }
+    }
     if (seed_ok) {
       if (refined.score >= options_.early_accept_score) {
         out->push_back(refined);
