@@ -651,6 +651,28 @@ bool HsvDetector::SmearOf(int label, const cv::Rect& roi, CircleCandidate* smear
       CV_PI * half_width * half_width + 2.0 * half_width * (length - 2.0 * half_width);
   const double fill = area / capsule_area;
   if (fill < options_.min_fill_ratio) return false;
+  // A swept disc has round ends: its pixels lie within half_width of the swept segment. A
+  // rectangle of the same extents (a panel's strip, a cuff of the marker's colour) fills the
+  // capsule as well, but its square ends reach outside it: drawn strips 1.3-2x as long as wide
+  // put 5-11 % of their pixels there, drawn capsules 0 % (HsvDetectorTest); a gray panel strip
+  // of issue 4's full-frame scene was otherwise a smear in one frame of eight. Half a pixel of
+  // slack for the anti-aliased, blurred outline.
+  const double across_mid = 0.5 * (across_min + across_max);
+  const double segment_lo = along_min + half_width - 0.5, segment_hi = along_max - half_width + 0.5;
+  const double reach = half_width + 0.5;
+  double outside = 0;
+  for (int y = 0; y < bh; ++y) {
+    for (int x = 0; x < bw; ++x) {
+      if (!inside(x, y)) continue;
+      const double along = (x - mx) * ux + (y - my) * uy;
+      const double across = -(x - mx) * uy + (y - my) * ux - across_mid;
+      const double beyond = along < segment_lo   ? segment_lo - along
+                            : along > segment_hi ? along - segment_hi
+                                                 : 0.0;
+      outside += beyond * beyond + across * across > reach * reach;
+    }
+  }
+  if (outside > Options::kMaxSmearCornerShare * n) return false;
   // The radius from the area of a capsule of this length, A = 2 a L - (4 - pi) a^2: the
   // extents across an oblique axis count the pixels' diagonals (up to 1.4 px per side).
   const double k = 4.0 - CV_PI;
@@ -658,7 +680,6 @@ bool HsvDetector::SmearOf(int label, const cv::Rect& roi, CircleCandidate* smear
   const double radius = discriminant > 0 ? (length - std::sqrt(discriminant)) / k : half_width;
   // The middle of the oriented extents: the marker's position at mid-exposure.
   const double along_mid = 0.5 * (along_min + along_max);
-  const double across_mid = 0.5 * (across_min + across_max);
   const double cx = mx + along_mid * ux - across_mid * uy;
   const double cy = my + along_mid * uy + across_mid * ux;
   // Pixel u of the shrunk image covers full-resolution [s u - 0.5, s u + s - 0.5].

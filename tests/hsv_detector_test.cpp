@@ -259,6 +259,33 @@ TEST(HsvDetectorTest, CapsuleIsReportedAsASmearAtItsMiddle) {
                            [](const CircleCandidate& c) { return c.smear_length_px > 0; }));
 }
 
+// A rectangle fills the capsule its extents span as well as a smear does, but its square ends
+// reach outside it: a panel's strip or a cuff of the marker's colour is not a moving marker.
+TEST(HsvDetectorTest, RectangularStripIsNotASmear) {
+  HsvDetector::Options o;
+  o.signature = HsvSignature{5, 25, 120, 255, 120, 255};  // orange
+  o.max_radius_px = 30;
+  for (const double length_px : {26.0, 40.0}) {
+    for (const double angle_deg : {0.0, 35.0}) {
+      HsvDetector d(o);
+      cv::Mat img(cv::Size(200, 140), CV_8UC3, cv::Scalar(90, 90, 90));
+      const cv::RotatedRect strip(cv::Point2f(100.4f, 70.7f),
+                                  cv::Size2f(static_cast<float>(length_px), 20.0f),
+                                  static_cast<float>(angle_deg));
+      cv::Point2f corners[4];
+      strip.points(corners);
+      std::vector<cv::Point> polygon;
+      for (const cv::Point2f& p : corners) polygon.emplace_back(cvRound(p.x), cvRound(p.y));
+      cv::fillConvexPoly(img, polygon, cv::Scalar(40, 120, 230), cv::LINE_AA);
+      std::vector<CircleCandidate> out;
+      d.Detect(img, cv::Rect(0, 0, img.cols, img.rows), &out);
+      EXPECT_TRUE(std::none_of(out.begin(), out.end(),
+                               [](const CircleCandidate& c) { return c.smear_length_px > 0; }))
+          << "length " << length_px << " angle " << angle_deg;
+    }
+  }
+}
+
 TEST(HsvDetectorTest, HueWrapAroundFindsRed) {
   const Circle truth{40, 40, 10};
   // Two reds on either side of hue 0.

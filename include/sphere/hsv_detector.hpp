@@ -68,12 +68,14 @@ class HsvDetector {
     // (CircleCandidate::smear_length_px), listed last (after the split discs), whether or not
     // it passed as a disc: it is elongated by kMinSmearElongation..kMaxSmearElongation
     // (length over width of its oriented extents), point-symmetric (kMinSmearSymmetry of its
-    // pixels mirrored through its box centre are in it too) and fills min_fill_ratio of the
-    // capsule its extents span; its radius is that of a capsule of its length and area.
+    // pixels mirrored through its box centre are in it too), fills min_fill_ratio of the
+    // capsule its extents span and has round ends (at most kMaxSmearCornerShare of its pixels
+    // outside that capsule); its radius is that of a capsule of its length and area.
     bool find_smears = true;  // MarkerDetector: full-frame mode only
     static constexpr double kMinSmearElongation = 1.25;
     static constexpr double kMaxSmearElongation = 8.0;
     static constexpr double kMinSmearSymmetry = 0.8;
+    static constexpr double kMaxSmearCornerShare = 0.025;
     void Validate() const;
   };
 
