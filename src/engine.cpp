@@ -1505,23 +1505,16 @@ struct Engine::Impl {
     int best = -1;
     for (int k = -kAnchorScaleSteps; k <= kAnchorScaleSteps; ++k) {
       const double s = s0 * std::exp(kAnchorScaleStep * k);
-      double sa = 0, sb = 0, saa = 0, sbb = 0, sab = 0;
-      const double n = static_cast<double>(look.total());
+      internal::NccSums sums;
       for (int y = 0; y < look.rows; ++y) {
         const std::uint8_t* row = look.ptr<std::uint8_t>(y);
         for (int x = 0; x < look.cols; ++x) {
           const double b = SampleGray(gray, at.cx + s * (x + ox), at.cy + s * (y + oy));
           if (b < 0) return 0.0;
-          const double a = row[x];
-          sa += a;
-          sb += b;
-          saa += a * a;
-          sbb += b * b;
-          sab += a * b;
+          sums.Add(row[x], b);
         }
       }
-      const double va = saa - sa * sa / n, vb = sbb - sb * sb / n;
-      const double ncc = va > 0 && vb > 0 ? (sab - sa * sb / n) / std::sqrt(va * vb) : -1.0;
+      const double ncc = sums.Score();
       scores[k + kAnchorScaleSteps] = ncc;
       if (best < 0 || ncc > scores[best]) best = k + kAnchorScaleSteps;
     }
@@ -1554,7 +1547,7 @@ struct Engine::Impl {
     double scores[kSide][kSide];
     for (int dy = -reach; dy <= reach; ++dy) {
       for (int dx = -reach; dx <= reach; ++dx) {
-        double sa = 0, sb = 0, saa = 0, sbb = 0, sab = 0, n = 0;
+        internal::NccSums sums;
         for (int y = 0; y < look.rows; ++y) {
           const double ey = y - half + fy;
           const std::uint8_t* look_row = look.ptr<std::uint8_t>(y);
@@ -1562,18 +1555,10 @@ struct Engine::Impl {
           for (int x = 0; x < look.cols; ++x) {
             const double ex = x - half + fx;
             if (ex * ex + ey * ey > disc_r * disc_r) continue;
-            const double a = look_row[x], b = frame_row[ax - half + sx0 + dx + x];
-            sa += a;
-            sb += b;
-            saa += a * a;
-            sbb += b * b;
-            sab += a * b;
-            n += 1;
+            sums.Add(look_row[x], frame_row[ax - half + sx0 + dx + x]);
           }
         }
-        const double va = n > 0 ? saa - sa * sa / n : 0.0, vb = n > 0 ? sbb - sb * sb / n : 0.0;
-        scores[dy + reach][dx + reach] =
-            va > 0 && vb > 0 ? (sab - sa * sb / n) / std::sqrt(va * vb) : -1.0;
+        scores[dy + reach][dx + reach] = sums.Score();
       }
     }
     int bx = 0, by = 0;

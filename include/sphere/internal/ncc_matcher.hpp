@@ -4,6 +4,7 @@
 // reserved).
 #pragma once
 
+#include <cmath>
 #include <optional>
 #include <vector>
 
@@ -12,6 +13,29 @@
 #include "sphere/internal/real_fft2d.hpp"
 
 namespace sphere::internal {
+
+// The sums of a zero-mean normalised cross-correlation of template values a with image values
+// b, added pair by pair in the caller's order: for a correlation over a mask or at resampled
+// positions, which NccMatcher's map of whole windows at integer shifts does not cover. The
+// sums are in double and in the order of the Add calls, so a caller's scores do not depend
+// on how it was written.
+struct NccSums {
+  double sa = 0.0, sb = 0.0, saa = 0.0, sbb = 0.0, sab = 0.0, n = 0.0;
+
+  void Add(double a, double b) {
+    sa += a;
+    sb += b;
+    saa += a * a;
+    sbb += b * b;
+    sab += a * b;
+    n += 1.0;
+  }
+  // In [-1, 1]; -1 when either side is flat or no pair was added (no shape to correlate).
+  double Score() const {
+    const double va = n > 0 ? saa - sa * sa / n : 0.0, vb = n > 0 ? sbb - sb * sb / n : 0.0;
+    return va > 0 && vb > 0 ? (sab - sa * sb / n) / std::sqrt(va * vb) : -1.0;
+  }
+};
 
 class NccMatcher {
  public:
