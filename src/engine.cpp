@@ -1720,29 +1720,37 @@ struct Engine::Impl {
     return false;
   }
 
+  static bool IsMeasured(const Track& t) { return t.status == MarkerStatus::kMeasured; }
+  static bool IsFollowed(const Track& t) { return t.status != MarkerStatus::kLost; }
+  // px: how far a marker's disc reaches for the neighbour tests: the filter's radius or, if
+  // larger, the marker's whole-disc radius (marker_r).
+  static double DiscRadiusPx(const Track& t) { return std::max(t.filter.circle().r, t.marker_r); }
+
+  // Whether the filter's centre of a track other than `self` for which `counts(other)` holds
+  // lies within `reach_px(other)` of the centre of `c`.
+  template <typename Counts, typename ReachPx>
+  bool OtherTrackWithin(const Track& self, const Circle& c, Counts counts, ReachPx reach_px) const {
+    for (const Track& other : tracks) {
+      if (&other == &self || !counts(other)) continue;
+      if (Distance(other.filter.circle(), c) < reach_px(other)) return true;
+    }
+    return false;
+  }
+
   // Whether the prediction of `self` puts its centre inside the disc of another marker that is
   // measured (on this frame, or on the last one if not yet updated): that marker is in front
   // of it, since a hidden marker is not measured.
   bool HiddenBehindOtherMarker(const Track& self) const {
-    const Circle c = self.filter.circle();
-    for (const Track& other : tracks) {
-      if (&other == &self || other.status != MarkerStatus::kMeasured) continue;
-      const Circle oc = other.filter.circle();
-      if (Distance(oc, c) < std::max(oc.r, other.marker_r)) return true;
-    }
-    return false;
+    return OtherTrackWithin(self, self.filter.circle(), IsMeasured, DiscRadiusPx);
   }
 
   // Whether circle `c` of marker `self` lies so near another followed marker's disc that the
   // other's rim and look bias its measurement (kNeighbourBiasRadii).
   bool NearOtherMarker(const Track& self, const Circle& c) const {
-    for (const Track& other : tracks) {
-      if (&other == &self || other.status == MarkerStatus::kLost) continue;
-      const Circle oc = other.filter.circle();
-      const double radii_px = std::max(c.r, self.marker_r) + std::max(oc.r, other.marker_r);
-      if (Distance(oc, c) < kNeighbourBiasRadii * radii_px) return true;
-    }
-    return false;
+    const double own_r_px = std::max(c.r, self.marker_r);
+    return OtherTrackWithin(self, c, IsFollowed, [own_r_px](const Track& other) {
+      return kNeighbourBiasRadii * (own_r_px + DiscRadiusPx(other));
+    });
   }
 
   // The same disc seen again by the tracker's window may already be another marker's
