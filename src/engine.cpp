@@ -1578,10 +1578,8 @@ struct Engine::Impl {
     return true;
   }
 
-  // The anchor's match searched for around `around` (ungated); with `disc`, corrected by
-  // its inner disc's match (MatchAnchorDisc, kAnchorDiscDisagreementPx).
-  bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m,
-                               bool disc = false) {
+  // The anchor's match searched for around `around` (ungated).
+  bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m) {
     if (t.anchor_look.empty()) return false;
     const Circle predicted = t.filter.circle();
     // Its scale is the marker's whole-disc size's, not the filter's radius: that follows a dim
@@ -1599,14 +1597,24 @@ struct Engine::Impl {
         !MatchLook(t, t.anchor_look, t.anchor_centre, window, &matched, &correlation) ||
         correlation < kMinAnchorCorrelation)
       return false;
-    Circle disc_matched;
-    if (disc && MatchAnchorDisc(t, matched, &disc_matched) &&
-        Distance(disc_matched, matched) > kAnchorDiscDisagreementPx)
-      matched = disc_matched;
     m->circle = matched;
     m->circle.r = predicted.r;
     m->position_sigma_px = kLookPositionSigmaPx;
     m->radius_sigma_px = kLookRadiusSigmaPx;
+    return true;
+  }
+
+  // A smeared marker's AnchorMeasurementAround, its centre moved to its inner disc's match
+  // (MatchAnchorDisc) where the two differ by more than kAnchorDiscDisagreementPx.
+  bool DiscCorrectedAnchorMeasurementAround(const Track& t, const Circle& around,
+                                            CircleMeasurement* m) {
+    if (!AnchorMeasurementAround(t, around, m)) return false;
+    Circle disc_matched;
+    if (MatchAnchorDisc(t, m->circle, &disc_matched) &&
+        Distance(disc_matched, m->circle) > kAnchorDiscDisagreementPx) {
+      m->circle.cx = disc_matched.cx;
+      m->circle.cy = disc_matched.cy;
+    }
     return true;
   }
 
@@ -1978,7 +1986,7 @@ struct Engine::Impl {
         if (fast && whole_disc && rim_inside >= 1.0 &&
             t.filter.velocity_px_s().norm() * (time_s - last_time_s) <=
                 kMaxAnchorTravelRadii * d.circle.r &&
-            AnchorMeasurementAround(t, d.circle, &anchored, true) && t.filter.Gate(anchored))
+            DiscCorrectedAnchorMeasurementAround(t, d.circle, &anchored) && t.filter.Gate(anchored))
           t.filter.Update(anchored, false);
         // A fit smaller than the marker and off its prediction is a part of its disc (the lit
         // cap of a ball whose shaded limb sinks into a background as dark, or a disc smeared
