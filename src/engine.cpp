@@ -1505,23 +1505,16 @@ struct Engine::Impl {
     int best = -1;
     for (int k = -kAnchorScaleSteps; k <= kAnchorScaleSteps; ++k) {
       const double s = s0 * std::exp(kAnchorScaleStep * k);
-      double sa = 0, sb = 0, saa = 0, sbb = 0, sab = 0;
-      const double n = static_cast<double>(look.total());
+      internal::NccSums sums;
       for (int y = 0; y < look.rows; ++y) {
         const std::uint8_t* row = look.ptr<std::uint8_t>(y);
         for (int x = 0; x < look.cols; ++x) {
           const double b = SampleGray(gray, at.cx + s * (x + ox), at.cy + s * (y + oy));
           if (b < 0) return 0.0;
-          const double a = row[x];
-          sa += a;
-          sb += b;
-          saa += a * a;
-          sbb += b * b;
-          sab += a * b;
+          sums.Add(row[x], b);
         }
       }
-      const double va = saa - sa * sa / n, vb = sbb - sb * sb / n;
-      const double ncc = va > 0 && vb > 0 ? (sab - sa * sb / n) / std::sqrt(va * vb) : -1.0;
+      const double ncc = sums.Score();
       scores[k + kAnchorScaleSteps] = ncc;
       if (best < 0 || ncc > scores[best]) best = k + kAnchorScaleSteps;
     }
@@ -1554,7 +1547,7 @@ struct Engine::Impl {
     double scores[kSide][kSide];
     for (int dy = -reach; dy <= reach; ++dy) {
       for (int dx = -reach; dx <= reach; ++dx) {
-        double sa = 0, sb = 0, saa = 0, sbb = 0, sab = 0, n = 0;
+        internal::NccSums sums;
         for (int y = 0; y < look.rows; ++y) {
           const double ey = y - half + fy;
           const std::uint8_t* look_row = look.ptr<std::uint8_t>(y);
@@ -1562,18 +1555,10 @@ struct Engine::Impl {
           for (int x = 0; x < look.cols; ++x) {
             const double ex = x - half + fx;
             if (ex * ex + ey * ey > disc_r * disc_r) continue;
-            const double a = look_row[x], b = frame_row[ax - half + sx0 + dx + x];
-            sa += a;
-            sb += b;
-            saa += a * a;
-            sbb += b * b;
-            sab += a * b;
-            n += 1;
+            sums.Add(look_row[x], frame_row[ax - half + sx0 + dx + x]);
           }
         }
-        const double va = n > 0 ? saa - sa * sa / n : 0.0, vb = n > 0 ? sbb - sb * sb / n : 0.0;
-        scores[dy + reach][dx + reach] =
-            va > 0 && vb > 0 ? (sab - sa * sb / n) / std::sqrt(va * vb) : -1.0;
+        scores[dy + reach][dx + reach] = sums.Score();
       }
     }
     int bx = 0, by = 0;
@@ -1593,10 +1578,8 @@ struct Engine::Impl {
     return true;
   }
 
-  // The anchor's match searched for around `around` (ungated); with `disc`, corrected by
-  // its inner disc's match (MatchAnchorDisc, kAnchorDiscDisagreementPx).
-  bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m,
-                               bool disc = false) {
+  // The anchor's match searched for around `around` (ungated).
+  bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m) {
     if (t.anchor_look.empty()) return false;
     const Circle predicted = t.filter.circle();
     // Its scale is the marker's whole-disc size's, not the filter's radius: that follows a dim
@@ -1614,14 +1597,24 @@ struct Engine::Impl {
         !MatchLook(t, t.anchor_look, t.anchor_centre, window, &matched, &correlation) ||
         correlation < kMinAnchorCorrelation)
       return false;
-    Circle disc_matched;
-    if (disc && MatchAnchorDisc(t, matched, &disc_matched) &&
-        Distance(disc_matched, matched) > kAnchorDiscDisagreementPx)
-      matched = disc_matched;
     m->circle = matched;
     m->circle.r = predicted.r;
     m->position_sigma_px = kLookPositionSigmaPx;
     m->radius_sigma_px = kLookRadiusSigmaPx;
+    return true;
+  }
+
+  // A smeared marker's AnchorMeasurementAround, its centre moved to its inner disc's match
+  // (MatchAnchorDisc) where the two differ by more than kAnchorDiscDisagreementPx.
+  bool DiscCorrectedAnchorMeasurementAround(const Track& t, const Circle& around,
+                                            CircleMeasurement* m) {
+    if (!AnchorMeasurementAround(t, around, m)) return false;
+    Circle disc_matched;
+    if (MatchAnchorDisc(t, m->circle, &disc_matched) &&
+        Distance(disc_matched, m->circle) > kAnchorDiscDisagreementPx) {
+      m->circle.cx = disc_matched.cx;
+      m->circle.cy = disc_matched.cy;
+    }
     return true;
   }
 
@@ -1735,29 +1728,37 @@ struct Engine::Impl {
     return false;
   }
 
+  static bool IsMeasured(const Track& t) { return t.status == MarkerStatus::kMeasured; }
+  static bool IsFollowed(const Track& t) { return t.status != MarkerStatus::kLost; }
+  // px: how far a marker's disc reaches for the neighbour tests: the filter's radius or, if
+  // larger, the marker's whole-disc radius (marker_r).
+  static double DiscRadiusPx(const Track& t) { return std::max(t.filter.circle().r, t.marker_r); }
+
+  // Whether the filter's centre of a track other than `self` for which `counts(other)` holds
+  // lies within `reach_px(other)` of the centre of `c`.
+  template <typename Counts, typename ReachPx>
+  bool OtherTrackWithin(const Track& self, const Circle& c, Counts counts, ReachPx reach_px) const {
+    for (const Track& other : tracks) {
+      if (&other == &self || !counts(other)) continue;
+      if (Distance(other.filter.circle(), c) < reach_px(other)) return true;
+    }
+    return false;
+  }
+
   // Whether the prediction of `self` puts its centre inside the disc of another marker that is
   // measured (on this frame, or on the last one if not yet updated): that marker is in front
   // of it, since a hidden marker is not measured.
   bool HiddenBehindOtherMarker(const Track& self) const {
-    const Circle c = self.filter.circle();
-    for (const Track& other : tracks) {
-      if (&other == &self || other.status != MarkerStatus::kMeasured) continue;
-      const Circle oc = other.filter.circle();
-      if (Distance(oc, c) < std::max(oc.r, other.marker_r)) return true;
-    }
-    return false;
+    return OtherTrackWithin(self, self.filter.circle(), IsMeasured, DiscRadiusPx);
   }
 
   // Whether circle `c` of marker `self` lies so near another followed marker's disc that the
   // other's rim and look bias its measurement (kNeighbourBiasRadii).
   bool NearOtherMarker(const Track& self, const Circle& c) const {
-    for (const Track& other : tracks) {
-      if (&other == &self || other.status == MarkerStatus::kLost) continue;
-      const Circle oc = other.filter.circle();
-      const double radii_px = std::max(c.r, self.marker_r) + std::max(oc.r, other.marker_r);
-      if (Distance(oc, c) < kNeighbourBiasRadii * radii_px) return true;
-    }
-    return false;
+    const double own_r_px = std::max(c.r, self.marker_r);
+    return OtherTrackWithin(self, c, IsFollowed, [own_r_px](const Track& other) {
+      return kNeighbourBiasRadii * (own_r_px + DiscRadiusPx(other));
+    });
   }
 
   // The same disc seen again by the tracker's window may already be another marker's
@@ -1985,7 +1986,7 @@ struct Engine::Impl {
         if (fast && whole_disc && rim_inside >= 1.0 &&
             t.filter.velocity_px_s().norm() * (time_s - last_time_s) <=
                 kMaxAnchorTravelRadii * d.circle.r &&
-            AnchorMeasurementAround(t, d.circle, &anchored, true) && t.filter.Gate(anchored))
+            DiscCorrectedAnchorMeasurementAround(t, d.circle, &anchored) && t.filter.Gate(anchored))
           t.filter.Update(anchored, false);
         // A fit smaller than the marker and off its prediction is a part of its disc (the lit
         // cap of a ball whose shaded limb sinks into a background as dark, or a disc smeared
