@@ -1717,15 +1717,14 @@ struct Engine::Impl {
   // on the last frame is, or where a hidden one nearer than `self` comes out again.
   bool ExpectedOtherMarker(const Track& self, const Circle& c) const {
     const double own_distance = Distance(self.filter.circle(), c);
-    for (const Track& other : tracks) {
-      if (&other == &self || other.status == MarkerStatus::kLost) continue;
-      const Circle oc = other.filter.circle();
-      const double distance = Distance(oc, c);
-      if (distance >= options.min_separation_radii * std::max({oc.r, other.marker_r, c.r}))
-        continue;
-      if (other.status == MarkerStatus::kMeasured || distance < own_distance) return true;
-    }
-    return false;
+    const auto measured_or_nearer = [&](const Track& other) {
+      return IsMeasured(other) ||
+             (IsFollowed(other) && Distance(other.filter.circle(), c) < own_distance);
+    };
+    return OtherTrackWithin(self, c, measured_or_nearer, [&](const Track& other) {
+      return options.min_separation_radii *
+             std::max({other.filter.circle().r, other.marker_r, c.r});
+    });
   }
 
   static bool IsMeasured(const Track& t) { return t.status == MarkerStatus::kMeasured; }
@@ -1772,13 +1771,12 @@ struct Engine::Impl {
     return false;
   }
 
+  // Whether circle `c`, a candidate for track `index`, lies within the separation another
+  // followed marker keeps from it.
   bool NearOtherTrack(int index, const Circle& c) const {
-    for (std::size_t j = 0; j < tracks.size(); ++j) {
-      if (static_cast<int>(j) == index || tracks[j].status == MarkerStatus::kLost) continue;
-      const Circle tc = tracks[j].filter.circle();
-      if (Distance(tc, c) < options.min_separation_radii * std::max(tc.r, c.r)) return true;
-    }
-    return false;
+    return OtherTrackWithin(tracks[index], c, IsFollowed, [&](const Track& other) {
+      return options.min_separation_radii * std::max(other.filter.circle().r, c.r);
+    });
   }
 
   void Step(const cv::Mat& frame, double time_s) {
