@@ -623,6 +623,9 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
     });
   };
   {
+    // Compacted by hand, not by std::remove_if: `explained` reads refined_ while it is being
+    // compacted. It looks only at non-smear circles, which are all kept, and a kept element
+    // is copied forward before its slot is reused, so every one of them is still there.
     std::size_t kept = 0;
     for (std::size_t i = 0; i < refined_.size(); ++i) {
       if (!explained(refined_[i])) refined_[kept++] = refined_[i];
