@@ -47,6 +47,9 @@ int main(int argc, char** argv) {
                       ->check(CLI::Range(1, 64));
   init->excludes(init_file)->excludes(markers);
   init_file->excludes(markers);
+  app.add_option("--fps", options.fps,
+                 "frame rate of an image sequence (or a video that gives none); default 240")
+      ->check(CLI::Range(0.001, 100000.0));
   app.add_option("--out", options.out_csv, "trajectory CSV (default: next to the input)");
   app.add_option("--summary", options.summary_json, "summary JSON");
   app.add_option("--overlay", options.overlay_video, "overlay video (circles, ids, trails)");

@@ -266,7 +266,9 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
       std::error_code ignored;
       std::filesystem::remove(probe, ignored);
     }
-    source = VideoSource::Open(options.input);
+    VideoSource::Options source_options;
+    if (options.fps > 0) source_options.fallback_fps = options.fps;
+    source = VideoSource::Open(options.input, source_options);
   } catch (const CsvError& e) {
     std::cerr << "sphere_tracker: " << e.what() << "\n";
     return kExitBadInput;

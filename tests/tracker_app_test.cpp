@@ -846,6 +846,29 @@ INSTANTIATE_TEST_SUITE_P(Signals, InterruptTest, ::testing::Values(SIGINT, SIGTE
                            return std::string(info.param == SIGINT ? "SIGINT" : "SIGTERM");
                          });
 
+// ---- An image sequence carries no frame rate: --fps gives it. ----
+TEST(TrackerAppFrameRateTest, ImageSequenceTimestampsFollowTheFpsOption) {
+  // Not the 240 fps default: a rate a low-speed camera records at, so that a timestamp off by
+  // the default's scale (~10x) or by a frame shows.
+  constexpr double kFps = 25.0;
+  constexpr double kTimeTolerance_s = 1e-6;  // the CSV writes 6 decimals
+  const Inputs& in = Inputs::Get();
+  const std::string csv = in.Path("fps_sequence.csv");
+  const RunResult run = RunTracker({in.Path("gray/%06d.png"), "--init", InitText(), "--fps",
+                                    std::to_string(kFps), "--out", csv, "--quiet"});
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  const std::vector<TrajectoryRow> rows = ReadTrajectoryCsv(csv);
+  ASSERT_FALSE(rows.empty());
+  for (const TrajectoryRow& row : rows) {
+    EXPECT_NEAR(row.time_s, static_cast<double>(row.frame) / kFps, kTimeTolerance_s)
+        << "frame " << row.frame;
+  }
+  const RunResult zero =
+      RunTracker({in.Path("gray/%06d.png"), "--init", InitText(), "--fps", "0", "--quiet"});
+  EXPECT_EQ(zero.exit_code, 2) << zero.output;  // bad usage
+  EXPECT_NE(zero.output.find("--fps"), std::string::npos) << zero.output;
+}
+
 // ---- The binary and the library called frame by frame write the same CSV. ----
 TEST(TrackerAppEquivalenceTest, BinaryCsvEqualsLibraryFrameByFrame) {
   const Inputs& in = Inputs::Get();

@@ -15,11 +15,14 @@ inline constexpr int kExitInternalError = 1;
 inline constexpr int kExitBadInput = 2;  // bad input or usage; the message says what and where
 
 struct TrackerAppOptions {
-  std::string input;             // video file, image-sequence pattern or camera index
-  std::string config_path;       // engine config (YAML/JSON); empty = defaults
-  std::string init_circles;      // "x,y,r;x,y,r"; empty = not given
-  std::string init_file;         // CSV whose first frame's rows initialise the markers
-  int markers = 0;               // automatic acquisition count; 0 = the config's max_markers
+  std::string input;         // video file, image-sequence pattern or camera index
+  std::string config_path;   // engine config (YAML/JSON); empty = defaults
+  std::string init_circles;  // "x,y,r;x,y,r"; empty = not given
+  std::string init_file;     // CSV whose first frame's rows initialise the markers
+  int markers = 0;           // automatic acquisition count; 0 = the config's max_markers
+  // fps of an input that carries no frame rate (an image sequence, a container without a valid
+  // one); its timestamps are frame index / fps. 0 = VideoSource's default (240). (0, 100000].
+  double fps = 0.0;
   std::string out_csv;           // trajectory CSV; empty = <input stem>_trajectory.csv beside it
   std::string summary_json;      // summary JSON; empty = none
   std::string overlay_video;     // overlay video; empty = none
