@@ -1414,7 +1414,12 @@ struct Engine::Impl {
     }
     t->status = MarkerStatus::kMeasured;
     t->quality = 0.5 * t->look_correlation;
+    // A look match does not measure the radius (kLookRadiusSigmaPx), so the filter's radius
+    // follows its own rate alone and can run through zero over a chain of look-only frames
+    // (av1 at 20 fps: a ball's radius 12 -> -0.2 px in 20 frames); the tracker's next seed
+    // must still be a circle.
     t->last_measured = t->filter.circle();
+    t->last_measured.r = std::max(t->last_measured.r, kMinOutputRadiusPx);
     t->last_measured_time_s = time_s;
     UpdateTurnRate(t, time_s, !NearOtherMarker(*t, t->filter.circle()));
     StoreLook(t);
