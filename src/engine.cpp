@@ -428,6 +428,7 @@ struct Engine::Impl {
     int found_by = -1;
     double acquisition_score = 0.0;  // 0..1, RankForAcquisition's ranking
     double rim_contrast_gray = 0.0;  // gray levels, RimStepOf's contrast (acquisition)
+    double rim_polarity = 0.0;       // 0..1, RimStepOf's polarity (acquisition)
   };
 
   explicit Impl(const Options& o)
@@ -965,15 +966,18 @@ struct Engine::Impl {
   // signature's V range, glare above it), so the candidates there are scored by shape alone
   // instead of being voted down by colour. Measured on the lowlight preset: with colour,
   // no marker of frame 0 scored the 0.5 that acquisition asks for; by shape, four did.
-  void TiledCandidates(const cv::Mat& frame) {
+  // `by_shape_alone` scores every tile by shape (AcquireByShapeToo). Returns whether colour
+  // scored any tile.
+  bool TiledCandidates(const cv::Mat& frame, bool by_shape_alone) {
     constexpr double kMinColourEvidence = 0.2;
     const int tile = std::max(32, options.acquisition_tile_px);
     const int step = std::max(16, tile * 3 / 4);
     const cv::Rect whole(0, 0, frame_size.width, frame_size.height);
     const double min_r = options.detection.hough.min_radius_px;
     const double min_matched_px = kMinColourEvidence * CV_PI * min_r * min_r;
-    const bool use_colour = options.detection.source != DetectorSource::kHough;
+    const bool use_colour = options.detection.source != DetectorSource::kHough && !by_shape_alone;
     if (use_colour) signature_mask.ComputeMask(frame, whole);
+    bool colour_scored = false;
     for (int y = 0; y < frame_size.height; y += step) {
       for (int x = 0; x < frame_size.width; x += step) {
         const cv::Rect window = cv::Rect(x, y, tile, tile) & whole;
@@ -985,10 +989,35 @@ struct Engine::Impl {
                              0.5 * std::hypot(window.width, window.height) + 1.0};
           if (signature_mask.ColourScore(cover) * window.area() < min_matched_px)
             d = &acquisition_shape_detector;
+        } else if (by_shape_alone) {
+          d = &acquisition_shape_detector;
         }
+        colour_scored = colour_scored || (use_colour && d == &acquisition_detector);
         DetectIn(d, frame, window, std::nullopt, 0.0, -1);
       }
     }
+    return colour_scored;
+  }
+
+  // Whether a candidate steps one way across its whole rim, as a ball does (kMinBallPolarity).
+  // The first frame's colour pass fills the slots asked for without it: the markers are expected
+  // in view, and the best of its ranked candidates are the markers. A slot still empty after
+  // that (a marker not in view yet, or not of the signature's colour) is filled only by a
+  // ball's whole rim, as such a marker may never come and the best of what remains is then
+  // clutter. Measured on av1 (20 fps): without it, the edges of a door and of a cabinet
+  // (polarity 0.53-0.56) took two of the ten slots for the whole clip.
+  static bool ShowsWholeBallRim(const Candidate& c) { return c.rim_polarity >= kMinBallPolarity; }
+
+  // Whether acquisition searches the tiles again by shape alone while markers are missing.
+  // Why: the signature is a guess about the markers' colour until it is calibrated (the
+  // default is a gray ball), and a tile holding pixels of that colour (a white table under
+  // coloured balls, on av1) scores every ball of another colour down to its rim alone,
+  // below what acquisition asks for: on av1 no ball of ten was acquired. Scoring every tile
+  // by shape alone instead takes clutter for markers where the signature is right (the
+  // athlete sample: P@1 0.934 -> 0.609, two non-markers), so shape only fills the slots that
+  // colour left empty, and RankForAcquisition's rim and size tests judge what it proposes.
+  bool AcquireByShapeToo(bool colour_scored) const {
+    return colour_scored && static_cast<int>(tracks.size()) < acquisition_target;
   }
 
   // Ranks `candidates` for automatic acquisition, best first, and drops those that cannot be
@@ -1006,6 +1035,7 @@ struct Engine::Impl {
       const RimStep step = RimStepOf(gray, c.detection.circle, min_step);
       c.acquisition_score = c.detection.score * step.polarity;
       c.rim_contrast_gray = step.contrast_gray;
+      c.rim_polarity = step.polarity;
       if (step.polarity < kMinBallPolarity) c.acquisition_score = -c.acquisition_score;
     }
     // Parts of a ball (its highlight, its terminator) are not markers.
@@ -1082,11 +1112,24 @@ struct Engine::Impl {
     last_acquisition_s = time_s;
     gray_lazy.EnsureAll();  // every tile is searched, every candidate's rim sampled
     candidates.clear();
-    TiledCandidates(frame);
+    const bool colour_scored = TiledCandidates(frame, false);
     RankForAcquisition(acquisition_target - static_cast<int>(tracks.size()));
+    TakeNewMarkers(time_s);
+    if (AcquireByShapeToo(colour_scored)) {
+      candidates.clear();
+      TiledCandidates(frame, true);
+      RankForAcquisition(acquisition_target - static_cast<int>(tracks.size()));
+      TakeNewMarkers(time_s);
+    }
+  }
+
+  // Starts a marker on each of `candidates` (ranked) while markers are missing; new ones get
+  // the next ids.
+  void TakeNewMarkers(double time_s) {
     for (const Candidate& c : candidates) {
       if (static_cast<int>(tracks.size()) >= acquisition_target) break;
       if (c.detection.score < options.min_reacquire_score) continue;
+      if (!ShowsWholeBallRim(c)) continue;
       if (NearActiveTrack(c.detection.circle) || NearLostTrack(c.detection.circle, time_s))
         continue;
       int id = 0;
@@ -2273,20 +2316,24 @@ int Engine::Acquire(const cv::Mat& frame, double time_s, int count,
         " must be in 1..max_markers = " + std::to_string(m.options.max_markers));
   }
   m.BeginSequence(frame, time_s, first_frame_index);
-  m.candidates.clear();
-  m.TiledCandidates(frame);
-  m.RankForAcquisition(count);
-  int found = 0;
-  for (const Impl::Candidate& c : m.candidates) {
-    if (found == count) break;
-    if (c.detection.score < m.options.min_reacquire_score) continue;
-    if (m.NearActiveTrack(c.detection.circle)) continue;
-    m.tracks.emplace_back(found, m.options);
-    m.StartTrack(&m.tracks.back(), c.detection.circle, time_s, c.detection.score);
-    m.Record(&m.tracks.back());
-    ++found;
-  }
   m.acquisition_target = count;
+  int found = 0;
+  for (bool by_shape_alone : {false, true}) {
+    m.candidates.clear();
+    const bool colour_scored = m.TiledCandidates(frame, by_shape_alone);
+    m.RankForAcquisition(count - found);
+    for (const Impl::Candidate& c : m.candidates) {
+      if (found == count) break;
+      if (c.detection.score < m.options.min_reacquire_score) continue;
+      if (by_shape_alone && !m.ShowsWholeBallRim(c)) continue;
+      if (m.NearActiveTrack(c.detection.circle)) continue;
+      m.tracks.emplace_back(found, m.options);
+      m.StartTrack(&m.tracks.back(), c.detection.circle, time_s, c.detection.score);
+      m.Record(&m.tracks.back());
+      ++found;
+    }
+    if (!m.AcquireByShapeToo(colour_scored)) break;
+  }
   m.last_acquisition_s = time_s;
   m.FillResult(&m.initial_result, time_s);
   m.initial_result.markers_requested = count;

@@ -1,16 +1,22 @@
 // Engine unit tests: contracts, bad input, identities on small synthetic scenes.
 #include "sphere/engine.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
+#include <filesystem>
 #include <iostream>
+#include <map>
 #include <random>
 
 #include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "sphere/internal/lazy_gray.hpp"
 #include "sphere/metrics.hpp"
+#include "sphere/trajectory_io.hpp"
 #include "support/allocation_counter.hpp"
 #include "support/engine_run.hpp"
 #include "support/rendered_sequence.hpp"
@@ -437,6 +443,105 @@ TEST(EngineTest, SameFramesGiveTheSameTrajectoryWhateverRanBeforeInTheProcess) {
     EXPECT_EQ(first[i].circle.cy, again[i].circle.cy);
     EXPECT_EQ(first[i].circle.r, again[i].circle.r);
   }
+}
+
+// Issue 6, real footage: automatic acquisition on ../shared/data/real/av1 (ten balls, two
+// white, two pink and six orange, rolled and thrown over a white table, and an unlabelled
+// globe; README.md there). The engine is given no signature: the default (a gray ball) is all
+// it knows of the markers, so it must find coloured balls by their shape.
+//
+// Scored as a detector is (MarkerDetectorAcceptance.RealBallsAv1): a labelled centre is
+// recalled when a `measured` output of its frame lies within kMatchPx; precision is the share
+// of `measured` outputs within kMatchPx of a label of their frame. Identity switches are
+// sphere_eval's (CLEAR-MOT, gated at the labels' nominal r = 12 px).
+TEST(EngineRealFootageTest, AutomaticAcquisitionFindsTheRealBallsOfAv1) {
+  // The clip gives no frame rate. 20 fps from the falling balls: ~13 px/frame^2 of vertical
+  // acceleration at ~0.6 px/mm (a 40 mm ball is ~24 px across) is g at a 0.047 s frame period.
+  constexpr double kFps = 20.0;
+  constexpr int kBalls = 10;
+  constexpr double kMatchPx = 3.0;  // the detector acceptance's tolerance on the same labels
+  // Floors: main before this test threw on frame 22 (a look-only marker's radius ran below
+  // zero), having recalled 6 labels (precision 0.076); with that fixed, acquisition by colour
+  // alone scored recall 0.059 (16 of 273) and precision 0.072 (16 of 223); at the image
+  // sequence's 240 fps default it acquired no ball at all. This engine: 0.125 and 0.125. The
+  // floors lie between, a few labels below today's figures, because the clip is chaotic for a
+  // tracker built for 240 fps (balls move 30-60 px a frame and bounce): at 15 and 30 fps the
+  // figures are 0.161 / 0.149 and 0.132 / 0.120.
+  constexpr double kMinRecall = 0.09;
+  constexpr double kMinPrecision = 0.09;
+  // Not an improvement claim (main switched 2 on its 6 recalled labels): a guard against
+  // tracks hopping between balls, at twice today's 3.
+  constexpr int kMaxIdentitySwitches = 6;
+  const std::filesystem::path dir = std::filesystem::path(SPHERE_REAL_DATA_DIR) / "av1";
+  if (!std::filesystem::exists(dir / "gt.csv")) GTEST_SKIP() << "no real data at " << dir;
+  const std::vector<GroundTruthRow> truth = ReadGroundTruthCsv((dir / "gt.csv").string());
+  std::map<std::int64_t, std::vector<Circle>> labels;
+  for (const GroundTruthRow& row : truth) labels[row.frame].push_back(row.circle);
+
+  Engine::Options options;
+  options.max_markers = kBalls;
+  auto engine = Engine::Create(options);
+  std::vector<TrajectoryRow> rows;
+  for (int f = 0;; ++f) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "%06d.jpg", f);
+    const std::filesystem::path path = dir / "frames" / name;
+    if (!std::filesystem::exists(path)) break;
+    const cv::Mat frame = cv::imread(path.string(), cv::IMREAD_COLOR);
+    ASSERT_FALSE(frame.empty()) << path;
+    const double time_s = f / kFps;
+    if (f == 0) {
+      engine->Acquire(frame, time_s, kBalls, 0);
+      AppendTrajectoryRows(engine->InitialResult(), &rows);
+    } else {
+      const FrameResult& result = engine->Process(frame, time_s, f);
+      ASSERT_TRUE(result.ok()) << "frame " << f << ": " << result.error;
+      AppendTrajectoryRows(result, &rows);
+    }
+  }
+  ASSERT_FALSE(rows.empty());
+
+  int labelled = 0, recalled = 0, measured = 0, correct = 0;
+  auto near = [&](const Circle& a, const Circle& b) {
+    return std::hypot(a.cx - b.cx, a.cy - b.cy) <= kMatchPx;
+  };
+  std::map<std::int64_t, std::vector<Circle>> outputs;
+  for (const TrajectoryRow& row : rows) {
+    if (row.status == MarkerStatus::kMeasured) outputs[row.frame].push_back(row.circle);
+  }
+  for (const auto& [frame, circles] : labels) {
+    for (const Circle& label : circles) {
+      ++labelled;
+      for (const Circle& out : outputs[frame]) {
+        if (near(out, label)) {
+          ++recalled;
+          break;
+        }
+      }
+    }
+  }
+  for (const auto& [frame, circles] : outputs) {
+    for (const Circle& out : circles) {
+      ++measured;
+      for (const Circle& label : labels[frame]) {
+        if (near(out, label)) {
+          ++correct;
+          break;
+        }
+      }
+    }
+  }
+  const double recall = static_cast<double>(recalled) / std::max(1, labelled);
+  const double precision = static_cast<double>(correct) / std::max(1, measured);
+  const SequenceMetrics m = Evaluate(truth, rows);
+  std::printf(
+      "engine on real av1 (automatic acquisition, %d balls, %.0f fps): recall %.3f (%d / %d) at "
+      "<= %.0f px, precision %.3f (%d / %d), %d identity switches\n",
+      kBalls, kFps, recall, recalled, labelled, kMatchPx, precision, correct, measured,
+      m.identity_switches);
+  EXPECT_GE(recall, kMinRecall);
+  EXPECT_GE(precision, kMinPrecision);
+  EXPECT_LE(m.identity_switches, kMaxIdentitySwitches) << m.BriefReport();
 }
 
 }  // namespace
