@@ -199,6 +199,26 @@ TEST(EngineTest, FollowsTwoMovingMarkersWithSubPixelAccuracyAndTheirIds) {
   for (const MarkerMetrics& mm : m.markers) EXPECT_EQ(mm.gt_id, mm.output_id);
 }
 
+// The test above misses issue 6's median by 2x (0.63 px); its truth is not at fault. The same
+// scene with unshaded balls (flat discs; H.264, clutter, blur, noise and flicker as above) is
+// tracked at a median of 0.09 px, so the renderer's mid-exposure truth, the timestamps the
+// helper renders with and the filter's lag on a 1 px/frame marker leave at most that. What
+// the shaded balls add is the refiner's bias (README, Tests): seeded from the true circle
+// their fits hold half their rims and sit 0.3-0.5 px towards the light.
+TEST(EngineTest, FollowsTwoUnshadedMovingMarkersAtTheirMidExposureTruth) {
+  // Measured 0.091 px. A truth or timestamp a sixth of a frame off (0.17 px at 1 px/frame),
+  // or a filter lagging by as much, would put the median above it.
+  constexpr double kMaxUnshadedMedianErrorPx = 0.15;
+  synth::SceneOptions scene = TwoMarkerScene(60);
+  scene.lighting.shading = false;
+  const testing::RenderedSequence seq = testing::Render(scene, true);
+  SequenceMetrics m;
+  ASSERT_NO_FATAL_FAILURE(TrackTwoMarkersFromFrameZero(seq, &m));
+  EXPECT_EQ(m.failure_events, 0) << m.BriefReport();
+  EXPECT_EQ(m.identity_switches, 0) << m.BriefReport();
+  EXPECT_LE(m.median_error_px, kMaxUnshadedMedianErrorPx) << m.BriefReport();
+}
+
 // Issue 6, fast markers: two markers at 20 px/frame (240 fps, half-frame exposure, so smeared
 // over 10 px) on circular orbits that touch, heading the same way where they meet and bending
 // apart, the second in front of the first, which coasts behind it on its turn. The
