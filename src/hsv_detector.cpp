@@ -50,6 +50,58 @@ void SignatureMask(const cv::Mat& hsv, const HsvSignature& sig, cv::Mat* mask) {
   }
 }
 
+// The signature's hue window lets every hue OpenCV's 8-bit HSV produces (0..179) through.
+bool PassesEveryHue(const HsvSignature& sig) {
+  for (int h = 0; h <= 179; ++h) {
+    if (!sig.Contains(h, sig.sat_min, sig.val_min)) return false;
+  }
+  return true;
+}
+
+// OpenCV's 8-bit HSV saturation of a colour, indexed [max channel * 256 + min channel]: its
+// fixed-point 255 (max - min) / max depends on those two alone (hsv_detector_test compares the
+// masks built on this with cv::cvtColor's over all 2^24 colours). The values are taken from
+// cv::cvtColor itself, once per process, so they are its own whatever its version computes.
+const std::vector<std::uint8_t>& SaturationByMaxMin() {
+  static const std::vector<std::uint8_t> table = [] {
+    cv::Mat bgr(256, 256, CV_8UC3);
+    for (int hi = 0; hi < 256; ++hi) {
+      for (int lo = 0; lo < 256; ++lo) {
+        const auto top = static_cast<std::uint8_t>(hi);
+        const auto bottom = static_cast<std::uint8_t>(std::min(lo, hi));
+        bgr.at<cv::Vec3b>(hi, lo) = cv::Vec3b(top, bottom, bottom);
+      }
+    }
+    cv::Mat hsv;
+    cv::cvtColor(bgr, hsv, cv::COLOR_BGR2HSV);
+    std::vector<std::uint8_t> s(256 * 256);
+    for (int hi = 0; hi < 256; ++hi) {
+      for (int lo = 0; lo < 256; ++lo) {
+        s[static_cast<std::size_t>(hi * 256 + lo)] = hsv.at<cv::Vec3b>(hi, lo)[1];
+      }
+    }
+    return s;
+  }();
+  return table;
+}
+
+// SignatureMask of a signature passing every hue, straight from `bgr` (CV_8UC3): V is the
+// max channel and S a function of the max and the min, so a pixel's verdict is
+// match[max * 256 + min] (255 or 0). Why: the HSV conversion of each search window, whose hue
+// a gray marker's signature never reads, was 6 % of the tracking thread's instructions.
+void MaxMinMask(const cv::Mat& bgr, const std::vector<std::uint8_t>& match, cv::Mat* mask) {
+  const std::uint8_t* table = match.data();
+  for (int y = 0; y < bgr.rows; ++y) {
+    const std::uint8_t* p = bgr.ptr<std::uint8_t>(y);
+    std::uint8_t* m = mask->ptr<std::uint8_t>(y);
+    for (int x = 0; x < bgr.cols; ++x, p += 3) {
+      const int hi = std::max(p[0], std::max(p[1], p[2]));
+      const int lo = std::min(p[0], std::min(p[1], p[2]));
+      m[x] = table[hi * 256 + lo];
+    }
+  }
+}
+
 // cv::inRange of a gray (CV_8UC1) image against [lo, hi] into `mask`, without its heap buffers.
 void BandMask(const cv::Mat& gray, int lo, int hi, cv::Mat* mask) {
   for (int y = 0; y < gray.rows; ++y) {
@@ -393,6 +445,18 @@ HsvDetector::HsvDetector(const Options& options) : options_(options) {
   options_.Validate();
   merged_boxes_.reserve(kMaxMergedBoxes);
   smears_.reserve(static_cast<std::size_t>(options_.max_candidates));
+  const HsvSignature& sig = options_.signature;
+  if (options_.extra_signatures.empty() && PassesEveryHue(sig)) {
+    const std::vector<std::uint8_t>& saturation = SaturationByMaxMin();
+    max_min_match_.assign(saturation.size(), 0);
+    for (int hi = 0; hi < 256; ++hi) {
+      for (int lo = 0; lo <= hi; ++lo) {
+        const auto i = static_cast<std::size_t>(hi * 256 + lo);
+        // Hue 0 stands for any hue: every one passes.
+        max_min_match_[i] = sig.Contains(0, saturation[i], hi) ? 255 : 0;
+      }
+    }
+  }
   if (options_.morphology_kernel_px > 1) {
     kernel_ = cv::getStructuringElement(
         cv::MORPH_ELLIPSE, cv::Size(options_.morphology_kernel_px, options_.morphology_kernel_px));
@@ -443,6 +507,9 @@ void HsvDetector::ComputeMask(const cv::Mat& frame, const cv::Rect& roi) {
       band(s, &tmp_mask_);
       cv::bitwise_or(raw_mask_, tmp_mask_, raw_mask_);
     }
+  } else if (!max_min_match_.empty()) {
+    hsv_ = cv::Mat();  // not needed: one signature, and its verdict needs no hue
+    MaxMinMask(*src, max_min_match_, &raw_mask_);
   } else {
     hsv_ = internal::ScratchMat(&hsv_storage_, src->size(), CV_8UC3);
     cv::cvtColor(*src, hsv_, cv::COLOR_BGR2HSV);

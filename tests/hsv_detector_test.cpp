@@ -299,6 +299,47 @@ TEST(HsvDetectorTest, HueWrapAroundFindsRed) {
   EXPECT_EQ(out.size(), 2u);
 }
 
+// A signature passing every hue is tested on the max and min channel alone (no HSV
+// conversion, see MaxMinMask in the .cpp): its mask must be cv::cvtColor's, pixel for pixel,
+// for every one of the 2^24 colours. Zero mismatches: the engine's CSVs must not move.
+TEST(HsvDetectorTest, EveryHueSignatureMaskEqualsTheHsvConversionsOverAllColours) {
+  cv::Mat all(4096, 4096, CV_8UC3);
+  for (int i = 0; i < 1 << 24; ++i) {
+    all.at<cv::Vec3b>(i >> 12, i & 4095) =
+        cv::Vec3b(static_cast<std::uint8_t>(i & 255), static_cast<std::uint8_t>((i >> 8) & 255),
+                  static_cast<std::uint8_t>(i >> 16));
+  }
+  cv::Mat hsv;
+  cv::cvtColor(all, hsv, cv::COLOR_BGR2HSV);
+  const HsvSignature signatures[] = {
+      HsvSignature{},                          // the default gray marker's
+      HsvSignature{0, 179, 30, 200, 0, 255},   // a saturation band
+      HsvSignature{0, 179, 0, 255, 1, 254},    // every saturation, V without its ends
+      HsvSignature{0, 179, 100, 100, 50, 50},  // single values
+      HsvSignature{90, 89, 0, 40, 70, 255},    // a wrapping window covering every hue
+  };
+  constexpr long kMaxMismatches = 0;
+  for (const HsvSignature& sig : signatures) {
+    HsvDetector::Options o;
+    o.signature = sig;
+    HsvDetector d(o);
+    d.ComputeMask(all, cv::Rect(0, 0, all.cols, all.rows));
+    const cv::Mat& mask = d.signature_mask();
+    ASSERT_EQ(mask.size(), all.size());
+    long mismatches = 0;
+    for (int y = 0; y < hsv.rows; ++y) {
+      const cv::Vec3b* p = hsv.ptr<cv::Vec3b>(y);
+      const std::uint8_t* m = mask.ptr<std::uint8_t>(y);
+      for (int x = 0; x < hsv.cols; ++x) {
+        const bool expected = sig.Contains(p[x][0], p[x][1], p[x][2]);
+        mismatches += expected != (m[x] != 0);
+      }
+    }
+    EXPECT_LE(mismatches, kMaxMismatches) << "sat " << sig.sat_min << ".." << sig.sat_max
+                                          << ", val " << sig.val_min << ".." << sig.val_max;
+  }
+}
+
 TEST(HsvDetectorTest, DownscaledMaskKeepsCoordinates) {
   // Half a shrunk pixel of quantisation: the refinement recovers the rest.
   constexpr double kDownscale = 4;
