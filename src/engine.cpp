@@ -1,6 +1,7 @@
 #include "sphere/engine.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <optional>
@@ -244,8 +245,10 @@ constexpr double kMaxPartRadiusRatio = 2.5;
 
 // Bilinear sample of an 8-bit gray image, or -1 outside it.
 double SampleGray(const cv::Mat& gray, double x, double y) {
-  const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
-  if (x0 < 0 || y0 < 0 || x0 + 1 >= gray.cols || y0 + 1 >= gray.rows) return -1.0;
+  // Negative (or NaN) coordinates are outside; from 0 up the cast truncates as floor would.
+  if (!(x >= 0 && y >= 0)) return -1.0;
+  const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+  if (x0 + 1 >= gray.cols || y0 + 1 >= gray.rows) return -1.0;
   const double fx = x - x0, fy = y - y0;
   const unsigned char* r0 = gray.ptr<unsigned char>(y0);
   const unsigned char* r1 = gray.ptr<unsigned char>(y0 + 1);
@@ -264,11 +267,30 @@ struct RimStep {
   double contrast_gray = 0.0;   // gray levels, mean |inside - outside| over the rays
   double mean_step_gray = 0.0;  // gray levels, mean inside - outside (> 0: brighter disc)
 };
+// The directions of RimStepOf's rays, computed once by the expression it used on every call
+// (89 k cos and sin pairs on the athlete sample, 0.5 % of the tracking thread).
+struct RimRayDirections {
+  std::array<double, kRimRays> cos{}, sin{};
+  RimRayDirections() {
+    for (int k = 0; k < kRimRays; ++k) {
+      const double a = 2.0 * CV_PI * k / kRimRays, ca = std::cos(a), sa = std::sin(a);
+      cos[static_cast<std::size_t>(k)] = ca;
+      sin[static_cast<std::size_t>(k)] = sa;
+    }
+  }
+};
+const RimRayDirections& RimDirections() {
+  static const RimRayDirections directions;
+  return directions;
+}
+
 RimStep RimStepOf(const cv::Mat& gray, const Circle& c, double min_step_gray) {
   int up = 0, down = 0, rays = 0;
   double contrast = 0.0, signed_sum = 0.0;
+  const RimRayDirections& directions = RimDirections();
   for (int k = 0; k < kRimRays; ++k) {
-    const double a = 2.0 * CV_PI * k / kRimRays, ca = std::cos(a), sa = std::sin(a);
+    const double ca = directions.cos[static_cast<std::size_t>(k)];
+    const double sa = directions.sin[static_cast<std::size_t>(k)];
     const double in1 = SampleGray(gray, c.cx + 0.55 * c.r * ca, c.cy + 0.55 * c.r * sa);
     const double in2 = SampleGray(gray, c.cx + 0.7 * c.r * ca, c.cy + 0.7 * c.r * sa);
     const double out1 = SampleGray(gray, c.cx + 1.3 * c.r * ca, c.cy + 1.3 * c.r * sa);
