@@ -260,7 +260,7 @@ void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, do
   // Derivative over +-1 px (two samples at the default step): noise of a 1-sample difference
   // would dominate on H.264 frames.
   const double step = ray_step_px_;
-  const int half = std::max(1, static_cast<int>(std::lround(1.0 / step)));
+  const int half = derivative_half_;
   const int n = static_cast<int>(profile_.size());
   // Each sample's derivative is needed by three peak tests: computed once.
   derivative_.resize(profile_.size());
@@ -1256,6 +1256,8 @@ bool CircleRefiner::KasaFit(const Circle& around, double tolerance_px, Circle* o
 bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Circle* circle,
                               double* rms, bool* converged) {
   Circle c = *circle;
+  // Without measured normals every edge's gradient is (0, 0), which AlongNormal passes.
+  const bool check_normals = normals_measured_;
   auto select = [&](const Circle& cc) {
     // Each ray uses its hypothesis nearest the circle (ICP-like association).
     for (Ray& ray : rays_) {
@@ -1264,7 +1266,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
       for (int j = 0; j < ray.count; ++j) {
         // An occluder's straight edge crosses the rays near the rim at the ends of the visible
         // arc; its gradient is across the occluder's edge, not along the circle's normal.
-        if (!AlongNormal(ray.edges[j], cc)) continue;
+        if (check_normals && !AlongNormal(ray.edges[j], cc)) continue;
         const double d = Dist(ray.edges[j].x - cc.cx, ray.edges[j].y - cc.cy);
         const double res = std::abs(d - cc.r);
         if (res < best) {
@@ -1384,6 +1386,7 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
   // P@1 (and occlusion by +0.04); until that is understood the tracked path stays as it was.
   const bool arc_mode = !(radius_sigma_px > 0);
   const bool check_normals = arc_mode && options_.max_normal_angle_deg < 90;
+  normals_measured_ = check_normals;
   for (int pass = 0; pass < options_.passes; ++pass) {
     const bool last = pass == options_.passes - 1;
     const bool model = last && options_.edge_locator == EdgeLocator::kShadedProfile;
@@ -1391,6 +1394,7 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
     // The first, wide search only needs to land within a pixel or so: sample it coarser.
     ray_step_px_ = pass == 0 ? std::max(options_.sample_step_px, std::min(1.0, 0.1 * c.r))
                              : options_.sample_step_px;
+    derivative_half_ = std::max(1, static_cast<int>(std::lround(1.0 / ray_step_px_)));
     if (pass == 0) {
       double half = c.r * options_.search_band;
       if (centre_sigma_px > 0) {

@@ -202,7 +202,8 @@ class CircleRefiner {
   std::vector<Ray> rays_;
   std::vector<cv::Point2d> directions_;  // unit ray directions
   double ray_step_px_ = 0.5;             // sample spacing of the current pass
-  double min_contrast_ = 6;              // edge contrast floor of the current pass
+  int derivative_half_ = 1;  // GradientPeaks' stencil half-width at ray_step_px_, in samples
+  double min_contrast_ = 6;  // edge contrast floor of the current pass
   std::vector<double> scratch_, widths_;
   // LocateCrossing's sums over sample positions alone (not over the samples): the same for
   // every ray and iteration of a pass, so kept for the last profile geometry.
@@ -218,12 +219,13 @@ class CircleRefiner {
   const CrossingGeometry& CrossingGeometryFor(double t0, double step, double cross_half, int n,
                                               int last_inside, int first_outside);
   CrossingGeometry crossing_geometry_;
-  std::vector<int> eligible_;    // rays the consensus draws triplets from
-  std::vector<double> sectors_;  // consensus cost per angular sector of a hypothesis
-  double inlier_px_ = 0;         // inlier threshold of the last FitCircle
-  double last_sigma_px_ = 0.8;   // blur estimated by the last model pass
-  double min_normal_cos_ = 0;    // cos(max_normal_angle_deg)
-  ShadingModel shading_;         // the model PredictedEdgeOffset uses
+  std::vector<int> eligible_;      // rays the consensus draws triplets from
+  std::vector<double> sectors_;    // consensus cost per angular sector of a hypothesis
+  double inlier_px_ = 0;           // inlier threshold of the last FitCircle
+  double last_sigma_px_ = 0.8;     // blur estimated by the last model pass
+  double min_normal_cos_ = 0;      // cos(max_normal_angle_deg)
+  bool normals_measured_ = false;  // this Refine sets edges' gradients (EdgeNormal)
+  ShadingModel shading_;           // the model PredictedEdgeOffset uses
   std::array<ShadingModel, 2> shading_candidates_;  // FitShading's: matte and glossy starts
   std::array<double, 2> shading_scales_{};          // their robust residual, gray levels
   int shading_count_ = 0;
