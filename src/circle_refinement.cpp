@@ -91,6 +91,7 @@ CircleRefiner::CircleRefiner(const Options& options) : options_(options) {
   if (options_.limb_model) BuildLimbTables();
   profile_.reserve(256);
   derivative_.reserve(256);
+  crossing_t_.reserve(256);
   // The shading model's buffers: at most 6 samples per ray, and a profile's fine cells.
   shade_samples_.reserve(rays_.size() * 6);
   model_cells_.reserve(512);
@@ -198,15 +199,15 @@ void SampleSegmentInside(const std::uint8_t* base, std::size_t stride, int cols,
   for (; k < count; ++k, x += sx, y += sy) out[k] = BilinearInside(base, stride, x, y);
 }
 
-// Least-squares line v = a + b t over samples k in [k0, k1] of `profile` (t_k = t0 + k step);
-// `positions` holds the sums of 1, t and t^2 over those k (CrossingGeometryFor).
+// Least-squares line v = a + b t over samples k in [k0, k1] of `profile` at positions
+// `t[k]`; `positions` holds the sums of 1, t and t^2 over those k (CrossingGeometryFor).
 template <typename Sums>
-bool FitLine(const std::vector<double>& profile, int k0, int k1, double t0, double step,
+bool FitLine(const std::vector<double>& profile, int k0, int k1, const double* t_at,
              const Sums& positions, double* a, double* b) {
   if (k1 - k0 + 1 < 3) return false;
   double sv = 0, stv = 0;
   for (int k = k0; k <= k1; ++k) {
-    const double t = t0 + k * step;
+    const double t = t_at[k];
     const double v = profile[static_cast<std::size_t>(k)];
     sv += v;
     stv += t * v;
@@ -361,6 +362,9 @@ const CircleRefiner::CrossingGeometry& CircleRefiner::CrossingGeometryFor(double
   g.n = n;
   g.last_inside = last_inside;
   g.first_outside = first_outside;
+  // The positions themselves, by the expression the loops over samples evaluated per sample.
+  crossing_t_.resize(static_cast<std::size_t>(std::max(0, n)));
+  for (int k = 0; k < n; ++k) crossing_t_[static_cast<std::size_t>(k)] = t0 + k * step;
   // Each sum accumulates in the order of k, as when it was summed beside the samples' sums,
   // so the fits are bit-identical to that.
   auto add = [&](PositionSums* sums, int k) {
@@ -397,18 +401,20 @@ bool CircleRefiner::LocateCrossing(Fill&& fill, double rho_guess, double* rho, d
   const double cross_half = std::max(1.0, 1.25 * sigma);
   double r = rho_guess;
   double c = 0;
+  // The profile's positions relative to the crossing are the same at every iteration.
+  const double t0 = -half_width;
+  const int last_inside = static_cast<int>(std::floor((-gap - t0) / step + 1e-9));
+  const int first_outside = static_cast<int>(std::ceil((gap - t0) / step - 1e-9));
   for (int iteration = 0; iteration < 3; ++iteration) {
-    const double t0 = -half_width;
     if (!fill(r + t0, r + half_width)) return false;
     const int n = static_cast<int>(profile_.size());
-    const int last_inside = static_cast<int>(std::floor((-gap - t0) / step + 1e-9));
-    const int first_outside = static_cast<int>(std::ceil((gap - t0) / step - 1e-9));
     if (first_outside + 2 >= n) return false;
     const CrossingGeometry& geometry =
         CrossingGeometryFor(t0, step, cross_half, n, last_inside, first_outside);
+    const double* t_at = crossing_t_.data();
     double a_in = 0, b_in = 0, a_out = 0, b_out = 0;
-    if (!FitLine(profile_, 0, last_inside, t0, step, geometry.inside, &a_in, &b_in) ||
-        !FitLine(profile_, first_outside, n - 1, t0, step, geometry.outside, &a_out, &b_out)) {
+    if (!FitLine(profile_, 0, last_inside, t_at, geometry.inside, &a_in, &b_in) ||
+        !FitLine(profile_, first_outside, n - 1, t_at, geometry.outside, &a_out, &b_out)) {
       return false;
     }
     c = a_in - a_out;
@@ -416,7 +422,7 @@ bool CircleRefiner::LocateCrossing(Fill&& fill, double rho_guess, double* rho, d
     // Residual after removing the two sides' mean; its zero is the edge (symmetric PSF).
     double sg = 0, stg = 0;
     for (int k = geometry.crossing_first; k <= geometry.crossing_last; ++k) {
-      const double t = t0 + k * step;
+      const double t = t_at[k];
       const double mid = 0.5 * (a_in + a_out + (b_in + b_out) * t);
       const double g = profile_[static_cast<std::size_t>(k)] - mid;
       sg += g;

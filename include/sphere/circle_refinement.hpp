@@ -219,13 +219,14 @@ class CircleRefiner {
   const CrossingGeometry& CrossingGeometryFor(double t0, double step, double cross_half, int n,
                                               int last_inside, int first_outside);
   CrossingGeometry crossing_geometry_;
-  std::vector<int> eligible_;      // rays the consensus draws triplets from
-  std::vector<double> sectors_;    // consensus cost per angular sector of a hypothesis
-  double inlier_px_ = 0;           // inlier threshold of the last FitCircle
-  double last_sigma_px_ = 0.8;     // blur estimated by the last model pass
-  double min_normal_cos_ = 0;      // cos(max_normal_angle_deg)
-  bool normals_measured_ = false;  // this Refine sets edges' gradients (EdgeNormal)
-  ShadingModel shading_;           // the model PredictedEdgeOffset uses
+  std::vector<double> crossing_t_;  // px, t of each sample of crossing_geometry_'s profile
+  std::vector<int> eligible_;       // rays the consensus draws triplets from
+  std::vector<double> sectors_;     // consensus cost per angular sector of a hypothesis
+  double inlier_px_ = 0;            // inlier threshold of the last FitCircle
+  double last_sigma_px_ = 0.8;      // blur estimated by the last model pass
+  double min_normal_cos_ = 0;       // cos(max_normal_angle_deg)
+  bool normals_measured_ = false;   // this Refine sets edges' gradients (EdgeNormal)
+  ShadingModel shading_;            // the model PredictedEdgeOffset uses
   std::array<ShadingModel, 2> shading_candidates_;  // FitShading's: matte and glossy starts
   std::array<double, 2> shading_scales_{};          // their robust residual, gray levels
   int shading_count_ = 0;
