@@ -3,10 +3,15 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <utility>
 
 #include <Eigen/Dense>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "sphere/internal/detector_checks.hpp"
 
@@ -86,6 +91,7 @@ CircleRefiner::CircleRefiner(const Options& options) : options_(options) {
   if (options_.limb_model) BuildLimbTables();
   profile_.reserve(256);
   derivative_.reserve(256);
+  crossing_t_.reserve(256);
   // The shading model's buffers: at most 6 samples per ray, and a profile's fine cells.
   shade_samples_.reserve(rays_.size() * 6);
   model_cells_.reserve(512);
@@ -117,15 +123,91 @@ inline bool Sample(const cv::Mat& gray, double x, double y, double* value) {
   return true;
 }
 
-// Least-squares line v = a + b t over samples k in [k0, k1] of `profile` (t_k = t0 + k step);
-// `positions` holds the sums of 1, t and t^2 over those k (CrossingGeometryFor).
+// One bilinear sample at (x, y), inside [0, cols - 1) x [0, rows - 1) of the image at `base`.
+inline double BilinearInside(const std::uint8_t* base, std::size_t stride, double x, double y) {
+  const int xi = static_cast<int>(x), yi = static_cast<int>(y);
+  const double fx = x - xi, fy = y - yi;
+  const std::uint8_t* p = base + static_cast<std::size_t>(yi) * stride + xi;
+  const double top = p[0] + fx * (p[1] - p[0]);
+  const double bottom = p[stride] + fx * (p[stride + 1] - p[stride]);
+  return top + fy * (bottom - top);
+}
+
+// out[k] = BilinearInside at (x0, y0) moved k times by (sx, sy), each move one addition as in
+// a scalar loop, every sample inside [0, cols - 1) x [0, rows - 1).
+//
+// With SSE2, two samples per step in the same IEEE operations on the same operands (the pixel
+// differences, integers, are exact as doubles; baseline x86-64 has no FMA to fuse them), so
+// the profile is bit-identical to BilinearInside's. Why: the scalar loop was 42 instructions
+// a sample, a quarter of the tracking thread's, most of them conversions of each pixel and
+// coordinate between int and double, which two lanes share. Offsets are computed with 16-bit
+// multiplies: only for images and strides below 32768 (else the scalar loop).
+void SampleSegmentInside(const std::uint8_t* base, std::size_t stride, int cols, int rows,
+                         double x0, double y0, double sx, double sy, int count, double* out) {
+  double x = x0, y = y0;
+  int k = 0;
+#if defined(__SSE2__)
+  constexpr int kMaxPacked = 32767;
+  if (stride <= kMaxPacked && cols <= kMaxPacked && rows <= kMaxPacked) {
+    const __m128i zero = _mm_setzero_si128();
+    const __m128i row_weights =
+        _mm_set_epi16(static_cast<short>(stride), 1, static_cast<short>(stride), 1,
+                      static_cast<short>(stride), 1, static_cast<short>(stride), 1);
+    auto load16 = [](const std::uint8_t* p) {
+      std::uint16_t v;
+      std::memcpy(&v, p, sizeof(v));
+      return static_cast<int>(v);
+    };
+    // The position (x, y) in one register: each lane moves by one addition, as x and y do.
+    __m128d position = _mm_set_pd(y, x);
+    const __m128d move = _mm_set_pd(sy, sx);
+    for (; k + 1 < count; k += 2) {
+      const __m128d at_a = position;
+      const __m128d at_b = _mm_add_pd(at_a, move);
+      position = _mm_add_pd(at_b, move);
+      const __m128d px = _mm_unpacklo_pd(at_a, at_b), py = _mm_unpackhi_pd(at_a, at_b);
+      const __m128i ix = _mm_cvttpd_epi32(px), iy = _mm_cvttpd_epi32(py);
+      const __m128d fx = _mm_sub_pd(px, _mm_cvtepi32_pd(ix));
+      const __m128d fy = _mm_sub_pd(py, _mm_cvtepi32_pd(iy));
+      // xi + yi * stride of both samples.
+      const __m128i xy16 = _mm_packs_epi32(_mm_unpacklo_epi32(ix, iy), zero);
+      const __m128i offsets = _mm_madd_epi16(xy16, row_weights);
+      const std::uint8_t* pa = base + _mm_cvtsi128_si32(offsets);
+      const std::uint8_t* pb = base + _mm_cvtsi128_si32(_mm_shuffle_epi32(offsets, 1));
+      // Bytes p00 p01 p10 p11 of a, then of b; interleaved into p00 a b, p01 a b, p10 .., p11 ..
+      __m128i bytes = _mm_cvtsi32_si128(load16(pa) | (load16(pa + stride) << 16));
+      bytes = _mm_insert_epi16(bytes, load16(pb), 2);
+      bytes = _mm_insert_epi16(bytes, load16(pb + stride), 3);
+      const __m128i pairs =
+          _mm_unpacklo_epi8(_mm_unpacklo_epi8(bytes, _mm_srli_si128(bytes, 4)), zero);
+      const __m128i top32 = _mm_unpacklo_epi16(pairs, zero);     // p00 a, b; p01 a, b
+      const __m128i bottom32 = _mm_unpackhi_epi16(pairs, zero);  // p10 a, b; p11 a, b
+      const __m128d p00 = _mm_cvtepi32_pd(top32);
+      const __m128d p01 = _mm_cvtepi32_pd(_mm_shuffle_epi32(top32, _MM_SHUFFLE(3, 2, 3, 2)));
+      const __m128d p10 = _mm_cvtepi32_pd(bottom32);
+      const __m128d p11 = _mm_cvtepi32_pd(_mm_shuffle_epi32(bottom32, _MM_SHUFFLE(3, 2, 3, 2)));
+      const __m128d top = _mm_add_pd(p00, _mm_mul_pd(fx, _mm_sub_pd(p01, p00)));
+      const __m128d bottom = _mm_add_pd(p10, _mm_mul_pd(fx, _mm_sub_pd(p11, p10)));
+      _mm_storeu_pd(out + k, _mm_add_pd(top, _mm_mul_pd(fy, _mm_sub_pd(bottom, top))));
+    }
+    x = _mm_cvtsd_f64(position);
+    y = _mm_cvtsd_f64(_mm_unpackhi_pd(position, position));
+  }
+#endif
+  (void)cols;
+  (void)rows;
+  for (; k < count; ++k, x += sx, y += sy) out[k] = BilinearInside(base, stride, x, y);
+}
+
+// Least-squares line v = a + b t over samples k in [k0, k1] of `profile` at positions
+// `t[k]`; `positions` holds the sums of 1, t and t^2 over those k (CrossingGeometryFor).
 template <typename Sums>
-bool FitLine(const std::vector<double>& profile, int k0, int k1, double t0, double step,
+bool FitLine(const std::vector<double>& profile, int k0, int k1, const double* t_at,
              const Sums& positions, double* a, double* b) {
   if (k1 - k0 + 1 < 3) return false;
   double sv = 0, stv = 0;
   for (int k = k0; k <= k1; ++k) {
-    const double t = t0 + k * step;
+    const double t = t_at[k];
     const double v = profile[static_cast<std::size_t>(k)];
     sv += v;
     stv += t * v;
@@ -164,22 +246,11 @@ bool CircleRefiner::SampleRay(const cv::Mat& gray, double cx, double cy, double 
     return profile_.size() >= 7;
   }
   // Whole segment inside: bilinear interpolation without bounds checks.
-  const std::uint8_t* base = gray.ptr<std::uint8_t>(0);
-  const std::size_t stride = gray.step[0];
-  const double sx = step * dx, sy = step * dy;
-  double x = x0, y = y0;
   // Every sample is written below; resizing from the last ray's length (not from empty) spares
   // zero-filling them first (~1 % of a tracked frame's instructions).
   profile_.resize(static_cast<std::size_t>(count));
-  double* out = profile_.data();
-  for (int k = 0; k < count; ++k, x += sx, y += sy) {
-    const int xi = static_cast<int>(x), yi = static_cast<int>(y);
-    const double fx = x - xi, fy = y - yi;
-    const std::uint8_t* p = base + static_cast<std::size_t>(yi) * stride + xi;
-    const double top = p[0] + fx * (p[1] - p[0]);
-    const double bottom = p[stride] + fx * (p[stride + 1] - p[stride]);
-    out[k] = top + fy * (bottom - top);
-  }
+  SampleSegmentInside(gray.ptr<std::uint8_t>(0), gray.step[0], gray.cols, gray.rows, x0, y0,
+                      step * dx, step * dy, count, profile_.data());
   return profile_.size() >= 7;
 }
 
@@ -190,7 +261,7 @@ void CircleRefiner::GradientPeaks(double cx, double cy, double dx, double dy, do
   // Derivative over +-1 px (two samples at the default step): noise of a 1-sample difference
   // would dominate on H.264 frames.
   const double step = ray_step_px_;
-  const int half = std::max(1, static_cast<int>(std::lround(1.0 / step)));
+  const int half = derivative_half_;
   const int n = static_cast<int>(profile_.size());
   // Each sample's derivative is needed by three peak tests: computed once.
   derivative_.resize(profile_.size());
@@ -291,6 +362,9 @@ const CircleRefiner::CrossingGeometry& CircleRefiner::CrossingGeometryFor(double
   g.n = n;
   g.last_inside = last_inside;
   g.first_outside = first_outside;
+  // The positions themselves, by the expression the loops over samples evaluated per sample.
+  crossing_t_.resize(static_cast<std::size_t>(std::max(0, n)));
+  for (int k = 0; k < n; ++k) crossing_t_[static_cast<std::size_t>(k)] = t0 + k * step;
   // Each sum accumulates in the order of k, as when it was summed beside the samples' sums,
   // so the fits are bit-identical to that.
   auto add = [&](PositionSums* sums, int k) {
@@ -327,18 +401,20 @@ bool CircleRefiner::LocateCrossing(Fill&& fill, double rho_guess, double* rho, d
   const double cross_half = std::max(1.0, 1.25 * sigma);
   double r = rho_guess;
   double c = 0;
+  // The profile's positions relative to the crossing are the same at every iteration.
+  const double t0 = -half_width;
+  const int last_inside = static_cast<int>(std::floor((-gap - t0) / step + 1e-9));
+  const int first_outside = static_cast<int>(std::ceil((gap - t0) / step - 1e-9));
   for (int iteration = 0; iteration < 3; ++iteration) {
-    const double t0 = -half_width;
     if (!fill(r + t0, r + half_width)) return false;
     const int n = static_cast<int>(profile_.size());
-    const int last_inside = static_cast<int>(std::floor((-gap - t0) / step + 1e-9));
-    const int first_outside = static_cast<int>(std::ceil((gap - t0) / step - 1e-9));
     if (first_outside + 2 >= n) return false;
     const CrossingGeometry& geometry =
         CrossingGeometryFor(t0, step, cross_half, n, last_inside, first_outside);
+    const double* t_at = crossing_t_.data();
     double a_in = 0, b_in = 0, a_out = 0, b_out = 0;
-    if (!FitLine(profile_, 0, last_inside, t0, step, geometry.inside, &a_in, &b_in) ||
-        !FitLine(profile_, first_outside, n - 1, t0, step, geometry.outside, &a_out, &b_out)) {
+    if (!FitLine(profile_, 0, last_inside, t_at, geometry.inside, &a_in, &b_in) ||
+        !FitLine(profile_, first_outside, n - 1, t_at, geometry.outside, &a_out, &b_out)) {
       return false;
     }
     c = a_in - a_out;
@@ -346,7 +422,7 @@ bool CircleRefiner::LocateCrossing(Fill&& fill, double rho_guess, double* rho, d
     // Residual after removing the two sides' mean; its zero is the edge (symmetric PSF).
     double sg = 0, stg = 0;
     for (int k = geometry.crossing_first; k <= geometry.crossing_last; ++k) {
-      const double t = t0 + k * step;
+      const double t = t_at[k];
       const double mid = 0.5 * (a_in + a_out + (b_in + b_out) * t);
       const double g = profile_[static_cast<std::size_t>(k)] - mid;
       sg += g;
@@ -1186,6 +1262,8 @@ bool CircleRefiner::KasaFit(const Circle& around, double tolerance_px, Circle* o
 bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Circle* circle,
                               double* rms, bool* converged) {
   Circle c = *circle;
+  // Without measured normals every edge's gradient is (0, 0), which AlongNormal passes.
+  const bool check_normals = normals_measured_;
   auto select = [&](const Circle& cc) {
     // Each ray uses its hypothesis nearest the circle (ICP-like association).
     for (Ray& ray : rays_) {
@@ -1194,7 +1272,7 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
       for (int j = 0; j < ray.count; ++j) {
         // An occluder's straight edge crosses the rays near the rim at the ends of the visible
         // arc; its gradient is across the occluder's edge, not along the circle's normal.
-        if (!AlongNormal(ray.edges[j], cc)) continue;
+        if (check_normals && !AlongNormal(ray.edges[j], cc)) continue;
         const double d = Dist(ray.edges[j].x - cc.cx, ray.edges[j].y - cc.cy);
         const double res = std::abs(d - cc.r);
         if (res < best) {
@@ -1314,6 +1392,7 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
   // P@1 (and occlusion by +0.04); until that is understood the tracked path stays as it was.
   const bool arc_mode = !(radius_sigma_px > 0);
   const bool check_normals = arc_mode && options_.max_normal_angle_deg < 90;
+  normals_measured_ = check_normals;
   for (int pass = 0; pass < options_.passes; ++pass) {
     const bool last = pass == options_.passes - 1;
     const bool model = last && options_.edge_locator == EdgeLocator::kShadedProfile;
@@ -1321,6 +1400,7 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
     // The first, wide search only needs to land within a pixel or so: sample it coarser.
     ray_step_px_ = pass == 0 ? std::max(options_.sample_step_px, std::min(1.0, 0.1 * c.r))
                              : options_.sample_step_px;
+    derivative_half_ = std::max(1, static_cast<int>(std::lround(1.0 / ray_step_px_)));
     if (pass == 0) {
       double half = c.r * options_.search_band;
       if (centre_sigma_px > 0) {
