@@ -50,6 +50,12 @@ void SignatureMask(const cv::Mat& hsv, const HsvSignature& sig, cv::Mat* mask) {
   }
 }
 
+// Pixels, exclusive: the largest region MaxMinMask handles. Why: cv::cvtColor splits an image
+// of 2^16 pixels or more into stripes run on OpenCV's threads, while the table loop is one
+// thread; on the whole 848x480 frame the loop measured slower (detector_bench FullFrame848x480
+// 4.4 -> 4.85 ms, FullFrameSixMarkersTenDistractors 3.1 -> 3.4 ms), on search windows faster.
+constexpr std::size_t kMaxTableMaskPixels = std::size_t{1} << 16;
+
 // The signature's hue window lets every hue OpenCV's 8-bit HSV produces (0..179) through.
 bool PassesEveryHue(const HsvSignature& sig) {
   for (int h = 0; h <= 179; ++h) {
@@ -507,7 +513,7 @@ void HsvDetector::ComputeMask(const cv::Mat& frame, const cv::Rect& roi) {
       band(s, &tmp_mask_);
       cv::bitwise_or(raw_mask_, tmp_mask_, raw_mask_);
     }
-  } else if (!max_min_match_.empty()) {
+  } else if (!max_min_match_.empty() && src->total() < kMaxTableMaskPixels) {
     hsv_ = cv::Mat();  // not needed: one signature, and its verdict needs no hue
     MaxMinMask(*src, max_min_match_, &raw_mask_);
   } else {
