@@ -521,36 +521,29 @@ TEST(EngineRealFootageTest, AutomaticAcquisitionFindsTheRealBallsOfAv1) {
   }
   ASSERT_FALSE(rows.empty());
 
-  int labelled = 0, recalled = 0, measured = 0, correct = 0;
-  auto near = [&](const Circle& a, const Circle& b) {
-    return std::hypot(a.cx - b.cx, a.cy - b.cy) <= kMatchPx;
-  };
   std::map<std::int64_t, std::vector<Circle>> outputs;
   for (const TrajectoryRow& row : rows) {
     if (row.status == MarkerStatus::kMeasured) outputs[row.frame].push_back(row.circle);
   }
-  for (const auto& [frame, circles] : labels) {
-    for (const Circle& label : circles) {
-      ++labelled;
-      for (const Circle& out : outputs[frame]) {
-        if (near(out, label)) {
-          ++recalled;
-          break;
-        }
+  // Of the circles of `from`, how many (into *total), and how many have a circle of `to` on
+  // the same frame within kMatchPx (into *matched).
+  auto count_matched = [&](std::map<std::int64_t, std::vector<Circle>>& from,
+                           std::map<std::int64_t, std::vector<Circle>>& to, int* total,
+                           int* matched) {
+    for (const auto& [frame, circles] : from) {
+      for (const Circle& c : circles) {
+        ++*total;
+        const std::vector<Circle>& others = to[frame];
+        if (std::any_of(others.begin(), others.end(), [&](const Circle& o) {
+              return std::hypot(o.cx - c.cx, o.cy - c.cy) <= kMatchPx;
+            }))
+          ++*matched;
       }
     }
-  }
-  for (const auto& [frame, circles] : outputs) {
-    for (const Circle& out : circles) {
-      ++measured;
-      for (const Circle& label : labels[frame]) {
-        if (near(out, label)) {
-          ++correct;
-          break;
-        }
-      }
-    }
-  }
+  };
+  int labelled = 0, recalled = 0, measured = 0, correct = 0;
+  count_matched(labels, outputs, &labelled, &recalled);
+  count_matched(outputs, labels, &measured, &correct);
   const double recall = static_cast<double>(recalled) / std::max(1, labelled);
   const double precision = static_cast<double>(correct) / std::max(1, measured);
   const SequenceMetrics m = Evaluate(truth, rows);
