@@ -267,7 +267,18 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
       std::filesystem::remove(probe, ignored);
     }
     VideoSource::Options source_options;
-    if (options.fps > 0) source_options.fallback_fps = options.fps;
+    // 0 means "not given"; any other value is the caller's, so a negative or NaN rate from a
+    // library caller is refused like a bad --fps instead of replaced by the default in silence.
+    if (options.fps != 0.0) {
+      source_options.fallback_fps = options.fps;
+      try {
+        source_options.Validate();
+      } catch (const std::invalid_argument& e) {
+        throw std::invalid_argument(std::string("the frame rate (--fps, TrackerAppOptions::fps) "
+                                                "is wrong: ") +
+                                    e.what() + ", or 0 for the default");
+      }
+    }
     source = VideoSource::Open(options.input, source_options);
   } catch (const CsvError& e) {
     std::cerr << "sphere_tracker: " << e.what() << "\n";

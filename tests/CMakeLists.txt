@@ -138,7 +138,7 @@ sphere_add_test(comparison_suite SOURCES comparison_suite_test.cpp LIBS sphere_b
 # apps end to end
 # tracker_app: bad inputs, interruption and library equivalence through the real sphere_tracker
 if(TARGET sphere_tracker)
-  sphere_add_test(tracker_app SOURCES tracker_app_test.cpp LIBS sphere_core)
+  sphere_add_test(tracker_app SOURCES tracker_app_test.cpp LIBS sphere_tools)
   target_compile_definitions(tracker_app_test PRIVATE SPHERE_TRACKER_APP="$<TARGET_FILE:sphere_tracker>")
   add_dependencies(tracker_app_test sphere_tracker)
 endif()

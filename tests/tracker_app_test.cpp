@@ -33,6 +33,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "sphere/engine.hpp"
+#include "sphere/tracker_app.hpp"
 #include "sphere/trajectory_io.hpp"
 #include "sphere/video_source.hpp"
 
@@ -867,6 +868,26 @@ TEST(TrackerAppFrameRateTest, ImageSequenceTimestampsFollowTheFpsOption) {
       RunTracker({in.Path("gray/%06d.png"), "--init", InitText(), "--fps", "0", "--quiet"});
   EXPECT_EQ(zero.exit_code, 2) << zero.output;  // bad usage
   EXPECT_NE(zero.output.find("--fps"), std::string::npos) << zero.output;
+}
+
+// A library caller sets TrackerAppOptions::fps without CLI11's range check in front of it: a
+// negative or NaN rate must be refused (exit 2, the message naming the option), not replaced by
+// the 240 fps default, which would time every per-second bound of the engine wrongly.
+TEST(TrackerAppFrameRateTest, LibraryCallerWithANegativeOrNanRateIsRefused) {
+  const Inputs& in = Inputs::Get();
+  for (const double bad_fps : {-25.0, std::nan(""), 1e9}) {
+    TrackerAppOptions options;
+    options.input = in.Path("gray/%06d.png");
+    options.init_circles = InitText();
+    options.out_csv = in.Path("bad_fps.csv");
+    options.quiet = true;
+    options.fps = bad_fps;
+    testing::internal::CaptureStderr();
+    const int exit_code = RunTrackerApp(options);
+    const std::string message = testing::internal::GetCapturedStderr();
+    EXPECT_EQ(exit_code, kExitBadInput) << "fps " << bad_fps << ": " << message;
+    EXPECT_NE(message.find("TrackerAppOptions::fps"), std::string::npos) << message;
+  }
 }
 
 // ---- The binary and the library called frame by frame write the same CSV. ----
