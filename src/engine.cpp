@@ -191,6 +191,15 @@ constexpr int kAnchorDiscReachPx = 3;
 // visible marker matches at 0.9..1.0 frame to frame, one 30 % hidden at ~0.7
 // (kMinAnchorCorrelation).
 constexpr double kWholeLookCorrelation = 0.9;
+// Radii: a whole disc seen again within this of where one was seen on an earlier frame did not
+// move (SeenInPlaceWhileOut). The fits of a static disc wander by ~0.05 radii between frames
+// (exits, seed 42: 0.54 px at r 8.3); a marker coming back into the frame moves a radius or more
+// over the frames it takes to show whole. A quarter radius lies between the two, chosen by that
+// reasoning, not tuned on a score.
+constexpr double kStillDiscRadii = 0.25;
+// How many places of whole discs a marker out of the frame remembers (SeenInPlaceWhileOut): the
+// border strips hold a few static discs; the oldest place is forgotten first.
+constexpr int kSeenWhileOutCapacity = 16;
 // Share of blur_speed_px_per_frame below which a fast marker counts as slow again (IsFast):
 // the filtered speed of a marker moving steadily is noisy by a few percent frame to frame.
 constexpr double kLeaveFastSpeedShare = 0.8;
@@ -440,6 +449,10 @@ struct Engine::Impl {
     bool has_turn_velocity = false;
     bool left_frame = false;       // lost while its prediction was too far out of the frame
     double lost_speed_px_s = 0.0;  // px/s, its filtered speed when it was lost
+    // While it is out of the frame: where whole discs were seen on the frames since (the last
+    // kSeenWhileOutCapacity places; Reacquire: what is seen again in place is scenery).
+    std::array<Circle, kSeenWhileOutCapacity> seen_while_out{};
+    int seen_while_out_count = 0, seen_while_out_next = 0;
 
     Track(int track_id, const Options& o) : id(track_id), filter(o.filter), tracker(o.tracking) {}
   };
@@ -1231,6 +1244,8 @@ struct Engine::Impl {
     // across the frame's border (Reacquire).
     t->left_frame = InsideFraction(Circle{p.cx, p.cy, t->marker_r}) < options.min_inside_fraction;
     t->lost_speed_px_s = t->filter.velocity_px_s().norm();
+    t->seen_while_out_count = 0;
+    t->seen_while_out_next = 0;
   }
 
   // The acceleration that turns the marker's velocity by its turn rate over dt_s (a marker on
@@ -2216,6 +2231,46 @@ struct Engine::Impl {
     }
   }
 
+  // Whether a whole disc at `c` was in view in the same place on an earlier frame, while
+  // marker `t` was out of the frame: then it is scenery (a bolt, a ball lying there), not the
+  // marker coming back. A marker that left has its centre out of the frame; to show a whole
+  // disc again it crossed the border, a radius at least, and so it moved between the frames it
+  // was seen whole in, unless it crept in over many frames, seen as a cut disc first (which
+  // this does not refuse). On the exits preset, seed 42, a static disc 16 px inside the left
+  // border (fits 0.5 px apart on frames 47 and 48) was taken, as soon as the search's reach
+  // grew to it, for a marker that had left 35 px above two frames before, and held it for 190
+  // frames: 104 with the marker out (ghosts), and the marker's return at frame 153 missed.
+  bool SeenInPlaceWhileOut(const Track& t, const Circle& c) const {
+    if (!t.left_frame || RimInsideShare(c) < 1.0) return false;
+    for (int k = 0; k < t.seen_while_out_count; ++k) {
+      if (Distance(t.seen_while_out[k], c) < kStillDiscRadii * t.lost_anchor.r) return true;
+    }
+    return false;
+  }
+
+  // Keeps this frame's whole discs in the memory of each marker that is out of the frame
+  // (after this frame's choice: a disc is not refused for being seen on its own frame).
+  void RememberSeenWhileOut(double time_s) {
+    for (const int i : lost_tracks) {
+      Track& t = tracks[i];
+      if (!t.left_frame || t.status != MarkerStatus::kLost) continue;
+      for (std::size_t k = 0; k < candidates.size(); ++k) {
+        const CircleCandidate& d = candidates[k].detection;
+        const Circle& c = d.circle;
+        // Only where the marker could come back (Reacquire's tests): other markers' discs
+        // and the rest of the frame would crowd out the border's few static ones.
+        if (taken[k] || d.score < options.min_reacquire_score || NearActiveTrack(c) ||
+            BorderDistancePx(c) > EntryMarginPx(t, time_s) ||
+            Distance(c, t.lost_anchor) > options.max_reacquire_distance_px)
+          continue;
+        if (RimInsideShare(c) < 1.0 || SeenInPlaceWhileOut(t, c)) continue;
+        t.seen_while_out[t.seen_while_out_next] = c;
+        t.seen_while_out_next = (t.seen_while_out_next + 1) % kSeenWhileOutCapacity;
+        t.seen_while_out_count = std::min(t.seen_while_out_count + 1, kSeenWhileOutCapacity);
+      }
+    }
+  }
+
   // Lost markers take the candidates nobody else took, nearest to where they were lost first.
   // Identity across a loss rests on this cost.
   void Reacquire(double time_s) {
@@ -2234,6 +2289,7 @@ struct Engine::Impl {
       if (taken[c] || d.score < options.min_reacquire_score || NearActiveTrack(d.circle)) continue;
       for (int r = 0; r < rows; ++r) {
         const Track& t = tracks[lost_tracks[r]];
+        if (SeenInPlaceWhileOut(t, d.circle)) continue;
         const double radius_ratio = d.circle.r / std::max(0.5, t.lost_anchor.r);
         if (std::abs(std::log(radius_ratio)) > options.max_reacquire_radius_log_ratio) continue;
         if (!LooksLike(t, d)) continue;
@@ -2265,6 +2321,7 @@ struct Engine::Impl {
       }
       StartTrack(&t, d.circle, time_s, d.score);
     }
+    RememberSeenWhileOut(time_s);
   }
 };
 
