@@ -324,6 +324,69 @@ TEST(EngineTest, MarkerLeavingTheFrameComesBackWithItsIdAndNoLookAlikeTakesItsPl
       << "back in view at frame " << back_frame << ", measured at " << remeasured_frame;
 }
 
+// A marker that left the frame is not taken back by a disc that lay still inside the border
+// while it was out (exits preset, seed 42: a static disc 16 px inside the left border, 32 px
+// from where a marker left, held its id for 190 frames, 104 of them with the marker out). The
+// look-alike here lies inside the entry margin (r + two frames at the re-acquisition speed,
+// 31 px) and within the search's reach two frames after the loss; the marker comes back
+// ~80 px above it and must be measured again there, not on the look-alike. (Coming back 40 px
+// from it, the marker was re-acquired as a cut disc and its next fit jumped onto the still
+// disc: the wide start of a re-acquired track, which this rule does not cover.)
+TEST(EngineTest, MarkerThatLeftIsNotTakenBackByAStillDiscInsideTheBorder) {
+  constexpr double kGhostVisible = 0.1;    // design.md: a ghost is measured while < 10 % visible
+  constexpr int kMaxReacquireFrames = 10;  // issue 6: measured again within 10 frames of >= 50 %
+  synth::SceneOptions o;
+  o.frame_size = {320, 240};
+  o.frame_count = 120;
+  o.seed = 23;
+  o.markers.push_back(synth::MarkerSpec::FromKeyframes(0,
+                                                       {{0.0, {60.0, 120.0, 11.0}},
+                                                        {0.1, {-40.0, 118.0, 11.0}},
+                                                        {0.3, {-40.0, 70.0, 11.0}},
+                                                        {0.45, {100.0, 60.0, 11.0}}},
+                                                       synth::Interpolation::kLinear));
+  const Circle still_disc{18.0, 150.0, 11.0};  // 18 px inside the left border
+  o.markers.push_back(synth::MarkerSpec::Static(1, still_disc));
+  const testing::RenderedSequence seq = testing::Render(o, true);
+
+  auto engine = Engine::Create({});
+  engine->Init(seq.frames[0], seq.times_s[0], {seq.truth.front().circle}, {0});
+  ASSERT_EQ(seq.truth.front().id, 0);
+  int ghosts = 0, on_still_disc = 0;
+  bool was_out = false;
+  std::int64_t back_frame = -1, remeasured_frame = -1;
+  for (std::size_t i = 1; i < seq.frames.size(); ++i) {
+    const FrameResult& r = engine->Process(seq.frames[i], seq.times_s[i]);
+    ASSERT_TRUE(r.ok()) << r.error;
+    ASSERT_EQ(r.markers.size(), 1u);
+    const MarkerState& m = r.markers[0];
+    const GroundTruthRow* truth = nullptr;
+    for (const GroundTruthRow& row : seq.truth) {
+      if (row.frame == static_cast<std::int64_t>(i) && row.id == 0) truth = &row;
+    }
+    ASSERT_NE(truth, nullptr);
+    if (truth->visible < kGhostVisible) {
+      was_out = true;
+      if (m.status == MarkerStatus::kMeasured) ++ghosts;
+    }
+    if (m.status == MarkerStatus::kMeasured &&
+        std::hypot(m.circle.cx - still_disc.cx, m.circle.cy - still_disc.cy) < still_disc.r)
+      ++on_still_disc;
+    if (was_out && back_frame < 0 && truth->visible >= 0.5) back_frame = r.frame_index;
+    if (back_frame >= 0 && remeasured_frame < 0 && m.status == MarkerStatus::kMeasured &&
+        std::hypot(m.circle.cx - truth->circle.cx, m.circle.cy - truth->circle.cy) <=
+            truth->circle.r)
+      remeasured_frame = r.frame_index;
+  }
+  ASSERT_TRUE(was_out);
+  ASSERT_GE(back_frame, 0);
+  EXPECT_EQ(ghosts, 0);
+  EXPECT_EQ(on_still_disc, 0);
+  ASSERT_GE(remeasured_frame, 0) << "the marker was not measured again after it came back";
+  EXPECT_LE(remeasured_frame - back_frame, kMaxReacquireFrames)
+      << "back in view at frame " << back_frame << ", measured at " << remeasured_frame;
+}
+
 TEST(EngineTest, AcquiringMoreMarkersThanExistAcquiresWhatExistsAndSaysSo) {
   // No clutter: the scene holds exactly two spheres (clutter would add other balls).
   synth::SceneOptions scene = TwoMarkerScene(2);
