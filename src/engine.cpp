@@ -212,6 +212,21 @@ constexpr double kAnchorScaleSigmaRadii = 0.05;
 
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
+// Variance of the gray levels of 8-bit `image` over `rect` (inside it).
+double GrayVariance(const cv::Mat& image, const cv::Rect& rect) {
+  double sum = 0.0, squares = 0.0;
+  for (int y = rect.y; y < rect.y + rect.height; ++y) {
+    const std::uint8_t* row = image.ptr<std::uint8_t>(y);
+    for (int x = rect.x; x < rect.x + rect.width; ++x) {
+      sum += row[x];
+      squares += static_cast<double>(row[x]) * row[x];
+    }
+  }
+  const double n = std::max(1.0, static_cast<double>(rect.area()));
+  const double mean = sum / n;
+  return std::max(squares / n - mean * mean, 0.0);
+}
+
 bool CircleInside(const Circle& c, const cv::Size& size) {
   return std::isfinite(c.cx) && std::isfinite(c.cy) && std::isfinite(c.r) && c.r > 0 && c.cx >= 0 &&
          c.cy >= 0 && c.cx <= size.width - 1 && c.cy <= size.height - 1;
@@ -1386,6 +1401,24 @@ struct Engine::Impl {
     if (area.width <= look.cols || area.height <= look.rows) return false;
     gray_lazy.Ensure(area);
     look_matcher.Match(gray(area), look, &match_scores);
+    // The correlation is blind to contrast: an almost flat patch of background with a faint
+    // shape of the marker's layout correlates well. So a shift's score also weighs the share of
+    // the look's gray contrast its window holds (capped at 1: a brighter frame is not more
+    // likely the marker). A veto of low-contrast windows instead changed which marker a look
+    // match seeds at all, and with it the fits of the markers around a hidden one (fast preset,
+    // seed 2019, frame 137: the only shift above kMinLookCorrelation of the hidden marker 0,
+    // 42 px off its prediction at 0.024 of its look's contrast); as a weight it still ranks a
+    // lone match first, and demotes a flat patch only against the marker itself. Measured on
+    // the fast preset, seed 3, frame 1 (a new marker, 23 px from its start, prediction sigma
+    // 20 px): the marker matched at 0.978 with 0.86 of its look's contrast, a clutter shape
+    // 20 px below the start at 0.86 with 0.034 of it, and the prediction's Gaussian alone made
+    // the flat one win and the look chain follow it (marker 2 lost to the end).
+    const double look_variance = GrayVariance(look, cv::Rect(0, 0, look.cols, look.rows));
+    auto contrast_share = [&](int x, int y) {
+      const double variance =
+          GrayVariance(gray, cv::Rect(area.x + x, area.y + y, look.cols, look.rows));
+      return look_variance > 0 ? std::min(1.0, std::sqrt(variance / look_variance)) : 1.0;
+    };
     // The best shift under the prediction's Gaussian, not the best anywhere in the window:
     // another marker of the same look may be in it (a window this wide spans ~100 px).
     const Circle predicted = t.filter.circle();
@@ -1400,7 +1433,9 @@ struct Engine::Impl {
       for (int x = 0; x < match_scores.cols; ++x) {
         if (!(row[x] >= kMinLookCorrelation)) continue;
         const double ex = (x + offset_x) / sigma_px;
-        const double weighted = row[x] * std::exp(-0.5 * (ex * ex + ey * ey));
+        double weighted = row[x] * std::exp(-0.5 * (ex * ex + ey * ey));
+        // (the share is at most 1, so only a shift that could win is measured)
+        if (weighted > best_weighted) weighted *= contrast_share(x, y);
         // Where another marker is expected, the match is that marker (markers look alike):
         // the marker's own look is sought elsewhere (a hidden marker's window spans both).
         if (weighted > best_weighted &&

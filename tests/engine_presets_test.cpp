@@ -193,5 +193,30 @@ TEST(EngineUnderexposedTest, MeetsTheAccuracyTargetsOnAnUnderexposedCamera) {
   ExpectIssueSixAccuracy(m);
 }
 
+// The fast preset, seed 3: its marker 2 moves 23 px a frame from frame 0 (the fastest of the
+// seeds' markers), and on frame 1 its look, searched for under a prediction 20 px wide, also
+// correlates at 0.86 with a nearly flat clutter shape 20 px below its start (1.4 gray levels
+// of spread against the look's 41). Ranked by correlation and prediction alone the flat shape
+// won, the fit of the marker itself (0.3 px off) was refused beside it, and marker 2 was lost
+// from frame 1 to the end. The window's share of the look's contrast now weighs the match.
+constexpr int kFastSeedThreeFrames = 24;  // the loss happened on frame 1; 0.1 s after it
+constexpr int kFastSeedThreeMarker = 2;
+constexpr double kMinFastMarkerPrecisionAt2Px = kMinPrecisionAt2PxHard;  // issue 6, fast
+
+TEST(EngineFastSeedThreeTest, AFastNewMarkerIsNotTakenByAFlatShapeItsLookCorrelatesWith) {
+  const testing::RenderedSequence seq = testing::RenderPreset("fast", kFastSeedThreeFrames, 3);
+  const SequenceMetrics m = RunEngine(seq).metrics;
+  std::cout << "fast seed 3, " << kFastSeedThreeFrames << " frames: " << m.BriefReport() << "\n";
+  bool found = false;
+  for (const MarkerMetrics& mm : m.markers) {
+    if (mm.gt_id != kFastSeedThreeMarker) continue;
+    found = true;
+    EXPECT_EQ(mm.output_id, kFastSeedThreeMarker);
+    EXPECT_EQ(mm.failure_events, 0);
+    EXPECT_GE(mm.precision_at_2px, kMinFastMarkerPrecisionAt2Px);
+  }
+  EXPECT_TRUE(found) << "no marker " << kFastSeedThreeMarker << " in the fast preset, seed 3";
+}
+
 }  // namespace
 }  // namespace sphere
