@@ -574,6 +574,42 @@ void HsvDetector::DetectWithLastMask(const cv::Mat& frame, const cv::Rect& roi,
   out->insert(out->end(), smears_.begin(), smears_.end());
 }
 
+namespace {
+// See Options::place_clipped_discs. A component's box (x, y, w, h) in a mask of `size`: true
+// when one edge of the mask cuts it, with *r and the centre on the cut axis (pixel centres) of
+// the disc it is the visible part of, and *visible_share, the share of that disc's area in view.
+bool ClippedDisc(int x, int y, int w, int h, const cv::Size& size, double* cx, double* cy,
+                 double* r, double* visible_share) {
+  const bool cut_left = x == 0, cut_right = x + w >= size.width;
+  const bool cut_top = y == 0, cut_bottom = y + h >= size.height;
+  // Half the disc or more in view (the extent along the edge is then its diameter) and less
+  // than all of it. With less in view the radius would come from the cap's chord and depth,
+  // which a strip along the edge (a door frame, a shelf) fits as well as a ball: measured on
+  // the real av1 clip, such fits turned a strip at the top edge into a 30 px disc.
+  const bool vertical_cut = cut_top != cut_bottom && !cut_left && !cut_right && h < w && 2 * h >= w;
+  const bool horizontal_cut =
+      cut_left != cut_right && !cut_top && !cut_bottom && w < h && 2 * w >= h;
+  if (!vertical_cut && !horizontal_cut) return false;
+  // As for a whole disc's box, the extent is a pixel more than the diameter (both rim pixels
+  // pass the mask): the radius is half of one pixel less, and the centre lies that far in from
+  // the uncut end's last pixel.
+  const double radius = 0.5 * ((vertical_cut ? w : h) - 1);
+  // Share in view: a circular segment of height `depth` (its chord at distance d from the centre).
+  const double depth = (vertical_cut ? h : w) - 0.5;
+  const double d = radius - depth;
+  const double cap = radius * radius * std::acos(std::clamp(d / radius, -1.0, 1.0)) -
+                     d * std::sqrt(std::max(0.0, radius * radius - d * d));
+  *r = radius;
+  *visible_share = std::clamp(cap / (CV_PI * radius * radius), 0.0, 1.0);
+  if (vertical_cut) {
+    *cy = cut_top ? (y + h - 1) - radius : y + radius;
+  } else {
+    *cx = cut_left ? (x + w - 1) - radius : x + radius;
+  }
+  return true;
+}
+}  // namespace
+
 void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
                                std::vector<CircleCandidate>* out, std::size_t split_below) {
   const int scale = options_.downscale;
@@ -640,11 +676,19 @@ void HsvDetector::ComponentsOf(const cv::Mat& raw, const cv::Rect& roi,
     const double r_area = std::sqrt(area / CV_PI);
     const double r_small = r_area > 0.85 * r_box ? r_area : r_box;
     CircleCandidate c;
+    // Shrunk-image coordinates first: the box's middle and the radius above.
+    double cx = x + 0.5 * (w - 1), cy = y + 0.5 * (h - 1), r = r_small;
+    double visible_share = 1;
+    if (options_.place_clipped_discs &&
+        ClippedDisc(x, y, w, h, mask_.size(), &cx, &cy, &r, &visible_share)) {
+      c.fill_ratio = std::min(1.0, area / (visible_share * CV_PI * r * r));
+    } else {
+      c.fill_ratio = std::min(1.0, area / (CV_PI * r_box * r_box));
+    }
     // Pixel u of the shrunk image covers full-resolution [s u - 0.5, s u + s - 0.5].
-    c.circle.cx = roi.x + scale * (x + 0.5 * (w - 1)) + 0.5 * (scale - 1);
-    c.circle.cy = roi.y + scale * (y + 0.5 * (h - 1)) + 0.5 * (scale - 1);
-    c.circle.r = scale * r_small;
-    c.fill_ratio = std::min(1.0, area / (CV_PI * r_box * r_box));
+    c.circle.cx = roi.x + scale * cx + 0.5 * (scale - 1);
+    c.circle.cy = roi.y + scale * cy + 0.5 * (scale - 1);
+    c.circle.r = scale * r;
     c.colour_score = ColourScore(c.circle);
     out->push_back(c);
   }

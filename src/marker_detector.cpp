@@ -126,6 +126,9 @@ HsvDetector::Options WithoutSplitting(HsvDetector::Options o) {
   o.split_merged_components = false;
   // Likewise a smear: in a search window the prior-seeded refinement is the tracker's answer.
   o.find_smears = false;
+  // And a window's edge cuts the tracked marker only where the window is off: the prior
+  // placed it, and the prior-seeded refinement measures it.
+  o.place_clipped_discs = false;
   return o;
 }
 // Every Hough circle is refined here (RefineCandidate), from its own centre, with the shaded

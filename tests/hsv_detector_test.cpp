@@ -201,6 +201,38 @@ TEST(HsvDetectorTest, FindsAColouredDiscInGrayBgrAndBgraFrames) {
             kMaxCentreErrorPx);
 }
 
+// A ball partly outside the frame: its mask is cut by the frame's edge, and the middle of the
+// component's box sits inward of the ball's centre (3.6-5.4 px for these four discs, one per
+// edge). Placed from its uncut extent, it is found where it is (0.3-0.4 px), as large as it is.
+// The tolerances are those of a whole disc (FindsAColouredDiscInGrayBgrAndBgraFrames): the
+// mask's pixel quantisation. The option off is the control: the box's middle misses by more.
+TEST(HsvDetectorTest, DiscCutByTheFrameEdgeIsPlacedFromItsUncutExtent) {
+  constexpr double kMaxCentreErrorPx = 1.0;
+  constexpr double kMaxRadiusErrorPx = 1.0;
+  const cv::Size size(128, 96);
+  for (const Circle& truth : {Circle{61.3, 5.2, 14.0}, Circle{3.6, 47.8, 14.0},
+                              Circle{70.4, 90.1, 12.0}, Circle{123.2, 40.6, 12.0}}) {
+    SCOPED_TRACE(::testing::Message() << "disc at (" << truth.cx << ", " << truth.cy << ")");
+    const cv::Mat bgr = DiscImage(size, truth, cv::Scalar(40, 120, 230), cv::Scalar(90, 90, 90));
+    HsvDetector::Options o;
+    o.signature = HsvSignature{5, 25, 120, 255, 120, 255};  // orange
+    for (const bool place : {true, false}) {
+      o.place_clipped_discs = place;
+      HsvDetector d(o);
+      std::vector<CircleCandidate> out;
+      d.Detect(bgr, cv::Rect(0, 0, size.width, size.height), &out);
+      ASSERT_EQ(out.size(), 1u);
+      const double error = std::hypot(out[0].circle.cx - truth.cx, out[0].circle.cy - truth.cy);
+      if (place) {
+        EXPECT_LT(error, kMaxCentreErrorPx);
+        EXPECT_LT(std::abs(out[0].circle.r - truth.r), kMaxRadiusErrorPx);
+      } else {
+        EXPECT_GT(error, kMaxCentreErrorPx);
+      }
+    }
+  }
+}
+
 // A ball moving during the exposure leaves a capsule: a disc swept along its path. It is
 // proposed at the capsule's middle (the ball at mid-exposure), as wide as the ball, with the
 // streak's length; a round disc is no smear.

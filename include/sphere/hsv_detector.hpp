@@ -72,6 +72,14 @@ class HsvDetector {
     // capsule its extents span and has round ends (at most kMaxSmearCornerShare of its pixels
     // outside that capsule); its radius is that of a capsule of its length and area.
     bool find_smears = true;  // MarkerDetector: full-frame mode only
+    // A component cut by one edge of the roi (a marker partly outside the frame) is placed
+    // from its uncut extent: its radius is half its extent along the edge, its centre that
+    // radius in from its uncut end, instead of the middle of its box (which sits inward of the
+    // true centre by up to half a radius); its fill_ratio counts the part of that disc in
+    // view. Only for a component cut on one side, less deep than it is wide but at least half
+    // as deep (half the disc or more in view: a corner, a strip across the roi or a thin cap
+    // gives no diameter to measure).
+    bool place_clipped_discs = true;  // MarkerDetector: full-frame mode only
     static constexpr double kMinSmearElongation = 1.25;
     static constexpr double kMaxSmearElongation = 8.0;
     static constexpr double kMinSmearSymmetry = 0.8;
