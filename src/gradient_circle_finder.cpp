@@ -121,9 +121,9 @@ void GradientCircleFinder::Downscale(const cv::Mat& gray) {
 
 void GradientCircleFinder::Blur() {
   // Separable, replicated border; exact integer arithmetic (8 fraction bits per pass), rounded
-  // to the nearest gray level once at the end. Each pass adds one tap at a time over a whole
-  // row (independent sums, which the compiler vectorises), so a row is padded with its
-  // replicated border first.
+  // to the nearest gray level once at the end. Each pass adds one tap (or mirrored tap pair)
+  // at a time over a whole row (independent sums, which the compiler vectorises), so a row is
+  // padded with its replicated border first.
   const int size = static_cast<int>(kernel_.size());
   const int half = size / 2;
   const std::size_t w = static_cast<std::size_t>(width_);
@@ -135,11 +135,20 @@ void GradientCircleFinder::Blur() {
   for (int y = 0; y < height_; ++y) {
     const std::uint8_t* in = source_ + y * source_step_;
     for (int x = -half; x < width_ + half; ++x) padded[x + half] = in[std::clamp(x, 0, width_ - 1)];
-    std::fill(sums, sums + w, 0);
-    for (int k = 0; k < size; ++k) {
+    // The kernel is symmetric (FixedPointGaussian): the two samples of each mirrored tap pair
+    // are added before the one multiplication they share. Integer arithmetic, so the sums are
+    // exactly those of one multiplication per tap; why: baseline x86-64 (SSE2) has no 32-bit
+    // lane multiply, and the multiplications were most of this loop's instructions.
+    {
+      const std::int32_t* centre = padded + half;
+      const std::int32_t tap = kernel_[half];
+      for (std::size_t x = 0; x < w; ++x) sums[x] = tap * centre[x];
+    }
+    for (int k = 0; k < half; ++k) {
       const std::int32_t tap = kernel_[k];
-      const std::int32_t* from = padded + k;
-      for (std::size_t x = 0; x < w; ++x) sums[x] += tap * from[x];
+      const std::int32_t* left = padded + k;
+      const std::int32_t* right = padded + (size - 1 - k);
+      for (std::size_t x = 0; x < w; ++x) sums[x] += tap * (left[x] + right[x]);
     }
     std::uint16_t* out = row_blurred_.data() + y * w;
     for (std::size_t x = 0; x < w; ++x) out[x] = static_cast<std::uint16_t>(sums[x]);
@@ -147,12 +156,19 @@ void GradientCircleFinder::Blur() {
   ResizeScratch(&blurred_, w * height_);
   constexpr std::int32_t kHalfUnit = 1 << (2 * kKernelFractionBits - 1);
   for (int y = 0; y < height_; ++y) {
-    std::fill(sums, sums + w, 0);
-    for (int k = 0; k < size; ++k) {
+    auto row_at = [&](int k) {
+      return row_blurred_.data() + std::clamp(y + k - half, 0, height_ - 1) * w;
+    };
+    {
+      const std::uint16_t* centre = row_at(half);
+      const std::int32_t tap = kernel_[half];
+      for (std::size_t x = 0; x < w; ++x) sums[x] = tap * centre[x];
+    }
+    for (int k = 0; k < half; ++k) {  // mirrored pairs, as in the row pass
       const std::int32_t tap = kernel_[k];
-      const std::uint16_t* from =
-          row_blurred_.data() + std::clamp(y + k - half, 0, height_ - 1) * w;
-      for (std::size_t x = 0; x < w; ++x) sums[x] += tap * from[x];
+      const std::uint16_t* above = row_at(k);
+      const std::uint16_t* below = row_at(size - 1 - k);
+      for (std::size_t x = 0; x < w; ++x) sums[x] += tap * (above[x] + below[x]);
     }
     std::uint8_t* out = blurred_.data() + y * w;
     for (std::size_t x = 0; x < w; ++x) {
@@ -172,13 +188,20 @@ void GradientCircleFinder::Gradient() {
     const std::uint8_t* up = source_ + std::max(y - 1, 0) * source_step_;
     const std::uint8_t* mid = source_ + y * source_step_;
     const std::uint8_t* down = source_ + std::min(y + 1, height_ - 1) * source_step_;
-    for (int x = 0; x < width_; ++x) {
-      const int l = std::max(x - 1, 0), r = std::min(x + 1, width_ - 1);
-      dx_[y * w + x] =
+    std::int16_t* row_dx = dx_.data() + y * w;
+    std::int16_t* row_dy = dy_.data() + y * w;
+    auto at = [&](int x, int l, int r) {
+      row_dx[x] =
           static_cast<std::int16_t>((up[r] - up[l]) + 2 * (mid[r] - mid[l]) + (down[r] - down[l]));
-      dy_[y * w + x] =
+      row_dy[x] =
           static_cast<std::int16_t>((down[l] - up[l]) + 2 * (down[x] - up[x]) + (down[r] - up[r]));
-    }
+    };
+    // The border columns with their replicated neighbours; the interior without the clamps,
+    // the same expression on the same pixels, which the compiler vectorises (the clamped
+    // loop was scalar: ~1 % of the tracking thread's instructions).
+    at(0, 0, std::min(1, width_ - 1));
+    for (int x = 1; x < width_ - 1; ++x) at(x, x - 1, x + 1);
+    if (width_ > 1) at(width_ - 1, width_ - 2, width_ - 1);
   }
 }
 
