@@ -201,6 +201,46 @@ constexpr double kAnchorScaleStep = 0.05;
 // 1-sigma of AnchorScaleAt's radius, as a share of the radius.
 constexpr double kAnchorScaleSigmaRadii = 0.05;
 
+// A fit that holds only part of its rim (edge support below kWellSupportedEdgeShare) of a
+// sharp, bright marker is also measured by the marker's first look (Track::first_look_offsets),
+// matched at its position and scale (FirstLookMatch). Why: where the shaded limb meets a
+// background or a shadow as dark, only the lit arc has edges, and an arc of half a rim fixes
+// the centre only as well as the radius is known; the refiner takes the radius from its prior,
+// the filter's radius, which follows those very fits. On the approach preset (a ball growing
+// from 7 to 42 px) fits on 50..70 % of the rim came out 0.4..1.7 px small and 1..2.3 px towards
+// the light for 80 frames (seed 11); over seeds 7, 11 and 2019 such fits were 0.34..0.80 px off
+// median, while the ball's look on frame 0, scaled and shifted for the best correlation, was
+// 0.25 / 0.22 / 0.36 px off median (within 1 px on 99.6 / 99.6 / 92.9 % of the frames; it errs
+// towards the light at the largest scales, where the fits hold their whole rim and are not
+// replaced by it). A sphere under the same light looks the same at any size and place, and the
+// correlation ignores gain and offset; the look is kept from the first frame, where the marker
+// is known best, not renewed from later estimates: the anchor (StoreAnchor), renewed from the
+// filter's circle, had taken on the fits' bias by frame 60. Approach P@1 0.829 / 0.713 / 0.975
+// -> 1.000 / 0.996 / 0.979 (seeds 7 / 11 / 2019). Its match is trusted as a look match
+// (kLookPositionSigmaPx, and kAnchorScaleSigmaRadii for its radius; 0.2..0.4 px and 0.03..0.1 r
+// gave P@1 0.96..1.00 there) when it correlates as a whole marker does (kWholeLookCorrelation),
+// and the partial fit keeps a say as loose as its bias (kPartialArcFitSigmaRadii). A marker
+// 10..20 % behind an occluder still matches at 0.93..0.99 (occlusion preset), 0.5..1.5 px off.
+// Samples of the first look's disc at most (a cost bound: a larger disc is sampled on a
+// coarser grid; a marker of 11 px radius has ~400 pixels).
+constexpr int kFirstLookMaxSamples = 400;
+// The match's pattern search (FirstLookMatch): its first steps in px and in ln s, halved
+// until the position step is below kFirstLookFinalStepPx; it may move at most a radius and
+// kMaxAnchorScaleLogRatio from where it starts (farther, the prediction was no guide).
+constexpr double kFirstLookFirstStepPx = 1.0;
+constexpr double kFirstLookFirstLogStep = 0.04;
+constexpr double kFirstLookFinalStepPx = 0.0625;
+// Gray level from which a pixel counts as saturated (a few levels below 255 for the codec's
+// error). A saturated disc is not a gain and offset away from a look of the marker, so neither
+// is taken as the first look nor matched to it. Measured on the brightness preset (gain rising
+// to 2.3, highlights clipping), seed 11, while first looks were still taken on dim starts too:
+// P@1 0.922 with saturated discs matched, 0.989 without (0.992 before first looks).
+constexpr double kSaturatedGray = 250.0;
+// Floor of such a partial fit's position and radius sigma, as a share of its radius: about its
+// bias (on the approach preset 0.1..0.2 r at r 9..12 px). 0.1, 0.15 and 0.25 gave the same
+// P@1 within 0.01 on approach seeds 7, 11 and 2019 (with the match trusted to 0.3 px).
+constexpr double kPartialArcFitSigmaRadii = 0.15;
+
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
 bool CircleInside(const Circle& c, const cv::Size& size) {
@@ -421,7 +461,15 @@ struct Engine::Impl {
     cv::Mat anchor_look;          // gray square of side 2 r + 1 around anchor_centre
     cv::Mat anchor_look_storage;  // anchor_look's pixels
     Circle anchor_centre;
-    RtsSmoother smoother;  // with record_for_smoothing
+    // The marker's look on the first frame it was started on (Init's circle, or the circle it
+    // was acquired on), kept for the marker's life: its disc's pixels as offsets from its
+    // centre (px) and their gray levels, on a grid of at most kFirstLookMaxSamples
+    // (FirstLookMatch). Empty until a start whose disc lies inside the frame.
+    std::vector<cv::Point2d> first_look_offsets;
+    std::vector<double> first_look_values;
+    double first_look_r = 0.0;  // px, the radius of that first circle
+    bool started = false;       // StartTrack has run (the first look is taken on the first start)
+    RtsSmoother smoother;       // with record_for_smoothing
     std::vector<std::int64_t> recorded_frames;
     std::vector<MarkerStatus> recorded_status;
     std::vector<double> recorded_quality;
@@ -794,6 +842,13 @@ struct Engine::Impl {
     track->has_turn_velocity = false;
     track->left_frame = false;
     track->appearance = RelativeDiscMean(circle);
+    // The first look is a reference only where the marker is seen well: not on a dim start,
+    // whose shaded limb has sunk into the noise (IsDim), nor later, where the filter's circle
+    // it would be centred on carries the error of the dim frames (brightness preset, seeds 7
+    // and 11: taken at the first bright, whole fit after them, 0.3..0.8 px off, and every match
+    // carried that offset: seed 11 P@1 0.992 -> 0.987).
+    if (!track->started && !IsDim(*track, circle)) StoreFirstLook(track, circle);
+    track->started = true;
     StoreLook(track);
     // A marker taken back after a loss keeps the look it had where it was known well: the
     // re-acquiring fit may be a dim, biased one.
@@ -1527,6 +1582,97 @@ struct Engine::Impl {
     if (CopyGraySquare(c, &t->anchor_look_storage, &t->anchor_look)) t->anchor_centre = c;
   }
 
+  // Keeps the disc of `c` as the marker's first look (Track::first_look_offsets), unless the
+  // disc leaves the frame or holds a saturated pixel (kSaturatedGray).
+  void StoreFirstLook(Track* t, const Circle& c) {
+    t->first_look_offsets.clear();
+    t->first_look_values.clear();
+    if (!(c.r > 0)) return;
+    const int half = static_cast<int>(std::ceil(c.r));
+    const int x0 = static_cast<int>(std::lround(c.cx)) - half;
+    const int y0 = static_cast<int>(std::lround(c.cy)) - half;
+    const cv::Rect square(x0, y0, 2 * half + 1, 2 * half + 1);
+    if ((square & cv::Rect(0, 0, frame_size.width, frame_size.height)) != square) return;
+    gray_lazy.Ensure(square);
+    const int stride = std::max(
+        1, static_cast<int>(std::ceil(std::sqrt(CV_PI * c.r * c.r / kFirstLookMaxSamples))));
+    for (int y = y0; y < y0 + square.height; y += stride) {
+      const std::uint8_t* row = gray.ptr<std::uint8_t>(y);
+      for (int x = x0; x < x0 + square.width; x += stride) {
+        const cv::Point2d offset(x - c.cx, y - c.cy);
+        if (offset.dot(offset) > c.r * c.r) continue;
+        if (row[x] >= kSaturatedGray) {
+          t->first_look_offsets.clear();
+          t->first_look_values.clear();
+          return;
+        }
+        t->first_look_offsets.push_back(offset);
+        t->first_look_values.push_back(row[x]);
+      }
+    }
+    t->first_look_r = c.r;
+  }
+
+  // Correlation of marker `t`'s first look with this frame's disc of centre (cx, cy) and radius
+  // scale * first_look_r (bilinear samples); kNoFirstLookCorrelation when that disc leaves the
+  // frame or holds a saturated pixel.
+  static constexpr double kNoFirstLookCorrelation = -2.0;
+  double FirstLookCorrelation(const Track& t, double cx, double cy, double scale) const {
+    internal::NccSums sums;
+    for (std::size_t i = 0; i < t.first_look_values.size(); ++i) {
+      const cv::Point2d& o = t.first_look_offsets[i];
+      const double b = SampleGray(gray, cx + scale * o.x, cy + scale * o.y);
+      if (b < 0 || b >= kSaturatedGray) return kNoFirstLookCorrelation;
+      sums.Add(t.first_look_values[i], b);
+    }
+    return sums.Score();
+  }
+
+  // The circle where marker `t`'s first look, shifted and scaled, correlates best with this
+  // frame, searched from `start` (a pattern search over centre and ln scale: the correlation of
+  // a shaded disc is smooth and single-peaked within about a radius of its centre); false when
+  // the marker has no first look, or a disc the search tried leaves the frame or is saturated
+  // (a disc partly saturated is no longer a gain and offset away from the look, and the search
+  // would be drawn to the shifts that avoid its saturated pixels).
+  bool FirstLookMatch(const Track& t, const Circle& start, Circle* matched,
+                      double* correlation) const {
+    if (t.first_look_values.empty() || !(start.r > 0)) return false;
+    const double start_log_scale = std::log(start.r / t.first_look_r);
+    EnsureGrayAround(start.cx, start.cy, start.r * (1.0 + std::exp(kMaxAnchorScaleLogRatio)) + 2.0);
+    double cx = start.cx, cy = start.cy, log_scale = start_log_scale;
+    double best = FirstLookCorrelation(t, cx, cy, std::exp(log_scale));
+    if (best == kNoFirstLookCorrelation) return false;
+    double step_px = kFirstLookFirstStepPx, log_step = kFirstLookFirstLogStep;
+    while (step_px >= kFirstLookFinalStepPx) {
+      const double moves[6][3] = {{step_px, 0, 0},  {-step_px, 0, 0}, {0, step_px, 0},
+                                  {0, -step_px, 0}, {0, 0, log_step}, {0, 0, -log_step}};
+      int best_move = -1;
+      for (int k = 0; k < 6; ++k) {
+        const double x = cx + moves[k][0], y = cy + moves[k][1], l = log_scale + moves[k][2];
+        if (std::hypot(x - start.cx, y - start.cy) > start.r ||
+            std::abs(l - start_log_scale) > kMaxAnchorScaleLogRatio)
+          continue;
+        const double score = FirstLookCorrelation(t, x, y, std::exp(l));
+        if (score == kNoFirstLookCorrelation) return false;
+        if (score > best) {
+          best = score;
+          best_move = k;
+        }
+      }
+      if (best_move < 0) {
+        step_px *= 0.5;
+        log_step *= 0.5;
+        continue;
+      }
+      cx += moves[best_move][0];
+      cy += moves[best_move][1];
+      log_scale += moves[best_move][2];
+    }
+    *matched = Circle{cx, cy, std::exp(log_scale) * t.first_look_r};
+    *correlation = best;
+    return true;
+  }
+
   // Copies the gray (2r+1)-square around `c` into `out`, backed by the grow-only `storage`;
   // false, with `out` untouched, when the square leaves the frame.
   bool CopyGraySquare(const Circle& c, cv::Mat* storage, cv::Mat* out) {
@@ -1538,6 +1684,18 @@ struct Engine::Impl {
     gray_lazy.Ensure(square);
     gray(square).copyTo(*out);
     return true;
+  }
+
+  // Marker `t`'s position and radius by its first look (FirstLookMatch from `start`), as a
+  // measurement; false when it has none, it is not found whole (kWholeLookCorrelation) or the
+  // match lies outside the filter's gate.
+  bool FirstLookMeasurement(const Track& t, const Circle& start, CircleMeasurement* m) const {
+    double correlation = 0.0;
+    if (!FirstLookMatch(t, start, &m->circle, &correlation) || correlation < kWholeLookCorrelation)
+      return false;
+    m->position_sigma_px = kLookPositionSigmaPx;
+    m->radius_sigma_px = kAnchorScaleSigmaRadii * m->circle.r;
+    return t.filter.Gate(*m);
   }
 
   // The position of dim marker `t` by its anchor's look, matched near the prediction, and its
@@ -2069,6 +2227,17 @@ struct Engine::Impl {
             t.look_correlation >= kWholeLookCorrelation && UpdateByLook(&t, true)) {
           m.position_sigma_px =
               std::max(m.position_sigma_px, 0.5 * std::max(t.marker_r - d.circle.r, 0.0));
+        }
+        // Only part of a sharp, bright marker's rim has edges: its first look measures where it
+        // is and how large (kPartialArcFitSigmaRadii).
+        CircleMeasurement first_look;
+        if (!fast && !dim && d.refined && rim_inside >= 1.0 && !near_other &&
+            d.edge_support < kWellSupportedEdgeShare &&
+            FirstLookMeasurement(t, t.filter.circle(), &first_look)) {
+          t.filter.Update(first_look, false);
+          m.position_sigma_px =
+              std::max(m.position_sigma_px, kPartialArcFitSigmaRadii * d.circle.r);
+          m.radius_sigma_px = std::max(m.radius_sigma_px, kPartialArcFitSigmaRadii * d.circle.r);
         }
         if (t.look_match && t.look_is_fine) {
           // The look's shift from the last frame is the finer position (a streak matches a

@@ -180,6 +180,26 @@ TEST_P(EngineBrightnessSeedTest, MeetsTheAccuracyTargetsAcrossTheGainRamp) {
 INSTANTIATE_TEST_SUITE_P(Seeds, EngineBrightnessSeedTest, ::testing::Values(7u),
                          [](const auto& info) { return "seed" + std::to_string(info.param); });
 
+// Issue 6's accuracy on the approach preset (a ball growing from 7 to 42 px) on other renderings
+// than kSeed's. Where its shaded limb meets a background or a shadow as dark, only its lit arc
+// has edges; the half-arc fits came out small and towards the light, and the filter's radius,
+// the next fit's radius prior, followed them (seed 7 P@1 0.829, median 0.55 px; seed 11 P@1
+// 0.713 over 80 frames 1-2.3 px off) until such a marker was also measured by its first look,
+// matched at its scale (engine.cpp, kPartialArcFitSigmaRadii): 1.000 and 0.996 on the guard's
+// clips since.
+class EngineApproachSeedTest : public ::testing::TestWithParam<std::uint64_t> {};
+
+TEST_P(EngineApproachSeedTest, MeetsTheAccuracyTargetsWhileTheMarkerGrows) {
+  const testing::RenderedSequence seq =
+      testing::RenderPreset("approach", kFramesPerPreset, GetParam());
+  const SequenceMetrics m = RunEngine(seq).metrics;
+  std::cout << "approach seed " << GetParam() << ": " << m.BriefReport() << "\n";
+  ExpectIssueSixAccuracy(m);
+}
+
+INSTANTIATE_TEST_SUITE_P(Seeds, EngineApproachSeedTest, ::testing::Values(7u, 11u),
+                         [](const auto& info) { return "seed" + std::to_string(info.param); });
+
 constexpr double kUnderexposedGain = 0.5;
 constexpr std::uint64_t kUnderexposedSeed = 7;
 
