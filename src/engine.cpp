@@ -222,14 +222,17 @@ constexpr double kAnchorScaleSigmaRadii = 0.05;
 // and the partial fit keeps a say as loose as its bias (kPartialArcFitSigmaRadii). A marker
 // 10..20 % behind an occluder still matches at 0.93..0.99 (occlusion preset), 0.5..1.5 px off.
 // Samples of the first look's disc at most (a cost bound: a larger disc is sampled on a
-// coarser grid; a marker of 11 px radius has ~400 pixels).
-constexpr int kFirstLookMaxSamples = 400;
+// coarser grid; a marker of 7 px radius has ~150 pixels). With 160 samples and a final step of
+// 1/8 px the one-marker step of engine_bench runs 24 % more instructions than without first
+// looks (callgrind: 0.83 -> 1.03 M per step); approach P@1 and median stayed within 0.001 and
+// 0.01 px of 400 samples and 1/16 px, which cost about twice as much.
+constexpr int kFirstLookMaxSamples = 160;
 // The match's pattern search (FirstLookMatch): its first steps in px and in ln s, halved
 // until the position step is below kFirstLookFinalStepPx; it may move at most a radius and
 // kMaxAnchorScaleLogRatio from where it starts (farther, the prediction was no guide).
 constexpr double kFirstLookFirstStepPx = 1.0;
 constexpr double kFirstLookFirstLogStep = 0.04;
-constexpr double kFirstLookFinalStepPx = 0.0625;
+constexpr double kFirstLookFinalStepPx = 0.125;
 // Gray level from which a pixel counts as saturated (a few levels below 255 for the codec's
 // error). A saturated disc is not a gain and offset away from a look of the marker, so neither
 // is taken as the first look nor matched to it. Measured on the brightness preset (gain rising
