@@ -8,6 +8,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include <Eigen/Cholesky>
 #include <opencv2/imgproc.hpp>
 
 #include "sphere/assignment.hpp"
@@ -222,17 +223,57 @@ constexpr double kAnchorScaleSigmaRadii = 0.05;
 // and the partial fit keeps a say as loose as its bias (kPartialArcFitSigmaRadii). A marker
 // 10..20 % behind an occluder still matches at 0.93..0.99 (occlusion preset), 0.5..1.5 px off.
 // Samples of the first look's disc at most (a cost bound: a larger disc is sampled on a
-// coarser grid; a marker of 7 px radius has ~150 pixels). With 160 samples and a final step of
-// 1/8 px the one-marker step of engine_bench runs 24 % more instructions than without first
-// looks (callgrind: 0.83 -> 1.03 M per step); approach P@1 and median stayed within 0.001 and
-// 0.01 px of 400 samples and 1/16 px, which cost about twice as much.
+// coarser grid; a marker of 7 px radius has ~150 pixels). 80 samples cost approach seeds 2019
+// and 42 P@1 0.03..0.04 against 160.
 constexpr int kFirstLookMaxSamples = 160;
-// The match's pattern search (FirstLookMatch): its first steps in px and in ln s, halved
-// until the position step is below kFirstLookFinalStepPx; it may move at most a radius and
-// kMaxAnchorScaleLogRatio from where it starts (farther, the prediction was no guide).
-constexpr double kFirstLookFirstStepPx = 1.0;
-constexpr double kFirstLookFirstLogStep = 0.04;
-constexpr double kFirstLookFinalStepPx = 0.125;
+// The first look is centred on the circle the marker was started on. Init's circle is taken as
+// the marker (as for its anchor); an automatic acquisition's is an estimate, 1.5..1.6 px off for
+// two of the sample's six markers. Matched later, the look finds where that circle's pixels
+// went, so the start's error stays in every match (sample-auto P@1 0.934 -> 0.689 when an
+// acquired marker's look was trusted from its start). An acquired marker's look is therefore
+// first matched on its well-supported fits (whole rim, bright, sharp, refined, clear of other
+// markers: CalibrateFirstLook), kFirstLookCalibrationSamples of them; their offsets must agree
+// within kFirstLookMaxOffsetSpreadRadii (median distance from their median, as a share of the
+// look's radius), or they are dropped and measured again; once they agree, the look is shifted
+// and scaled by their medians, and used from then on. 5, 9, 15 and 21 samples gave sample-auto
+// P@1 / median 0.937 / 0.442, 0.943 / 0.417, 0.937 / 0.409, 0.942 / 0.404 (main 0.934 / 0.422):
+// the median of more fits is the steadier offset.
+constexpr int kFirstLookCalibrationSamples = 21;
+constexpr double kFirstLookMaxOffsetSpreadRadii = 0.05;
+// A calibrated look (or Init's) is still matched on every well-supported fit, and refused while
+// it keeps disagreeing with them by more than this (CalibrateFirstLook): a start's offset grows
+// with the marker's scale in every match. On the approach preset from the truth such matches
+// were 0.3..1.3 px from the fits on average per 6 px of radius (at most 1.85 px, seeds 11, 42,
+// 99, 2019); from Init 1 px off the truth (seed 7), 1.6 px at r 6..12 and 2.7..3 px beyond.
+// Chosen among 2.0 and 1.5 px: from Init 1 px off, approach seeds 7, 11, 2019, 42, the median
+// error over the last 120 frames was 0.33 / 0.30 / 0.25 / 1.25 px with 2.0, 0.23 / 0.30 / 0.20
+// / 0.32 with 1.5 (main 0.23 / 0.30 / 0.18 / 0.32; 1.64 / 0.30 / 1.99 / 1.72 trusting the look
+// for good), from the truth the same within 0.01 P@1. Correcting the look by their running
+// mean instead (weighted by the squared scale) took approach seed 42 P@1 0.917 -> 0.592: the
+// fits' own bias changes with scale and light.
+constexpr double kMaxFirstLookDisagreementPx = 1.5;
+// A marker partly behind an occluder still matches its whole first look at 0.91..0.97, 0.5..4 px
+// off (the search slides the look off the hidden part), and such matches set the velocity it
+// coasted on behind the occluder (occlusion preset, seeds 2019, 7, 11, 3, 42, 5, 13, 21, 99:
+// failure events 10 without first looks, 16 with them). The hidden part does not follow the
+// look's gain and offset: the worst quarter's residual (FirstLookWorstQuadrantResidual) of
+// the matches of whole markers was at most 0.31 (approach seeds 7, 11, 2019, 42, 99 and
+// occlusion's whole markers, ~4000 matches); of the matches 0.7 px or more off on partly hidden
+// markers it was 0.35..0.66 for most (0.18..0.35 for a third). 0.35 (chosen among 0.30 and
+// 0.35, which gave the same failures) brought the occlusion failures back to 10.
+constexpr double kMaxFirstLookQuadrantResidual = 0.35;
+// The match (FirstLookMatch) is a Gauss-Newton fit of centre, ln scale, gain and offset:
+// at most kFirstLookMaxIterations steps, each at most kFirstLookMaxStepPx and
+// kFirstLookMaxLogStep (the linearisation holds within about the image's blur), until a step
+// is below kFirstLookConvergedPx; it may move at most a radius and kMaxAnchorScaleLogRatio from
+// where it starts (farther, the prediction was no guide). It replaced a pattern search (steps
+// from 1 px and 0.04 in ln s halved down to 1/8 px) that scored ~30 discs a match: tracking
+// thread on the sample from truth 2621 M instructions with it, 1979 M with this (main 2030 M);
+// approach P@1 within 0.004 of it on seeds 7, 11, 2019, 99.
+constexpr int kFirstLookMaxIterations = 6;
+constexpr double kFirstLookMaxStepPx = 0.5;
+constexpr double kFirstLookMaxLogStep = 0.05;
+constexpr double kFirstLookConvergedPx = 0.02;
 // Gray level from which a pixel counts as saturated (a few levels below 255 for the codec's
 // error). A saturated disc is not a gain and offset away from a look of the marker, so neither
 // is taken as the first look nor matched to it. Measured on the brightness preset (gain rising
@@ -297,6 +338,24 @@ double SampleGray(const cv::Mat& gray, double x, double y) {
   const unsigned char* r1 = gray.ptr<unsigned char>(y0 + 1);
   return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x0 + 1]) +
          fy * ((1 - fx) * r1[x0] + fx * r1[x0 + 1]);
+}
+
+// The bilinear value of `gray` at (x, y) and its x and y derivatives (of the same bilinear
+// patch); false outside the image, as SampleGray.
+bool SampleGrayAndGradient(const cv::Mat& gray, double x, double y, double* value, double* gx,
+                           double* gy) {
+  if (!(x >= 0 && y >= 0)) return false;
+  const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+  if (x0 + 1 >= gray.cols || y0 + 1 >= gray.rows) return false;
+  const double fx = x - x0, fy = y - y0;
+  const unsigned char* r0 = gray.ptr<unsigned char>(y0);
+  const unsigned char* r1 = gray.ptr<unsigned char>(y0 + 1);
+  const double top = (1 - fx) * r0[x0] + fx * r0[x0 + 1];
+  const double bottom = (1 - fx) * r1[x0] + fx * r1[x0 + 1];
+  *value = (1 - fy) * top + fy * bottom;
+  *gx = (1 - fy) * (r0[x0 + 1] - r0[x0]) + fy * (r1[x0 + 1] - r1[x0]);
+  *gy = bottom - top;
+  return true;
 }
 
 // The step across a circle's rim on kRimRays rays: the disc sampled at 0.55 and 0.7 r, its
@@ -472,7 +531,20 @@ struct Engine::Impl {
     std::vector<double> first_look_values;
     double first_look_r = 0.0;  // px, the radius of that first circle
     bool started = false;       // StartTrack has run (the first look is taken on the first start)
-    RtsSmoother smoother;       // with record_for_smoothing
+    // The first look's offset, measured (CalibrateFirstLook): its matches on the marker's
+    // well-supported fits, as (match - fit) centre in the look's own px and ln(match r / fit r).
+    // An acquired marker's look is used (FirstLookMeasurement) only once they agree, and is
+    // then corrected by their medians (first_look_calibrated, set from the start for Init's
+    // markers); from then on it is refused while it disagrees with such fits
+    // (first_look_disagreement_px, kMaxFirstLookDisagreementPx).
+    std::array<cv::Point2d, kFirstLookCalibrationSamples> first_look_offset_samples{};
+    std::array<double, kFirstLookCalibrationSamples> first_look_log_scale_samples{};
+    int first_look_sample_count = 0;
+    bool first_look_calibrated = false;
+    // px, the mean (halved each fit) distance of the look's matches from well-supported fits
+    // once calibrated; negative before the first.
+    double first_look_disagreement_px = -1.0;
+    RtsSmoother smoother;  // with record_for_smoothing
     std::vector<std::int64_t> recorded_frames;
     std::vector<MarkerStatus> recorded_status;
     std::vector<double> recorded_quality;
@@ -850,7 +922,12 @@ struct Engine::Impl {
     // it would be centred on carries the error of the dim frames (brightness preset, seeds 7
     // and 11: taken at the first bright, whole fit after them, 0.3..0.8 px off, and every match
     // carried that offset: seed 11 P@1 0.992 -> 0.987).
-    if (!track->started && !IsDim(*track, circle)) StoreFirstLook(track, circle);
+    if (!track->started && !IsDim(*track, circle)) {
+      StoreFirstLook(track, circle);
+      track->first_look_sample_count = 0;
+      track->first_look_calibrated = false;
+      track->first_look_disagreement_px = -1.0;
+    }
     track->started = true;
     StoreLook(track);
     // A marker taken back after a loss keeps the look it had where it was known well: the
@@ -1632,47 +1709,81 @@ struct Engine::Impl {
   }
 
   // The circle where marker `t`'s first look, shifted and scaled, correlates best with this
-  // frame, searched from `start` (a pattern search over centre and ln scale: the correlation of
-  // a shaded disc is smooth and single-peaked within about a radius of its centre); false when
-  // the marker has no first look, or a disc the search tried leaves the frame or is saturated
-  // (a disc partly saturated is no longer a gain and offset away from the look, and the search
-  // would be drawn to the shifts that avoid its saturated pixels).
+  // frame, fitted from `start` (kFirstLookMaxIterations: the correlation of a shaded disc is
+  // smooth and single-peaked within about a radius of its centre), and that correlation; false
+  // when the marker has no first look, the fit leaves its bounds, or a disc it tried leaves the
+  // frame or is saturated (a disc partly saturated is no longer a gain and offset away from
+  // the look, and the fit would be drawn to the shifts that avoid its saturated pixels).
   bool FirstLookMatch(const Track& t, const Circle& start, Circle* matched,
                       double* correlation) const {
     if (t.first_look_values.empty() || !(start.r > 0)) return false;
     const double start_log_scale = std::log(start.r / t.first_look_r);
     EnsureGrayAround(start.cx, start.cy, start.r * (1.0 + std::exp(kMaxAnchorScaleLogRatio)) + 2.0);
     double cx = start.cx, cy = start.cy, log_scale = start_log_scale;
-    double best = FirstLookCorrelation(t, cx, cy, std::exp(log_scale));
-    if (best == kNoFirstLookCorrelation) return false;
-    double step_px = kFirstLookFirstStepPx, log_step = kFirstLookFirstLogStep;
-    while (step_px >= kFirstLookFinalStepPx) {
-      const double moves[6][3] = {{step_px, 0, 0},  {-step_px, 0, 0}, {0, step_px, 0},
-                                  {0, -step_px, 0}, {0, 0, log_step}, {0, 0, -log_step}};
-      int best_move = -1;
-      for (int k = 0; k < 6; ++k) {
-        const double x = cx + moves[k][0], y = cy + moves[k][1], l = log_scale + moves[k][2];
-        if (std::hypot(x - start.cx, y - start.cy) > start.r ||
-            std::abs(l - start_log_scale) > kMaxAnchorScaleLogRatio)
-          continue;
-        const double score = FirstLookCorrelation(t, x, y, std::exp(l));
-        if (score == kNoFirstLookCorrelation) return false;
-        if (score > best) {
-          best = score;
-          best_move = k;
+    // The gain and offset that map the disc at the start onto the look (the correlation's
+    // invariants), refined with the centre and scale below.
+    internal::NccSums sums;
+    for (std::size_t i = 0; i < t.first_look_values.size(); ++i) {
+      const cv::Point2d& o = t.first_look_offsets[i];
+      const double b = SampleGray(gray, cx + start.r / t.first_look_r * o.x,
+                                  cy + start.r / t.first_look_r * o.y);
+      if (b < 0 || b >= kSaturatedGray) return false;
+      sums.Add(t.first_look_values[i], b);
+    }
+    const double var_b = sums.sbb - sums.sb * sums.sb / sums.n;
+    if (!(var_b > 0)) return false;
+    double gain = (sums.sab - sums.sa * sums.sb / sums.n) / var_b;
+    double offset = (sums.sa - gain * sums.sb) / sums.n;
+    for (int iteration = 0; iteration < kFirstLookMaxIterations; ++iteration) {
+      // Gauss-Newton on sum_i (a_i - gain I(c + s o_i) - offset)^2 over the centre c, ln s,
+      // the gain and the offset, from the bilinear image and its gradient at the look's samples:
+      // the look a regressed on the frame, whose residual is var(a) (1 - NCC^2) with var(a)
+      // fixed, so its minimum is the correlation's peak (regressing the frame on the look
+      // instead also rewards discs of less contrast: approach seed 2019 P@1 0.946, not 0.975).
+      const double scale = std::exp(log_scale);
+      double lower[5][5] = {};  // the normal matrix's lower triangle
+      double rhs_sums[5] = {};
+      for (std::size_t i = 0; i < t.first_look_values.size(); ++i) {
+        const cv::Point2d& o = t.first_look_offsets[i];
+        double value = 0.0, gx = 0.0, gy = 0.0;
+        if (!SampleGrayAndGradient(gray, cx + scale * o.x, cy + scale * o.y, &value, &gx, &gy))
+          return false;
+        const double j[5] = {-gain * gx, -gain * gy, -gain * scale * (o.x * gx + o.y * gy), -value,
+                             -1.0};
+        const double residual = t.first_look_values[i] - gain * value - offset;
+        for (int r = 0; r < 5; ++r) {
+          for (int c = 0; c <= r; ++c) lower[r][c] += j[r] * j[c];
+          rhs_sums[r] -= j[r] * residual;
         }
       }
-      if (best_move < 0) {
-        step_px *= 0.5;
-        log_step *= 0.5;
-        continue;
+      Eigen::Matrix<double, 5, 5> normal;
+      Eigen::Matrix<double, 5, 1> rhs;
+      for (int r = 0; r < 5; ++r) {
+        for (int c = 0; c <= r; ++c) normal(r, c) = normal(c, r) = lower[r][c];
+        rhs(r) = rhs_sums[r];
       }
-      cx += moves[best_move][0];
-      cy += moves[best_move][1];
-      log_scale += moves[best_move][2];
+      const Eigen::LDLT<Eigen::Matrix<double, 5, 5>, Eigen::Lower> solver(normal);
+      if (solver.info() != Eigen::Success) return false;
+      Eigen::Matrix<double, 5, 1> step = solver.solve(rhs);
+      if (!step.allFinite()) return false;
+      // A trust region: the linearisation holds within about the image's blur.
+      const double step_px = std::hypot(step(0), step(1));
+      const double shrink = std::min({1.0, kFirstLookMaxStepPx / std::max(step_px, 1e-12),
+                                      kFirstLookMaxLogStep / std::max(std::abs(step(2)), 1e-12)});
+      cx += shrink * step(0);
+      cy += shrink * step(1);
+      log_scale += shrink * step(2);
+      gain += shrink * step(3);
+      offset += shrink * step(4);
+      if (std::hypot(cx - start.cx, cy - start.cy) > start.r ||
+          std::abs(log_scale - start_log_scale) > kMaxAnchorScaleLogRatio)
+        return false;
+      if (shrink * step_px < kFirstLookConvergedPx) break;
     }
+    const double score = FirstLookCorrelation(t, cx, cy, std::exp(log_scale));
+    if (score == kNoFirstLookCorrelation) return false;
     *matched = Circle{cx, cy, std::exp(log_scale) * t.first_look_r};
-    *correlation = best;
+    *correlation = score;
     return true;
   }
 
@@ -1689,12 +1800,104 @@ struct Engine::Impl {
     return true;
   }
 
+  // Measures marker `t`'s first look against `fit`, a well-supported fit of it (see
+  // kFirstLookCalibrationSamples); once enough such offsets agree, corrects the look by them;
+  // once calibrated, keeps up how far its matches are from such fits
+  // (kMaxFirstLookDisagreementPx).
+  void CalibrateFirstLook(Track* t, const Circle& fit) {
+    if (t->first_look_values.empty()) return;
+    Circle matched;
+    double correlation = 0.0;
+    if (!FirstLookMatch(*t, fit, &matched, &correlation) || correlation < kWholeLookCorrelation)
+      return;
+    const double scale = matched.r / t->first_look_r;
+    if (t->first_look_calibrated) {
+      // Where the look and a well-supported fit disagree by more than either errs, the look's
+      // circle is not where the marker was (kMaxFirstLookDisagreementPx).
+      const double disagreement_px = std::hypot(matched.cx - fit.cx, matched.cy - fit.cy);
+      t->first_look_disagreement_px = t->first_look_disagreement_px < 0
+                                          ? disagreement_px
+                                          : 0.5 * (t->first_look_disagreement_px + disagreement_px);
+      return;
+    }
+    const int k = t->first_look_sample_count++;
+    t->first_look_offset_samples[k] =
+        cv::Point2d((matched.cx - fit.cx) / scale, (matched.cy - fit.cy) / scale);
+    t->first_look_log_scale_samples[k] = std::log(matched.r / fit.r);
+    if (t->first_look_sample_count < kFirstLookCalibrationSamples) return;
+    t->first_look_sample_count = 0;
+    std::array<double, kFirstLookCalibrationSamples> xs, ys, spread;
+    for (int i = 0; i < kFirstLookCalibrationSamples; ++i) {
+      xs[i] = t->first_look_offset_samples[i].x;
+      ys[i] = t->first_look_offset_samples[i].y;
+    }
+    const cv::Point2d median_offset(MedianOf(&xs), MedianOf(&ys));
+    for (int i = 0; i < kFirstLookCalibrationSamples; ++i) {
+      const cv::Point2d d = t->first_look_offset_samples[i] - median_offset;
+      spread[i] = std::hypot(d.x, d.y);
+    }
+    if (MedianOf(&spread) > kFirstLookMaxOffsetSpreadRadii * t->first_look_r) return;
+    std::array<double, kFirstLookCalibrationSamples> log_scales = t->first_look_log_scale_samples;
+    const double log_scale_bias = MedianOf(&log_scales);
+    // A match at centre p and scale s of a look whose circle was off by o (in its own px) finds
+    // the marker at p - s o: the look's offsets, taken from that circle, shift by o.
+    for (cv::Point2d& offset : t->first_look_offsets) offset += median_offset;
+    t->first_look_r /= std::exp(log_scale_bias);
+    t->first_look_calibrated = true;
+  }
+
+  template <std::size_t N>
+  static double MedianOf(std::array<double, N>* values) {
+    std::nth_element(values->begin(), values->begin() + N / 2, values->end());
+    return (*values)[N / 2];
+  }
+
+  // The residual of marker `t`'s first look, fitted by gain and offset to this frame's disc `c`
+  // as a whole, in the quarter of the disc (by the signs of the offsets from its centre) where it
+  // is largest: its RMS as a share of the disc's gray standard deviation
+  // (kMaxFirstLookQuadrantResidual). Large (1e9) when the disc is flat or leaves the frame.
+  double FirstLookWorstQuadrantResidual(const Track& t, const Circle& c) const {
+    const double scale = c.r / t.first_look_r;
+    std::array<internal::NccSums, 4> quadrants;
+    for (std::size_t i = 0; i < t.first_look_values.size(); ++i) {
+      const cv::Point2d& o = t.first_look_offsets[i];
+      const double b = SampleGray(gray, c.cx + scale * o.x, c.cy + scale * o.y);
+      if (b < 0) return 1e9;
+      quadrants[(o.x >= 0 ? 1 : 0) + (o.y >= 0 ? 2 : 0)].Add(t.first_look_values[i], b);
+    }
+    internal::NccSums all;
+    for (const internal::NccSums& q : quadrants) {
+      all.sa += q.sa, all.sb += q.sb, all.saa += q.saa, all.sbb += q.sbb, all.sab += q.sab;
+      all.n += q.n;
+    }
+    const double var_a = all.n > 0 ? all.saa - all.sa * all.sa / all.n : 0.0;
+    const double var_b = all.n > 0 ? all.sbb - all.sb * all.sb / all.n : 0.0;
+    if (!(var_a > 0) || !(var_b > 0)) return 1e9;
+    // The least-squares b ~ gain a + offset over the whole disc, and each quarter's sum of
+    // squared residuals from its own sums.
+    const double gain = (all.sab - all.sa * all.sb / all.n) / var_a;
+    const double offset = (all.sb - gain * all.sa) / all.n;
+    double worst_mean_square = 0.0;
+    for (const internal::NccSums& q : quadrants) {
+      if (!(q.n > 0)) continue;
+      const double squares = q.sbb - 2.0 * gain * q.sab - 2.0 * offset * q.sb +
+                             gain * gain * q.saa + 2.0 * gain * offset * q.sa +
+                             q.n * offset * offset;
+      worst_mean_square = std::max(worst_mean_square, squares / q.n);
+    }
+    return std::sqrt(worst_mean_square / (var_b / all.n));
+  }
+
   // Marker `t`'s position and radius by its first look (FirstLookMatch from `start`), as a
   // measurement; false when it has none, it is not found whole (kWholeLookCorrelation) or the
   // match lies outside the filter's gate.
   bool FirstLookMeasurement(const Track& t, const Circle& start, CircleMeasurement* m) const {
+    if (!t.first_look_calibrated || t.first_look_disagreement_px > kMaxFirstLookDisagreementPx)
+      return false;
     double correlation = 0.0;
-    if (!FirstLookMatch(t, start, &m->circle, &correlation) || correlation < kWholeLookCorrelation)
+    if (!FirstLookMatch(t, start, &m->circle, &correlation) ||
+        correlation < kWholeLookCorrelation ||
+        FirstLookWorstQuadrantResidual(t, m->circle) > kMaxFirstLookQuadrantResidual)
       return false;
     m->position_sigma_px = kLookPositionSigmaPx;
     m->radius_sigma_px = kAnchorScaleSigmaRadii * m->circle.r;
@@ -2269,8 +2472,10 @@ struct Engine::Impl {
         UpdateTurnRate(&t, time_s, !near_other);
         StoreLook(&t);
         // A bright, whole, well-supported fit of a sharp disc is where the marker is.
-        if (!fast && whole_disc && !dim && d.edge_support >= kWellSupportedEdgeShare)
+        if (!fast && whole_disc && !dim && d.edge_support >= kWellSupportedEdgeShare) {
           StoreAnchor(&t, t.filter.circle());
+          if (d.refined && rim_inside >= 1.0 && !near_other) CalibrateFirstLook(&t, d.circle);
+        }
       } else if (t.look_match && MeasureByLook(&t, time_s)) {
         // Measured by the look alone: position only, coarse.
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
@@ -2491,6 +2696,14 @@ void Engine::Init(const cv::Mat& frame, double time_s, const std::vector<Circle>
   for (std::size_t i = 0; i < circles.size(); ++i) {
     m.tracks.emplace_back(ids.empty() ? static_cast<int>(i) : ids[i], m.options);
     m.StartTrack(&m.tracks.back(), circles[i], time_s, 1.0);
+    // A circle given to Init is taken as the marker (its anchor is taken there too): its first
+    // look is used from the start, and refused only if it comes to disagree with the marker's
+    // well-supported fits (kMaxFirstLookDisagreementPx). Measuring its offset first would not
+    // do: well-supported fits of a small shaded ball are not free of bias either (on the
+    // approach preset, seed 11, r 7 px, they sat 0.76 px towards the light and 10 % small
+    // against a look taken at the true circle; correcting the look by them took P@1 0.996 ->
+    // 0.292).
+    m.tracks.back().first_look_calibrated = !m.tracks.back().first_look_values.empty();
     m.Record(&m.tracks.back());
   }
   m.FillResult(&m.initial_result, time_s);
