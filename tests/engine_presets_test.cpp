@@ -5,6 +5,7 @@
 #include <iostream>
 #include <map>
 #include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -185,7 +186,7 @@ INSTANTIATE_TEST_SUITE_P(Seeds, EngineBrightnessSeedTest, ::testing::Values(7u),
 // has edges; the half-arc fits came out small and towards the light, and the filter's radius,
 // the next fit's radius prior, followed them (seed 7 P@1 0.829, median 0.55 px; seed 11 P@1
 // 0.713 over 80 frames 1-2.3 px off) until such a marker was also measured by its first look,
-// matched at its scale (engine.cpp, kPartialArcFitSigmaRadii): 1.000 and 0.996 on the guard's
+// matched at its scale (engine.cpp, kPartialArcFitSigmaRadii): 1.000 and 0.992 on the guard's
 // clips since.
 class EngineApproachSeedTest : public ::testing::TestWithParam<std::uint64_t> {};
 
@@ -198,6 +199,52 @@ TEST_P(EngineApproachSeedTest, MeetsTheAccuracyTargetsWhileTheMarkerGrows) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Seeds, EngineApproachSeedTest, ::testing::Values(7u, 11u),
+                         [](const auto& info) { return "seed" + std::to_string(info.param); });
+
+// The first look is taken on the circle the marker was started on. Started 1 px off (what an
+// automatic acquisition or a hand-placed circle gives: the sample's acquisition was 1.5 px off
+// on two of six markers), a look trusted for good carries that offset into every match, grown
+// with the marker's scale: the median error over the last 120 frames was 1.6..2.0 px on the
+// guard's approach clips (seeds 7, 2019, 42), against 0.18..0.32 px without first looks. The
+// look is refused once it keeps disagreeing with the marker's well-supported fits (engine.cpp,
+// kMaxFirstLookDisagreementPx): 0.20..0.32 px. 0.5 px: well below what a kept offset gives,
+// with margin above both.
+constexpr double kStartOffsetPx = 1.0;
+constexpr double kMaxLastHalfMedianErrorFromOffsetStartPx = 0.5;
+
+class EngineApproachOffsetStartTest : public ::testing::TestWithParam<std::uint64_t> {};
+
+TEST_P(EngineApproachOffsetStartTest, AStartOffByAPixelIsNotKeptAsTheMarkerGrows) {
+  const testing::RenderedSequence seq =
+      testing::RenderPreset("approach", kFramesPerPreset, GetParam());
+  std::vector<Circle> circles;
+  std::vector<int> ids;
+  seq.FirstFrameCircles(&circles, &ids);
+  for (Circle& c : circles) {
+    c.cx += kStartOffsetPx / std::sqrt(2.0);
+    c.cy += kStartOffsetPx / std::sqrt(2.0);
+  }
+  auto engine = Engine::Create({});
+  engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
+  const std::vector<TrajectoryRow> rows = testing::TrackRestOfSequence(*engine, seq);
+  std::map<std::pair<int, std::int64_t>, Circle> truth;
+  for (const GroundTruthRow& g : seq.truth) truth[{g.id, g.frame}] = g.circle;
+  std::vector<double> errors;
+  for (const TrajectoryRow& r : rows) {
+    if (r.frame < kFramesPerPreset / 2 || r.status == MarkerStatus::kLost) continue;
+    const auto it = truth.find({r.id, r.frame});
+    if (it == truth.end()) continue;
+    errors.push_back(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy));
+  }
+  ASSERT_GE(errors.size(), static_cast<std::size_t>(kFramesPerPreset / 2 - 1));
+  std::nth_element(errors.begin(), errors.begin() + errors.size() / 2, errors.end());
+  const double median = errors[errors.size() / 2];
+  std::cout << "approach seed " << GetParam() << " from " << kStartOffsetPx
+            << " px off: median error over the last half " << median << " px\n";
+  EXPECT_LE(median, kMaxLastHalfMedianErrorFromOffsetStartPx);
+}
+
+INSTANTIATE_TEST_SUITE_P(Seeds, EngineApproachOffsetStartTest, ::testing::Values(7u, 2019u),
                          [](const auto& info) { return "seed" + std::to_string(info.param); });
 
 constexpr double kUnderexposedGain = 0.5;
