@@ -5,6 +5,10 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <iterator>
+#include <map>
+#include <memory>
+#include <mutex>
 #include <numeric>
 #include <stdexcept>
 
@@ -89,6 +93,35 @@ const std::vector<std::uint8_t>& SaturationByMaxMin() {
     return s;
   }();
   return table;
+}
+
+// The verdict table (see MaxMinMask) of `sig`, which passes every hue: only S and V decide.
+// One table per distinct signature in the process, shared by its detectors. Why: an engine
+// builds ~80 HsvDetectors of a handful of signatures, and a 64 KB table each was ~1300 page
+// faults (~5 MB, ~10 ms on a VM whose faults cost ~2 ms per MB) of every run's start-up. The
+// registry holds weak references, so a table lives only while a detector uses it and a
+// process trying many signatures keeps no more than it uses.
+std::shared_ptr<const std::vector<std::uint8_t>> SharedMaxMinMatch(const HsvSignature& sig) {
+  using Key = std::array<int, 4>;
+  static std::mutex mutex;
+  static std::map<Key, std::weak_ptr<const std::vector<std::uint8_t>>> tables;
+  const Key key{sig.sat_min, sig.sat_max, sig.val_min, sig.val_max};
+  const std::lock_guard<std::mutex> lock(mutex);
+  if (auto shared = tables[key].lock()) return shared;
+  const std::vector<std::uint8_t>& saturation = SaturationByMaxMin();
+  auto match = std::make_shared<std::vector<std::uint8_t>>(saturation.size(), 0);
+  for (int hi = 0; hi < 256; ++hi) {
+    for (int lo = 0; lo <= hi; ++lo) {
+      const auto i = static_cast<std::size_t>(hi * 256 + lo);
+      // Hue 0 stands for any hue: every one passes.
+      (*match)[i] = sig.Contains(0, saturation[i], hi) ? 255 : 0;
+    }
+  }
+  for (auto it = tables.begin(); it != tables.end();) {
+    it = it->second.expired() ? tables.erase(it) : std::next(it);
+  }
+  tables[key] = match;
+  return match;
 }
 
 // SignatureMask of a signature passing every hue, straight from `bgr` (CV_8UC3): V is the
@@ -453,15 +486,7 @@ HsvDetector::HsvDetector(const Options& options) : options_(options) {
   smears_.reserve(static_cast<std::size_t>(options_.max_candidates));
   const HsvSignature& sig = options_.signature;
   if (options_.extra_signatures.empty() && PassesEveryHue(sig)) {
-    const std::vector<std::uint8_t>& saturation = SaturationByMaxMin();
-    max_min_match_.assign(saturation.size(), 0);
-    for (int hi = 0; hi < 256; ++hi) {
-      for (int lo = 0; lo <= hi; ++lo) {
-        const auto i = static_cast<std::size_t>(hi * 256 + lo);
-        // Hue 0 stands for any hue: every one passes.
-        max_min_match_[i] = sig.Contains(0, saturation[i], hi) ? 255 : 0;
-      }
-    }
+    max_min_match_ = SharedMaxMinMatch(sig);
   }
   if (options_.morphology_kernel_px > 1) {
     kernel_ = cv::getStructuringElement(
@@ -513,9 +538,9 @@ void HsvDetector::ComputeMask(const cv::Mat& frame, const cv::Rect& roi) {
       band(s, &tmp_mask_);
       cv::bitwise_or(raw_mask_, tmp_mask_, raw_mask_);
     }
-  } else if (!max_min_match_.empty() && src->total() < kMaxTableMaskPixels) {
+  } else if (max_min_match_ != nullptr && src->total() < kMaxTableMaskPixels) {
     hsv_ = cv::Mat();  // not needed: one signature, and its verdict needs no hue
-    MaxMinMask(*src, max_min_match_, &raw_mask_);
+    MaxMinMask(*src, *max_min_match_, &raw_mask_);
   } else {
     hsv_ = internal::ScratchMat(&hsv_storage_, src->size(), CV_8UC3);
     cv::cvtColor(*src, hsv_, cv::COLOR_BGR2HSV);

@@ -7,6 +7,7 @@
 
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -150,8 +151,10 @@ class HsvDetector {
   cv::Mat small_storage_, hsv_storage_, raw_mask_storage_, mask_storage_, tmp_mask_storage_;
   cv::Mat morph_storage_, sig_mask_storage_, labels_storage_, stats_storage_;
   // One signature passing every hue: its verdict on a colour by [max * 256 + min] channel
-  // (255 or 0; see MaxMinMask in the .cpp). Empty otherwise: the mask is computed from HSV.
-  std::vector<std::uint8_t> max_min_match_;
+  // (255 or 0; see MaxMinMask in the .cpp). Null otherwise: the mask is computed from HSV.
+  // Shared (read-only) by every detector of the same signature: an engine builds ~80
+  // detectors and one 64 KB table each was ~5 MB of page faults at start-up.
+  std::shared_ptr<const std::vector<std::uint8_t>> max_min_match_;
   std::vector<cv::Point> kernel_offsets_;        // non-zero cells of kernel_, from its centre
   std::vector<int> order_, parent_, roots_;      // components: union-find parents, their roots
   std::vector<std::array<int, 6>> label_stats_;  // box, area, first 2x2 block per label
