@@ -9,6 +9,7 @@
 #include <deque>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <iomanip>
 #include <iostream>
 #include <map>
@@ -306,7 +307,28 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
     return kExitBadInput;
   }
 
-  try {
+  std::map<int, MarkerTally> tallies;
+  std::int64_t frames_done = 0;
+  std::int64_t frames_with_error = 0;
+  auto write_result = [&](const cv::Mat& image, const FrameResult& result) {
+    for (const MarkerState& m : result.markers) {
+      csv->Write(ToTrajectoryRow(result, m));
+      MarkerTally& t = tallies[m.id];
+      (m.status == MarkerStatus::kMeasured    ? t.measured
+       : m.status == MarkerStatus::kPredicted ? t.predicted
+                                              : t.lost)++;
+    }
+    csv->EndFrame();
+    if (overlay) overlay->Write(image, result);
+    if (!result.ok()) ++frames_with_error;
+    ++frames_done;
+  };
+  // The engine is set up (Create, then Init or Acquire on the first frame) on a helper thread
+  // while this one builds the streaming tracker, whose frame pool touches every page of its
+  // buffers. Why: both are start-up costs paid before the first frame is tracked, mostly page
+  // faults (~30 ms each on the athlete sample, on a VM where faults cost ~2 ms per MB), and
+  // they share nothing: on two cores the run's fixed cost drops by the shorter of the two.
+  auto set_up_engine = [&]() {
     engine = Engine::Create(engine_options);
     if (!init_circles.empty()) {
       engine->Init(frame, time_s, init_circles, init_ids, frame_index);
@@ -324,6 +346,36 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
                   << "; searching the following frames\n";
       }
     }
+  };
+  std::future<void> engine_ready = std::async(std::launch::async, set_up_engine);
+
+  // ---- Decode on this thread, track on the streaming tracker's thread. ----
+  std::string tracking_error;
+  StreamingTracker::Options stream_options;
+  stream_options.overflow = OverflowPolicy::kBlock;
+  if (source->FrameCountHint() > 0) {
+    // A recording makes the decoder wait for the tracker (kBlock) instead of losing frames, so
+    // its queue only absorbs the jitter between decode and track times. Why not the default 32:
+    // each pooled 848x480 BGR buffer is 1.2 MB allocated and touched before the first frame is
+    // tracked, 34 of them ~30 ms of every run (5 % of the 480-frame sample), 10 ~8 ms. A
+    // camera (no frame count) keeps the default, which absorbs 133 ms stalls at 240 fps.
+    constexpr std::size_t kRecordingQueueFrames = 8;
+    stream_options.queue_capacity = kRecordingQueueFrames;
+  }
+  // The first frame's size: the pool is built (and touched) now, alongside the engine's set-up.
+  stream_options.expected_frame_size = frame.size();
+  stream_options.expected_frame_type = frame.type();
+  StreamingTracker stream(
+      stream_options,
+      [&](const cv::Mat& image, std::int64_t index, double t, FrameResult* result) {
+        *result = engine->Process(image, t, index);
+        write_result(image, *result);
+      },
+      // The processor already wrote the result; a callback (rather than poll mode) keeps the
+      // tracking thread from waiting for a reader.
+      [](const FrameResult&) {});
+  try {
+    engine_ready.get();
   } catch (const std::invalid_argument& e) {
     std::cerr << "sphere_tracker: " << e.what() << "\n";
     return kExitBadInput;
@@ -339,46 +391,8 @@ int RunTrackerApp(const TrackerAppOptions& options, std::atomic<bool>* stop_requ
     return kExitBadInput;
   }
 
-  std::map<int, MarkerTally> tallies;
-  std::int64_t frames_done = 0;
-  std::int64_t frames_with_error = 0;
-  auto write_result = [&](const cv::Mat& image, const FrameResult& result) {
-    for (const MarkerState& m : result.markers) {
-      csv->Write(ToTrajectoryRow(result, m));
-      MarkerTally& t = tallies[m.id];
-      (m.status == MarkerStatus::kMeasured    ? t.measured
-       : m.status == MarkerStatus::kPredicted ? t.predicted
-                                              : t.lost)++;
-    }
-    csv->EndFrame();
-    if (overlay) overlay->Write(image, result);
-    if (!result.ok()) ++frames_with_error;
-    ++frames_done;
-  };
   write_result(frame, engine->InitialResult());
 
-  // ---- Decode on this thread, track on the streaming tracker's thread. ----
-  std::string tracking_error;
-  StreamingTracker::Options stream_options;
-  stream_options.overflow = OverflowPolicy::kBlock;
-  if (source->FrameCountHint() > 0) {
-    // A recording makes the decoder wait for the tracker (kBlock) instead of losing frames, so
-    // its queue only absorbs the jitter between decode and track times. Why not the default 32:
-    // each pooled 848x480 BGR buffer is 1.2 MB allocated and touched before the first frame is
-    // tracked, 34 of them ~30 ms of every run (5 % of the 480-frame sample), 10 ~8 ms. A
-    // camera (no frame count) keeps the default, which absorbs 133 ms stalls at 240 fps.
-    constexpr std::size_t kRecordingQueueFrames = 8;
-    stream_options.queue_capacity = kRecordingQueueFrames;
-  }
-  StreamingTracker stream(
-      stream_options,
-      [&](const cv::Mat& image, std::int64_t index, double t, FrameResult* result) {
-        *result = engine->Process(image, t, index);
-        write_result(image, *result);
-      },
-      // The processor already wrote the result; a callback (rather than poll mode) keeps the
-      // tracking thread from waiting for a reader.
-      [](const FrameResult&) {});
   const bool interactive = !options.quiet && isatty(STDERR_FILENO);
   const std::int64_t total = source->FrameCountHint();
   double last_progress_s = 0.0;
