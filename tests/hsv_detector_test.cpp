@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -338,6 +339,54 @@ TEST(HsvDetectorTest, EveryHueSignatureMaskEqualsTheHsvConversionsOverAllColours
     EXPECT_LE(mismatches, kMaxMismatches) << "sat " << sig.sat_min << ".." << sig.sat_max
                                           << ", val " << sig.val_min << ".." << sig.val_max;
   }
+}
+
+// Detectors share one verdict table per signature (SharedMaxMinMatch in the .cpp). Detectors
+// of two signatures alive at once, one built while another of its signature lives, and one
+// built after the last of its signature is gone must each keep their own signature's
+// verdict on every (max, min) channel pair: zero mismatches against cv::cvtColor, as above.
+TEST(HsvDetectorTest, DetectorsOfDifferentSignaturesKeepTheirOwnSharedVerdicts) {
+  cv::Mat pairs(256, 256, CV_8UC3);  // row: max channel, column: min channel (<= max)
+  for (int hi = 0; hi < 256; ++hi) {
+    for (int lo = 0; lo < 256; ++lo) {
+      const auto top = static_cast<std::uint8_t>(hi);
+      const auto bottom = static_cast<std::uint8_t>(std::min(lo, hi));
+      pairs.at<cv::Vec3b>(hi, lo) = cv::Vec3b(bottom, top, bottom);
+    }
+  }
+  cv::Mat hsv;
+  cv::cvtColor(pairs, hsv, cv::COLOR_BGR2HSV);
+  const auto mismatches = [&](HsvDetector& d, const HsvSignature& sig) {
+    d.ComputeMask(pairs, cv::Rect(0, 0, pairs.cols, pairs.rows));
+    const cv::Mat& mask = d.signature_mask();
+    long count = 0;
+    for (int y = 0; y < hsv.rows; ++y) {
+      for (int x = 0; x < hsv.cols; ++x) {
+        const cv::Vec3b p = hsv.at<cv::Vec3b>(y, x);
+        count += sig.Contains(p[0], p[1], p[2]) != (mask.at<std::uint8_t>(y, x) != 0);
+      }
+    }
+    return count;
+  };
+  const HsvSignature gray{0, 179, 0, 60, 60, 255};
+  const HsvSignature saturated{0, 179, 100, 255, 30, 255};
+  const auto detector = [](const HsvSignature& sig) {
+    HsvDetector::Options o;
+    o.signature = sig;
+    return std::make_unique<HsvDetector>(o);
+  };
+  constexpr long kMaxMismatches = 0;
+  auto first_gray = detector(gray);
+  auto first_saturated = detector(saturated);
+  auto second_gray = detector(gray);
+  EXPECT_LE(mismatches(*first_gray, gray), kMaxMismatches);
+  EXPECT_LE(mismatches(*first_saturated, saturated), kMaxMismatches);
+  EXPECT_LE(mismatches(*second_gray, gray), kMaxMismatches);
+  first_gray.reset();
+  second_gray.reset();
+  auto third_gray = detector(gray);
+  EXPECT_LE(mismatches(*third_gray, gray), kMaxMismatches);
+  EXPECT_LE(mismatches(*first_saturated, saturated), kMaxMismatches);
 }
 
 TEST(HsvDetectorTest, DownscaledMaskKeepsCoordinates) {
