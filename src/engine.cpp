@@ -59,6 +59,18 @@ constexpr double kManoeuvreLookCorrelation = 0.7;
 // the score of any measurement (MeasurementCost): the filter's gate (chi^2, 3 dof, 0.999: ~4
 // sigma) then spans about a radius around the prediction.
 constexpr double kTightCoastSigmaRadii = 0.3;
+// Correlation with the marker's first look, placed on a candidate at the marker's whole-disc
+// size, that a coasting marker needs to be taken back by it (LooksLikeFirstLook). The coast's
+// window grows by coast_drift_px_s around a prediction whose velocity may have been set by the
+// partial fits of the marker going behind an occluder, and there a piece of background of the
+// marker's size and gray level may be the only candidate (occlusion, seed 11: a coast 36 px off
+// took an occluder's corner 82 px from its prediction, within the 84 px drift bound, and its
+// ids swapped with a neighbour's). Measured on every candidate that passed the drift, size and
+// gray tests of a coasting marker (8 presets, seeds 2019, 7, 11, 100 candidates): the marker's
+// own disc, also 50 % hidden and coming out, correlated at 0.22..0.98; that corner at 0.02.
+// A shaded ball correlates positively with its own look wherever part of it shows; a flat
+// piece of background correlates with it at about 0. Chosen in the middle of that gap.
+constexpr double kMinCoastFirstLookCorrelation = 0.1;
 // Floor of the 1-sigma of a smeared disc's fitted centre, as a share of its radius. The fit
 // anchors the chain of look shifts (each is relative to the last estimate, so their errors
 // add up); measured on the same preset from the true centre, fits are unbiased (< 0.2 px
@@ -891,6 +903,16 @@ struct Engine::Impl {
            std::max(options.min_appearance_tolerance, options.appearance_tolerance * expected);
   }
 
+  // Whether the disc at `c`'s centre, at the marker's whole-disc size, correlates with marker
+  // `t`'s first look at least at kMinCoastFirstLookCorrelation. True when that cannot be told:
+  // the marker has no first look, or the disc leaves the frame or holds saturated pixels.
+  bool LooksLikeFirstLook(const Track& t, const Circle& c) const {
+    if (t.first_look_values.empty() || !(t.first_look_r > 0)) return true;
+    EnsureGrayAround(c.cx, c.cy, 1.5 * t.marker_r + 2.0);
+    const double correlation = FirstLookCorrelation(t, c.cx, c.cy, t.marker_r / t.first_look_r);
+    return correlation == kNoFirstLookCorrelation || correlation >= kMinCoastFirstLookCorrelation;
+  }
+
   // Disc mean of `c` relative to the frame's level, or -1 when it cannot be sampled.
   double RelativeDiscMean(const Circle& c) const {
     EnsureGrayAround(c.cx, c.cy, 0.6 * std::abs(c.r) + 1.0);
@@ -1461,6 +1483,7 @@ struct Engine::Impl {
       // A hidden marker's prediction may pass over a neighbour: a disc where another marker
       // is expected is that marker, not the hidden one.
       if (ExpectedOtherMarker(t, d.circle)) return kForbiddenCost;
+      if (!LooksLikeFirstLook(t, d.circle)) return kForbiddenCost;
     }
     const CircleMeasurement m = MeasurementOf(d, predicted.r);
     if (!t.filter.Gate(m)) return kForbiddenCost;
