@@ -59,18 +59,23 @@ constexpr double kManoeuvreLookCorrelation = 0.7;
 // the score of any measurement (MeasurementCost): the filter's gate (chi^2, 3 dof, 0.999: ~4
 // sigma) then spans about a radius around the prediction.
 constexpr double kTightCoastSigmaRadii = 0.3;
-// Correlation with the marker's first look, placed on a candidate at the marker's whole-disc
-// size, that a coasting marker needs to be taken back by it (LooksLikeFirstLook). The coast's
-// window grows by coast_drift_px_s around a prediction whose velocity may have been set by the
-// partial fits of the marker going behind an occluder, and there a piece of background of the
-// marker's size and gray level may be the only candidate (occlusion, seed 11: a coast 36 px off
-// took an occluder's corner 82 px from its prediction, within the 84 px drift bound, and its
-// ids swapped with a neighbour's). Measured on every candidate that passed the drift, size and
-// gray tests of a coasting marker (8 presets, seeds 2019, 7, 11, 100 candidates): the marker's
-// own disc, also 50 % hidden and coming out, correlated at 0.22..0.98; that corner at 0.02.
-// A shaded ball correlates positively with its own look wherever part of it shows; a flat
-// piece of background correlates with it at about 0. Chosen in the middle of that gap.
-constexpr double kMinCoastFirstLookCorrelation = 0.1;
+// A coasting marker is taken back only by a candidate whose disc, at the marker's whole-disc
+// size, correlates with the marker's first look at least this much (LooksLikeFirstLook). The
+// coast's window grows by coast_drift_px_s around a prediction whose velocity may have been set
+// by the partial fits of the marker going behind an occluder, and there a piece of background
+// of the marker's size and gray level may be the only candidate (occlusion, seed 11: a coast
+// 36 px off took an occluder's corner 82 px from its prediction, within the 84 px drift bound,
+// and its ids swapped with a neighbour's; that corner correlated at 0.02). A shaded ball
+// correlates with its own look wherever enough of it shows; an unrelated patch correlates by
+// chance with a standard deviation of about 1 / sqrt(n) for the look's n samples (40..160,
+// kFirstLookMaxSamples): a flat noisy disc with an 11 px look (95 samples) did at -0.13..0.17
+// from frame to frame (EngineTest.CoastingMarkerIsNotTakenBackByAFlatLookAlike...). Of the
+// candidates that passed a coasting marker's drift, size and gray tests (8 presets, seeds 2019,
+// 7, 11; 100 candidates), the marker's own discs correlated at 0.22..0.98 (the lowest 50..64 %
+// visible, coming out). Chosen among 0.1, 0.2 and 0.25: 0.1 let that test's flat disc through
+// within a few frames; 0.25 (3 sigmas at 160 samples) kept the occlusion preset's markers
+// coasting past their own discs at 0.22 (seed 7: a failure event more, P@1 0.987 -> 0.985).
+constexpr double kMinCoastFirstLookCorrelation = 0.2;
 // Floor of the 1-sigma of a smeared disc's fitted centre, as a share of its radius. The fit
 // anchors the chain of look shifts (each is relative to the last estimate, so their errors
 // add up); measured on the same preset from the true centre, fits are unbiased (< 0.2 px

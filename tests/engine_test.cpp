@@ -324,6 +324,100 @@ TEST(EngineTest, MarkerLeavingTheFrameComesBackWithItsIdAndNoLookAlikeTakesItsPl
       << "back in view at frame " << back_frame << ", measured at " << remeasured_frame;
 }
 
+// A marker coasts behind an occluder while a flat disc of its size and gray level sits within
+// the coast's drift bound (Options::coast_drift_px_s) but off its path, and a second marker
+// waits near where the first comes out. The flat disc passes every test of size, score and
+// mean gray a coasting marker's candidate faces; only its look tells it from the marker (on
+// the occlusion preset, seed 11, an occluder's corner took a coasting marker 82 px from its
+// prediction, and the marker's ids then swapped with its neighbour's). Neither marker may be
+// reported on the disc, the hidden one must be measured again soon after it comes out, and
+// the waiting one must keep its place and id.
+TEST(EngineTest, CoastingMarkerIsNotTakenBackByAFlatLookAlikeNorItsNeighbourByIt) {
+  constexpr int kMaxReacquireFrames = 10;  // issue 6: measured again within 10 frames of >= 50 %
+  constexpr double kNeighbourMaxErrorPx = 2.0;  // P@2 of issue 6: the waiting marker stays put
+  synth::SceneOptions o;
+  o.frame_size = {320, 240};
+  o.frame_count = 90;
+  o.seed = 29;
+  // 2 px/frame at 240 fps: hidden behind the bar (x 120..160) for about 20 frames (0.08 s),
+  // within max_coast_s, so it coasts rather than being lost.
+  o.markers.push_back(synth::MarkerSpec::Linear(0, {60.0, 120.0, 11.0}, {480.0, 0.0}));
+  const Circle neighbour{205.0, 96.0, 11.0};
+  o.markers.push_back(synth::MarkerSpec::Static(1, neighbour));
+  synth::OccluderSpec bar;
+  bar.start_px = {140.0, 120.0};
+  bar.size_px = {40.0, 400.0};
+  o.occluders.push_back(bar);
+  testing::RenderedSequence seq = testing::Render(o, true);
+
+  // The look-alike: 35..45 px from the hidden marker's path while it coasts (its drift bound
+  // reaches 11 + 800 px/s * coast time, 45 px after 10 frames), painted flat at the marker's
+  // mean gray with a little noise, as a piece of background would be.
+  const Circle look_alike{178.0, 158.0, 11.0};
+  cv::Mat gray0;
+  cv::cvtColor(seq.frames[0], gray0, cv::COLOR_BGR2GRAY);
+  cv::Mat disc_mask = cv::Mat::zeros(gray0.size(), CV_8U);
+  cv::circle(disc_mask, cv::Point(60, 120), 10, cv::Scalar(255), cv::FILLED);
+  const double marker_gray = cv::mean(gray0, disc_mask)[0];
+  cv::RNG rng(7);
+  for (cv::Mat& frame : seq.frames) {
+    constexpr int kShift = 4;  // sub-pixel centre for cv::circle
+    cv::circle(frame,
+               cv::Point(static_cast<int>(look_alike.cx * (1 << kShift)),
+                         static_cast<int>(look_alike.cy * (1 << kShift))),
+               static_cast<int>(look_alike.r * (1 << kShift)), cv::Scalar::all(marker_gray),
+               cv::FILLED, cv::LINE_AA, kShift);
+    // The noise covers the whole disc and its surround, so the disc stays flat on average.
+    const int half = static_cast<int>(look_alike.r) + 4;
+    const cv::Rect box(static_cast<int>(look_alike.cx) - half,
+                       static_cast<int>(look_alike.cy) - half, 2 * half + 1, 2 * half + 1);
+    cv::Mat noise(box.size(), CV_8UC3);
+    rng.fill(noise, cv::RNG::UNIFORM, 0, 4);
+    frame(box) += noise;
+  }
+
+  std::vector<Circle> circles;
+  std::vector<int> ids;
+  seq.FirstFrameCircles(&circles, &ids);
+  ASSERT_EQ(circles.size(), 2u);
+  auto engine = Engine::Create({});
+  engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
+  int on_look_alike = 0, neighbour_off = 0;
+  bool was_hidden = false;
+  std::int64_t back_frame = -1, remeasured_frame = -1;
+  for (std::size_t i = 1; i < seq.frames.size(); ++i) {
+    const FrameResult& r = engine->Process(seq.frames[i], seq.times_s[i]);
+    ASSERT_TRUE(r.ok()) << r.error;
+    ASSERT_EQ(r.markers.size(), 2u);
+    const GroundTruthRow* truth = nullptr;
+    for (const GroundTruthRow& row : seq.truth) {
+      if (row.frame == static_cast<std::int64_t>(i) && row.id == 0) truth = &row;
+    }
+    ASSERT_NE(truth, nullptr);
+    for (const MarkerState& m : r.markers) {
+      if (m.status != MarkerStatus::kLost &&
+          std::hypot(m.circle.cx - look_alike.cx, m.circle.cy - look_alike.cy) < look_alike.r)
+        ++on_look_alike;
+      if (m.id == 1 &&
+          std::hypot(m.circle.cx - neighbour.cx, m.circle.cy - neighbour.cy) > kNeighbourMaxErrorPx)
+        ++neighbour_off;
+      if (m.id != 0) continue;
+      if (truth->visible == 0.0) was_hidden = true;
+      if (was_hidden && back_frame < 0 && truth->visible >= 0.5) back_frame = r.frame_index;
+      if (back_frame >= 0 && remeasured_frame < 0 && m.status == MarkerStatus::kMeasured &&
+          std::hypot(m.circle.cx - truth->circle.cx, m.circle.cy - truth->circle.cy) <= 1.0)
+        remeasured_frame = r.frame_index;
+    }
+  }
+  ASSERT_TRUE(was_hidden);
+  ASSERT_GE(back_frame, 0);
+  EXPECT_EQ(on_look_alike, 0);
+  EXPECT_EQ(neighbour_off, 0);
+  ASSERT_GE(remeasured_frame, 0) << "the hidden marker was not measured again after it came out";
+  EXPECT_LE(remeasured_frame - back_frame, kMaxReacquireFrames)
+      << "out at frame " << back_frame << ", measured at " << remeasured_frame;
+}
+
 TEST(EngineTest, AcquiringMoreMarkersThanExistAcquiresWhatExistsAndSaysSo) {
   // No clutter: the scene holds exactly two spheres (clutter would add other balls).
   synth::SceneOptions scene = TwoMarkerScene(2);
