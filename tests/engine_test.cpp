@@ -205,12 +205,13 @@ TEST(EngineTest, FollowsTwoMovingMarkersWithSubPixelAccuracyAndTheirIds) {
   for (const MarkerMetrics& mm : m.markers) EXPECT_EQ(mm.gt_id, mm.output_id);
 }
 
-// The test above misses issue 6's median by 2x (0.63 px); its truth is not at fault. The same
-// scene with unshaded balls (flat discs; H.264, clutter, blur, noise and flicker as above) is
-// tracked at a median of 0.09 px, so the renderer's mid-exposure truth, the timestamps the
-// helper renders with and the filter's lag on a 1 px/frame marker leave at most that. What
-// the shaded balls add is the refiner's bias (README, Tests): seeded from the true circle
-// their fits hold half their rims and sit 0.3-0.5 px towards the light.
+// The test above missed issue 6's median by 2x (0.63 px) until the first look measured such
+// half-rim fits (README); its truth was not at fault. The same scene with unshaded balls (flat
+// discs; H.264, clutter, blur, noise and flicker as above) is tracked at a median of 0.09 px,
+// so the renderer's mid-exposure truth, the timestamps the helper renders with and the
+// filter's lag on a 1 px/frame marker leave at most that. What the shaded balls add is the
+// refiner's bias: seeded from the true circle their fits hold half their rims and sit
+// 0.3-0.5 px towards the light.
 TEST(EngineTest, FollowsTwoUnshadedMovingMarkersAtTheirMidExposureTruth) {
   // Measured 0.091 px. A truth or timestamp a sixth of a frame off (0.17 px at 1 px/frame),
   // or a filter lagging by as much, would put the median above it.
