@@ -266,27 +266,14 @@ TEST(EngineTest, FastMarkerCoastingBehindAnotherStaysOnItsOrbit) {
   EXPECT_EQ(m.identity_switches, 0) << m.BriefReport();
 }
 
-// A marker sweeps out of the frame's left edge and comes back, while a ball of the same size
-// and look rests deep inside the frame, within re-acquisition reach of the exit point. The
-// marker must come back with its id, and the ball must never be reported as the marker
-// (a ghost: `measured` while the marker is out of view).
-TEST(EngineTest, MarkerLeavingTheFrameComesBackWithItsIdAndNoLookAlikeTakesItsPlace) {
-  constexpr double kGhostVisible = 0.1;    // design.md: a ghost is measured while < 10 % visible
-  constexpr int kMaxReacquireFrames = 10;  // issue 6: measured again within 10 frames of >= 50 %
-  synth::SceneOptions o;
-  o.frame_size = {320, 240};
-  o.frame_count = 96;
-  o.seed = 23;
-  o.markers.push_back(synth::MarkerSpec::FromKeyframes(0,
-                                                       {{0.0, {60.0, 200.0, 11.0}},
-                                                        {0.1, {-40.0, 196.0, 11.0}},
-                                                        {0.25, {-40.0, 192.0, 11.0}},
-                                                        {0.45, {100.0, 184.0, 11.0}}},
-                                                       synth::Interpolation::kLinear));
-  const Circle look_alike{150.0, 110.0, 11.0};
-  o.markers.push_back(synth::MarkerSpec::Static(1, look_alike));
-  const testing::RenderedSequence seq = testing::Render(o, true);
-
+// Tracks marker 0 of `seq`, which leaves the frame and comes back, from its frame-0 truth, and
+// checks issue 6's rules for an exit: no ghost (`measured` while under 10 % visible, design.md),
+// never reported on `look_alike` (when `predicted_counts`, not even as a prediction), and
+// measured again within 10 frames of being >= 50 % visible.
+void ExpectExitAndReturnWithoutTheLookAlike(const testing::RenderedSequence& seq,
+                                            const Circle& look_alike, bool predicted_counts) {
+  constexpr double kGhostVisible = 0.1;
+  constexpr int kMaxReacquireFrames = 10;
   auto engine = Engine::Create({});
   engine->Init(seq.frames[0], seq.times_s[0], {seq.truth.front().circle}, {0});
   ASSERT_EQ(seq.truth.front().id, 0);
@@ -307,7 +294,9 @@ TEST(EngineTest, MarkerLeavingTheFrameComesBackWithItsIdAndNoLookAlikeTakesItsPl
       was_out = true;
       if (m.status == MarkerStatus::kMeasured) ++ghosts;
     }
-    if (m.status != MarkerStatus::kLost &&
+    const bool reported = m.status == MarkerStatus::kMeasured ||
+                          (predicted_counts && m.status == MarkerStatus::kPredicted);
+    if (reported &&
         std::hypot(m.circle.cx - look_alike.cx, m.circle.cy - look_alike.cy) < look_alike.r)
       ++on_look_alike;
     if (was_out && back_frame < 0 && truth->visible >= 0.5) back_frame = r.frame_index;
@@ -325,6 +314,27 @@ TEST(EngineTest, MarkerLeavingTheFrameComesBackWithItsIdAndNoLookAlikeTakesItsPl
       << "back in view at frame " << back_frame << ", measured at " << remeasured_frame;
 }
 
+// A marker sweeps out of the frame's left edge and comes back, while a ball of the same size
+// and look rests deep inside the frame, within re-acquisition reach of the exit point. The
+// marker must come back with its id, and the ball must never be reported as the marker
+// (a ghost: `measured` while the marker is out of view).
+TEST(EngineTest, MarkerLeavingTheFrameComesBackWithItsIdAndNoLookAlikeTakesItsPlace) {
+  synth::SceneOptions o;
+  o.frame_size = {320, 240};
+  o.frame_count = 96;
+  o.seed = 23;
+  o.markers.push_back(synth::MarkerSpec::FromKeyframes(0,
+                                                       {{0.0, {60.0, 200.0, 11.0}},
+                                                        {0.1, {-40.0, 196.0, 11.0}},
+                                                        {0.25, {-40.0, 192.0, 11.0}},
+                                                        {0.45, {100.0, 184.0, 11.0}}},
+                                                       synth::Interpolation::kLinear));
+  const Circle look_alike{150.0, 110.0, 11.0};
+  o.markers.push_back(synth::MarkerSpec::Static(1, look_alike));
+  const testing::RenderedSequence seq = testing::Render(o, true);
+  ExpectExitAndReturnWithoutTheLookAlike(seq, look_alike, /*predicted_counts=*/true);
+}
+
 // A marker that left the frame is not taken back by a disc that lay still inside the border
 // while it was out (exits preset, seed 42: a static disc 16 px inside the left border, 32 px
 // from where a marker left, held its id for 190 frames, 104 of them with the marker out). The
@@ -334,8 +344,6 @@ TEST(EngineTest, MarkerLeavingTheFrameComesBackWithItsIdAndNoLookAlikeTakesItsPl
 // from it, the marker was re-acquired as a cut disc and its next fit jumped onto the still
 // disc: the wide start of a re-acquired track, which this rule does not cover.)
 TEST(EngineTest, MarkerThatLeftIsNotTakenBackByAStillDiscInsideTheBorder) {
-  constexpr double kGhostVisible = 0.1;    // design.md: a ghost is measured while < 10 % visible
-  constexpr int kMaxReacquireFrames = 10;  // issue 6: measured again within 10 frames of >= 50 %
   synth::SceneOptions o;
   o.frame_size = {320, 240};
   o.frame_count = 120;
@@ -349,43 +357,7 @@ TEST(EngineTest, MarkerThatLeftIsNotTakenBackByAStillDiscInsideTheBorder) {
   const Circle still_disc{18.0, 150.0, 11.0};  // 18 px inside the left border
   o.markers.push_back(synth::MarkerSpec::Static(1, still_disc));
   const testing::RenderedSequence seq = testing::Render(o, true);
-
-  auto engine = Engine::Create({});
-  engine->Init(seq.frames[0], seq.times_s[0], {seq.truth.front().circle}, {0});
-  ASSERT_EQ(seq.truth.front().id, 0);
-  int ghosts = 0, on_still_disc = 0;
-  bool was_out = false;
-  std::int64_t back_frame = -1, remeasured_frame = -1;
-  for (std::size_t i = 1; i < seq.frames.size(); ++i) {
-    const FrameResult& r = engine->Process(seq.frames[i], seq.times_s[i]);
-    ASSERT_TRUE(r.ok()) << r.error;
-    ASSERT_EQ(r.markers.size(), 1u);
-    const MarkerState& m = r.markers[0];
-    const GroundTruthRow* truth = nullptr;
-    for (const GroundTruthRow& row : seq.truth) {
-      if (row.frame == static_cast<std::int64_t>(i) && row.id == 0) truth = &row;
-    }
-    ASSERT_NE(truth, nullptr);
-    if (truth->visible < kGhostVisible) {
-      was_out = true;
-      if (m.status == MarkerStatus::kMeasured) ++ghosts;
-    }
-    if (m.status == MarkerStatus::kMeasured &&
-        std::hypot(m.circle.cx - still_disc.cx, m.circle.cy - still_disc.cy) < still_disc.r)
-      ++on_still_disc;
-    if (was_out && back_frame < 0 && truth->visible >= 0.5) back_frame = r.frame_index;
-    if (back_frame >= 0 && remeasured_frame < 0 && m.status == MarkerStatus::kMeasured &&
-        std::hypot(m.circle.cx - truth->circle.cx, m.circle.cy - truth->circle.cy) <=
-            truth->circle.r)
-      remeasured_frame = r.frame_index;
-  }
-  ASSERT_TRUE(was_out);
-  ASSERT_GE(back_frame, 0);
-  EXPECT_EQ(ghosts, 0);
-  EXPECT_EQ(on_still_disc, 0);
-  ASSERT_GE(remeasured_frame, 0) << "the marker was not measured again after it came back";
-  EXPECT_LE(remeasured_frame - back_frame, kMaxReacquireFrames)
-      << "back in view at frame " << back_frame << ", measured at " << remeasured_frame;
+  ExpectExitAndReturnWithoutTheLookAlike(seq, still_disc, /*predicted_counts=*/false);
 }
 
 // A marker coasts behind an occluder while a flat disc of its size and gray level sits within
