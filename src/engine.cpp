@@ -605,6 +605,8 @@ struct Engine::Impl {
     bool has_turn_velocity = false;
     bool left_frame = false;       // lost while its prediction was too far out of the frame
     double lost_speed_px_s = 0.0;  // px/s, its filtered speed when it was lost
+    // Whether its last fit showed the whole disc of its size, inside the frame (FindCoastingLook).
+    bool last_fit_whole = false;
     // While it is out of the frame: where whole discs were seen on the frames since (the last
     // kSeenWhileOutCapacity places; Reacquire: what is seen again in place is scenery).
     std::array<Circle, kSeenWhileOutCapacity> seen_while_out{};
@@ -1722,6 +1724,41 @@ struct Engine::Impl {
     return true;
   }
 
+  // A slow coasting marker's last look, searched for in its window: a marker the detector no
+  // longer fits (its shaded limb as bright as the surface behind it, in a dark frame: the
+  // refiner's rim support falls below its bar; lowlight preset, seed 3, the wrists' balls on a
+  // light sleeve) still shows its whole look, which an occluder or a neighbour in front does
+  // not. Only a whole look's correlation counts, and only while the prediction is sharp
+  // (kTightCoastSigmaRadii): the window of a long coast spans other balls and clutter of the
+  // marker's look (occlusion preset, seed 3: a marker hidden for 60 frames was "found" 36 px
+  // from its prediction at 0.90).
+  bool FindCoastingLook(Track* t) {
+    // A marker whose last fit was a partial disc went behind something or out of the frame;
+    // only one last fitted whole lost its fit to its rim, not to an occluder.
+    if (!t->last_fit_whole) return false;
+    if (t->filter.PositionSigmaPx() > kTightCoastSigmaRadii * t->marker_r) return false;
+    Circle matched;
+    double correlation = 0.0;
+    if (!MatchLastLook(*t, &matched, &correlation) || correlation < kWholeLookCorrelation)
+      return false;
+    // On a prediction this sharp a marker that only lost its rim fit is where predicted.
+    if (Distance(matched, t->filter.circle()) > kTightCoastSigmaRadii * t->marker_r) return false;
+    // A marker going behind something still matches its whole last look at >= 0.9, slid a few
+    // pixels toward its visible part (occlusion preset, seed 11, frame 156: marker 2, 65 %
+    // visible, matched 5 px off and the update reversed its velocity). Its hidden part does not
+    // follow the look's gain and offset: the same worst-quarter residual of the first look that
+    // refuses partly hidden first-look matches (kMaxFirstLookQuadrantResidual) refuses it; a
+    // marker without a first look to measure it by is not measured by its last look either.
+    if (FirstLookWorstQuadrantResidual(*t, Circle{matched.cx, matched.cy, t->marker_r}) >
+        kMaxFirstLookQuadrantResidual)
+      return false;
+    t->look_match = matched;
+    t->look_correlation = correlation;
+    t->look_visibility = correlation;
+    t->look_is_fine = false;
+    return true;
+  }
+
   // Keeps the measured marker's look (blur included) for the next frames' MatchLastLook.
   void StoreLook(Track* t) {
     const Circle c = t->filter.circle();
@@ -2469,6 +2506,7 @@ struct Engine::Impl {
         const CircleCandidate& d = candidates[assignment[r]].detection;
         // A partial disc's radius says how much of the marker shows, not how big it is.
         const bool whole_disc = IsWholeDisc(t, d.circle);
+        t.last_fit_whole = whole_disc && RimInsideShare(d.circle) >= 1.0;
         // Only a whole disc of the marker's size tells a manoeuvre: a partly hidden or merged
         // one has a biased centre (occluder edges, a neighbour).
         const double expected_r = std::max(t.filter.circle().r, 1.0);
@@ -2574,6 +2612,9 @@ struct Engine::Impl {
         }
       } else if (t.look_match && MeasureByLook(&t, time_s)) {
         // Measured by the look alone: position only, coarse.
+      } else if (options.use_tracker && t.status == MarkerStatus::kPredicted && !t.look_match &&
+                 FindCoastingLook(&t) && MeasureByLook(&t, time_s)) {
+        // A coasting marker whose rim no fit holds but whose whole look is there.
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
                  InsideFraction(t.filter.circle()) > 0.0) {
         t.status = MarkerStatus::kPredicted;
