@@ -1747,10 +1747,12 @@ struct Engine::Impl {
     // pixels toward its visible part (occlusion preset, seed 11, frame 156: marker 2, 65 %
     // visible, matched 5 px off and the update reversed its velocity). Its hidden part does not
     // follow the look's gain and offset: the same worst-quarter residual of the first look that
-    // refuses partly hidden first-look matches (kMaxFirstLookQuadrantResidual) refuses it; a
-    // marker without a first look to measure it by is not measured by its last look either.
-    if (FirstLookWorstQuadrantResidual(*t, Circle{matched.cx, matched.cy, t->marker_r}) >
-        kMaxFirstLookQuadrantResidual)
+    // refuses partly hidden first-look matches (kMaxFirstLookQuadrantResidual) refuses it. A
+    // marker without a first look (a dim one: lowlight preset, seed 3, every coasting match) is
+    // left to the whole-last-fit and distance gates.
+    if (!t->first_look_values.empty() &&
+        FirstLookWorstQuadrantResidual(*t, Circle{matched.cx, matched.cy, t->marker_r}) >
+            kMaxFirstLookQuadrantResidual)
       return false;
     t->look_match = matched;
     t->look_correlation = correlation;
