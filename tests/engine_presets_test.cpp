@@ -285,5 +285,20 @@ TEST(EngineFastSeedThreeTest, AFastNewMarkerIsNotTakenByAFlatShapeItsLookCorrela
   EXPECT_TRUE(found) << "no marker " << kFastSeedThreeMarker << " in the fast preset, seed 3";
 }
 
+// The lowlight preset, seed 3: a light shirt and a light from almost above leave the wrists'
+// balls about as bright as the sleeve (rim step ~8 gray levels, 16-17 on seeds 2019 and 7);
+// their fits held ~0.38 of their rims, fell below the refiner's support, and the markers were
+// lost for good (P@2 0.699, lost 28.6 %, 2 failure events). A slow coasting marker last fitted
+// whole is now measured by its whole last look (Engine::Impl::FindCoastingLook): 0.993, 0.
+TEST(EngineLowlightSeedThreeTest, MarkersOnASleeveOfTheirOwnBrightnessAreNotLost) {
+  const testing::RenderedSequence seq = testing::RenderPreset("lowlight", kFramesPerPreset, 3);
+  const SequenceMetrics m = RunEngine(seq).metrics;
+  std::cout << "lowlight seed 3: " << m.BriefReport() << "\n";
+  EXPECT_GE(m.precision_at_2px, kMinPrecisionAt2PxHard);  // issue 6, lowlight
+  EXPECT_LE(m.median_error_px, kMaxMedianErrorPxHard);
+  EXPECT_EQ(m.failure_events, 0);
+  EXPECT_EQ(m.identity_switches, 0);
+}
+
 }  // namespace
 }  // namespace sphere
