@@ -266,6 +266,19 @@ TEST(EngineTest, FastMarkerCoastingBehindAnotherStaysOnItsOrbit) {
   EXPECT_EQ(m.identity_switches, 0) << m.BriefReport();
 }
 
+// A 320x240 clip in which marker 0 follows `path` (out of the frame and back) while a ball of
+// its size and look, id 1, rests at `look_alike`.
+testing::RenderedSequence RenderExitAndReturn(int frames, const std::vector<synth::Keyframe>& path,
+                                              const Circle& look_alike) {
+  synth::SceneOptions o;
+  o.frame_size = {320, 240};
+  o.frame_count = frames;
+  o.seed = 23;
+  o.markers.push_back(synth::MarkerSpec::FromKeyframes(0, path, synth::Interpolation::kLinear));
+  o.markers.push_back(synth::MarkerSpec::Static(1, look_alike));
+  return testing::Render(o, true);
+}
+
 // Tracks marker 0 of `seq`, which leaves the frame and comes back, from its frame-0 truth, and
 // checks issue 6's rules for an exit: no ghost (`measured` while under 10 % visible, design.md),
 // never reported on `look_alike` (when `predicted_counts`, not even as a prediction), and
@@ -319,19 +332,13 @@ void ExpectExitAndReturnWithoutTheLookAlike(const testing::RenderedSequence& seq
 // marker must come back with its id, and the ball must never be reported as the marker
 // (a ghost: `measured` while the marker is out of view).
 TEST(EngineTest, MarkerLeavingTheFrameComesBackWithItsIdAndNoLookAlikeTakesItsPlace) {
-  synth::SceneOptions o;
-  o.frame_size = {320, 240};
-  o.frame_count = 96;
-  o.seed = 23;
-  o.markers.push_back(synth::MarkerSpec::FromKeyframes(0,
-                                                       {{0.0, {60.0, 200.0, 11.0}},
-                                                        {0.1, {-40.0, 196.0, 11.0}},
-                                                        {0.25, {-40.0, 192.0, 11.0}},
-                                                        {0.45, {100.0, 184.0, 11.0}}},
-                                                       synth::Interpolation::kLinear));
   const Circle look_alike{150.0, 110.0, 11.0};
-  o.markers.push_back(synth::MarkerSpec::Static(1, look_alike));
-  const testing::RenderedSequence seq = testing::Render(o, true);
+  const testing::RenderedSequence seq = RenderExitAndReturn(96,
+                                                            {{0.0, {60.0, 200.0, 11.0}},
+                                                             {0.1, {-40.0, 196.0, 11.0}},
+                                                             {0.25, {-40.0, 192.0, 11.0}},
+                                                             {0.45, {100.0, 184.0, 11.0}}},
+                                                            look_alike);
   ExpectExitAndReturnWithoutTheLookAlike(seq, look_alike, /*predicted_counts=*/true);
 }
 
@@ -344,19 +351,13 @@ TEST(EngineTest, MarkerLeavingTheFrameComesBackWithItsIdAndNoLookAlikeTakesItsPl
 // from it, the marker was re-acquired as a cut disc and its next fit jumped onto the still
 // disc: the wide start of a re-acquired track, which this rule does not cover.)
 TEST(EngineTest, MarkerThatLeftIsNotTakenBackByAStillDiscInsideTheBorder) {
-  synth::SceneOptions o;
-  o.frame_size = {320, 240};
-  o.frame_count = 120;
-  o.seed = 23;
-  o.markers.push_back(synth::MarkerSpec::FromKeyframes(0,
-                                                       {{0.0, {60.0, 120.0, 11.0}},
-                                                        {0.1, {-40.0, 118.0, 11.0}},
-                                                        {0.3, {-40.0, 70.0, 11.0}},
-                                                        {0.45, {100.0, 60.0, 11.0}}},
-                                                       synth::Interpolation::kLinear));
   const Circle still_disc{18.0, 150.0, 11.0};  // 18 px inside the left border
-  o.markers.push_back(synth::MarkerSpec::Static(1, still_disc));
-  const testing::RenderedSequence seq = testing::Render(o, true);
+  const testing::RenderedSequence seq = RenderExitAndReturn(120,
+                                                            {{0.0, {60.0, 120.0, 11.0}},
+                                                             {0.1, {-40.0, 118.0, 11.0}},
+                                                             {0.3, {-40.0, 70.0, 11.0}},
+                                                             {0.45, {100.0, 60.0, 11.0}}},
+                                                            still_disc);
   ExpectExitAndReturnWithoutTheLookAlike(seq, still_disc, /*predicted_counts=*/false);
 }
 
