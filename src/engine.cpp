@@ -612,7 +612,12 @@ struct Engine::Impl {
     std::array<Circle, kSeenWhileOutCapacity> seen_while_out{};
     int seen_while_out_count = 0, seen_while_out_next = 0;
 
-    Track(int track_id, const Options& o) : id(track_id), filter(o.filter), tracker(o.tracking) {}
+    Track(int track_id, const Options& o) : id(track_id), filter(o.filter), tracker(o.tracking) {
+      // A marker re-acquired mid-run stores its first look then: room for the grid's rounding
+      // above kFirstLookMaxSamples keeps that step allocation-free.
+      first_look_offsets.reserve(2 * kFirstLookMaxSamples);
+      first_look_values.reserve(2 * kFirstLookMaxSamples);
+    }
   };
 
   // A detection of this frame, owned by the marker whose ROI found it.
