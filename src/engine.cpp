@@ -210,6 +210,10 @@ constexpr int kAnchorDiscReachPx = 3;
 // visible marker matches at 0.9..1.0 frame to frame, one 30 % hidden at ~0.7
 // (kMinAnchorCorrelation).
 constexpr double kWholeLookCorrelation = 0.9;
+// Sigmas (of a fit and a look match together) beyond which a whole-size fit and a strong match
+// of the marker's whole last look disagree: 3, the usual bound for two measurements of one
+// point (0.3 % of agreeing pairs beyond it for Gaussian errors), not tuned on a score.
+constexpr double kFitLookDisagreementSigmas = 3.0;
 // Radii: a whole disc seen again within this of where one was seen on an earlier frame did not
 // move (SeenInPlaceWhileOut). The fits of a static disc wander by ~0.05 radii between frames
 // (exits, seed 42: 0.54 px at r 8.3); a marker coming back into the frame moves a radius or more
@@ -2570,10 +2574,23 @@ struct Engine::Impl {
         // at frame 1 as a 7.6 px cap of its 9.1 px disc, 2.7 px behind; its look matched at
         // 0.94, 0.3 px off. Trusted at its 0.5 px residual, the fit set the velocity and the
         // look chain 2..3.5 px behind for 30 frames.)
-        if (!whole_disc && rim_inside >= 1.0 && t.look_match && !t.look_is_fine &&
+        // A fit of the marker's size that lands where that strong match says the marker is
+        // not (farther than kFitLookDisagreementSigmas of the two together) is no better: the
+        // same seed off the prediction, settled on a part of the rim and the clutter beside it
+        // (exits, seed 3: a new marker at 0.7 radii a frame, fitted at frame 1 as a 9.2 px
+        // disc of its 10.3 px, 0.89 of it and so whole, 2.9 px from its look matched at 0.97,
+        // 0.6 px off; trusted at its 0.4 px residual, the fits stayed 3..9 px behind for 11
+        // frames). Its say is then as loose as the disagreement.
+        const bool fit_off_look =
+            t.look_match &&
+            Distance(d.circle, *t.look_match) >
+                kFitLookDisagreementSigmas * std::hypot(m.position_sigma_px, kLookPositionSigmaPx);
+        if ((!whole_disc || fit_off_look) && rim_inside >= 1.0 && t.look_match && !t.look_is_fine &&
             t.look_correlation >= kWholeLookCorrelation && UpdateByLook(&t, true)) {
           m.position_sigma_px =
               std::max(m.position_sigma_px, 0.5 * std::max(t.marker_r - d.circle.r, 0.0));
+          if (fit_off_look)
+            m.position_sigma_px = std::max(m.position_sigma_px, Distance(d.circle, *t.look_match));
         }
         // Only part of a sharp, bright marker's rim has edges: its first look measures where it
         // is and how large (kPartialArcFitSigmaRadii).
