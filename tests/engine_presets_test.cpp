@@ -300,5 +300,40 @@ TEST(EngineLowlightSeedThreeTest, MarkersOnASleeveOfTheirOwnBrightnessAreNotLost
   EXPECT_EQ(m.identity_switches, 0);
 }
 
+// Exits, seed 3: marker 2 starts at 0.7 radii a frame down a bright bar. From frame 0 its
+// velocity is unknown; at frame 1 its fit, seeded where it was, is a 9.2 px disc of its 10.3
+// px (0.89 of it, so a whole disc) 2.9 px off, and its last look matches at 0.97, 0.6 px off.
+// Placed by the look (the fit loosened to the two's disagreement), it is within 0.8 px on
+// frames 1..12; trusted at the fit's 0.4 px residual, it was 3..9 px behind on frames 1..11.
+TEST(EngineExitsSeedThreeTest, ANewMarkerFittedFarFromItsStrongLookIsPlacedByTheLook) {
+  // px: the look's 1-sigma is 0.4 px (kLookPositionSigmaPx); 1.5 px is ~4 of them, half the
+  // smallest error the fit-trusted start showed on those frames.
+  constexpr double kMaxStartErrorPx = 1.5;
+  constexpr int kMarker = 2;
+  constexpr std::int64_t kStartFrames = 12;
+  const testing::RenderedSequence seq = testing::RenderPreset("exits", kFramesPerPreset, 3);
+  const EngineRun run = RunEngine(seq);
+  std::map<std::int64_t, Circle> truth;
+  for (const GroundTruthRow& g : seq.truth) {
+    if (g.id == kMarker && g.frame >= 1 && g.frame <= kStartFrames) truth[g.frame] = g.circle;
+  }
+  ASSERT_EQ(truth.size(), static_cast<std::size_t>(kStartFrames));
+  int checked = 0;
+  for (const TrajectoryRow& r : run.rows) {
+    auto it = truth.find(r.frame);
+    if (r.id != kMarker || it == truth.end()) continue;
+    ASSERT_NE(r.status, MarkerStatus::kLost) << "frame " << r.frame;
+    EXPECT_LE(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy),
+              kMaxStartErrorPx)
+        << "frame " << r.frame;
+    ++checked;
+  }
+  EXPECT_EQ(checked, kStartFrames);
+  std::cout << "exits seed 3: " << run.metrics.BriefReport() << "\n";
+  EXPECT_GE(run.metrics.precision_at_1px, kMinPrecisionAt1Px);  // 0.983 (0.952 before)
+  EXPECT_EQ(run.metrics.failure_events, 0);
+  EXPECT_EQ(run.metrics.identity_switches, 0);
+}
+
 }  // namespace
 }  // namespace sphere
