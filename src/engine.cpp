@@ -2575,16 +2575,28 @@ struct Engine::Impl {
           m.position_sigma_px =
               std::max(m.position_sigma_px, 0.5 * std::max(t.marker_r - d.circle.r, 0.0));
         }
-        // Only part of a sharp, bright marker's rim has edges: its first look measures where it
-        // is and how large (kPartialArcFitSigmaRadii).
+        // A sharp, bright marker's first look measures where it is and how large. Where only
+        // part of its rim has edges, the partial fit keeps a say as loose as its bias
+        // (kPartialArcFitSigmaRadii). Where the rim is whole, the look is a second, independent
+        // measurement beside the fit, at its own sigma. Why: a whole, well-supported rim may
+        // still not be the rim. Where a ball lit from above and in front sits on a surface as
+        // bright as its ambient-lit limb (athlete, seed 5: gray markers on a light blue shirt),
+        // the lower two thirds of the rim have no step at all, and the edges found there are the
+        // shading's own fall-off, 1..2.5 px inside the rim; they lie on one smaller circle (fits
+        // from the true circle: rms 0.26 px, 85 % support, r -0.6 px, 0.6 px towards the light
+        // on three of six markers), so neither the support nor the residual shows it. The look,
+        // matched by normalised correlation, does not depend on where the edges are. Fused at
+        // the fit's own sigma (not loosened as for a partial arc), the fit's bias is halved
+        // where it has one and the two agree where it has none.
         CircleMeasurement first_look;
         if (!fast && !dim && d.refined && rim_inside >= 1.0 && !near_other &&
-            d.edge_support < kWellSupportedEdgeShare &&
             FirstLookMeasurement(t, t.filter.circle(), &first_look)) {
           t.filter.Update(first_look, false);
-          m.position_sigma_px =
-              std::max(m.position_sigma_px, kPartialArcFitSigmaRadii * d.circle.r);
-          m.radius_sigma_px = std::max(m.radius_sigma_px, kPartialArcFitSigmaRadii * d.circle.r);
+          if (d.edge_support < kWellSupportedEdgeShare) {
+            m.position_sigma_px =
+                std::max(m.position_sigma_px, kPartialArcFitSigmaRadii * d.circle.r);
+            m.radius_sigma_px = std::max(m.radius_sigma_px, kPartialArcFitSigmaRadii * d.circle.r);
+          }
         }
         if (t.look_match && t.look_is_fine) {
           // The look's shift from the last frame is the finer position (a streak matches a
