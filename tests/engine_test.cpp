@@ -226,6 +226,47 @@ TEST(EngineTest, FollowsTwoUnshadedMovingMarkersAtTheirMidExposureTruth) {
   EXPECT_LE(m.median_error_px, kMaxUnshadedMedianErrorPx) << m.BriefReport();
 }
 
+// Issue 6, athlete seed 5: gray balls lit from above and in front on a surface as bright as
+// their ambient-lit limb (there a light blue shirt). Below and beside the centre the limb has no
+// step to its background, and the edges the refiner finds there are the shading's fall-off,
+// 1..2.5 px inside the rim, all on one smaller circle shifted towards the light: a whole,
+// well-supported fit (85 % of the rays, rms 0.26 px) that is 0.6 px off. The same two markers as
+// TwoMarkerScene, on a flat background of their limb's level.
+synth::SceneOptions LimbOnItsOwnLevelScene(int frames) {
+  synth::SceneOptions o = TwoMarkerScene(frames);
+  o.lighting.direction = cv::Vec3d(0.0, -0.5, 0.87);
+  o.lighting.contact_shadow = false;
+  constexpr double kAlbedo = 0.56;
+  for (synth::MarkerSpec& m : o.markers) {
+    m.albedo_bgr = cv::Vec3d::all(kAlbedo);
+    m.specular = 0.15;  // matte plastic, as the athlete preset's
+    m.shininess = 12.0;
+  }
+  // A flat surface facing the camera reflects ambient + diffuse * L.z; the limb, ambient only.
+  const cv::Vec3d l = cv::normalize(o.lighting.direction);
+  const double flat = o.lighting.ambient + o.lighting.diffuse * l[2];
+  o.clutter.enabled = false;
+  o.clutter.base_bgr = cv::Vec3d::all(kAlbedo * o.lighting.ambient / flat);
+  return o;
+}
+
+// Such a fit is measured beside the marker's first look, which does not depend on where the
+// edges are (engine.cpp, the first look of a whole rim). Here the whole dark half of each rim
+// meets its own level (no contact shadow), so fits are worse than on the preset: without the
+// look on whole rims the median is 0.77 px (P@1 0.63), with it 0.55 px (P@1 0.78); fits and
+// look fused at equal sigmas leave about half the fits' bias. The bound lies between the two:
+// it fails when whole-rim fits are trusted alone again. Issue 6's 0.35 px is not reached here
+// (partial-arc fits still pull at their loosened sigma).
+TEST(EngineTest, MarkersWhoseLimbMeetsABackgroundOfItsOwnLevelAreLessPulledTowardsTheLight) {
+  constexpr double kMaxMedianErrorPx = 0.65;
+  const testing::RenderedSequence seq = testing::Render(LimbOnItsOwnLevelScene(60), true);
+  SequenceMetrics m;
+  ASSERT_NO_FATAL_FAILURE(TrackTwoMarkersFromFrameZero(seq, &m));
+  EXPECT_EQ(m.failure_events, 0) << m.BriefReport();
+  EXPECT_EQ(m.identity_switches, 0) << m.BriefReport();
+  EXPECT_LE(m.median_error_px, kMaxMedianErrorPx) << m.BriefReport();
+}
+
 // Issue 6, fast markers: two markers at 20 px/frame (240 fps, half-frame exposure, so smeared
 // over 10 px) on circular orbits that touch, heading the same way where they meet and bending
 // apart, the second in front of the first, which coasts behind it on its turn. The
