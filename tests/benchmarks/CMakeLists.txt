@@ -24,8 +24,10 @@ sphere_add_benchmark(engine_bench SOURCES engine_bench.cpp LIBS sphere_core sphe
 # A plain main (not Google Benchmark): it times whole runs of the app against decoding alone.
 add_executable(tracker_app_bench tracker_app_bench.cpp)
 sphere_target_defaults(tracker_app_bench)
-target_link_libraries(tracker_app_bench PRIVATE sphere_tools)
-target_compile_definitions(tracker_app_bench PRIVATE SPHERE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_link_libraries(tracker_app_bench PRIVATE sphere_tools sphere_synthetic)
+# The long clip it renders on its first run is kept here (build tree, not the sources).
+target_compile_definitions(tracker_app_bench PRIVATE SPHERE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                                     SPHERE_BENCH_CLIP_DIR="${CMAKE_CURRENT_BINARY_DIR}/clips")
 
 # queue and streaming
 sphere_add_benchmark(queue_bench SOURCES queue_bench.cpp LIBS sphere_core)
