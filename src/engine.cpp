@@ -1601,11 +1601,13 @@ struct Engine::Impl {
     // 20 px): the marker matched at 0.978 with 0.86 of its look's contrast, a clutter shape
     // 20 px below the start at 0.86 with 0.034 of it, and the prediction's Gaussian alone made
     // the flat one win and the look chain follow it (marker 2 lost to the end).
+    // The window's variance comes from the matcher's integral images: the same value as
+    // GrayVariance over gray at (area.x + x, area.y + y), without summing the window again.
     const double look_variance = GrayVariance(look, cv::Rect(0, 0, look.cols, look.rows));
     auto contrast_share = [&](int x, int y) {
-      const double variance =
-          GrayVariance(gray, cv::Rect(area.x + x, area.y + y, look.cols, look.rows));
-      return look_variance > 0 ? std::min(1.0, std::sqrt(variance / look_variance)) : 1.0;
+      if (!(look_variance > 0)) return 1.0;
+      const double variance = look_matcher.WindowVariance(x, y);
+      return std::min(1.0, std::sqrt(variance / look_variance));
     };
     // The best shift under the prediction's Gaussian, not the best anywhere in the window:
     // another marker of the same look may be in it (a window this wide spans ~100 px).

@@ -164,6 +164,10 @@ void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scor
   const int tw = templ.cols, th = templ.rows;
   const int out_w = width - tw + 1, out_h = height - th + 1;
   *scores = ScratchMat(&scores_storage_, cv::Size(out_w, out_h), CV_32F);
+  width_ = width;
+  templ_cols_ = tw;
+  templ_rows_ = th;
+  have_sums_ = false;
 
   const std::size_t w = static_cast<std::size_t>(width);
   ResizeScratch(&image_, w * height);
@@ -210,6 +214,7 @@ void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scor
       squares_[(y + 1) * stride + x + 1] = squares_[y * stride + x + 1] + row_squares;
     }
   }
+  have_sums_ = true;
 
   // The direct sums cost the template's area per shift, the transforms ~3 n^2 log n in all:
   // small looks are matched directly (and exactly), large ones through the spectrum.
@@ -249,6 +254,22 @@ void NccMatcher::Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scor
       out[x] = static_cast<float>(score);
     }
   }
+}
+
+double NccMatcher::WindowVariance(int x, int y) const {
+  CV_Assert(have_sums_);
+  const std::size_t stride = static_cast<std::size_t>(width_) + 1;
+  const auto at = [&](const std::vector<double>& table, int row, int col) {
+    return table[static_cast<std::size_t>(row) * stride + static_cast<std::size_t>(col)];
+  };
+  const auto window = [&](const std::vector<double>& table) {
+    return at(table, y + templ_rows_, x + templ_cols_) - at(table, y + templ_rows_, x) -
+           at(table, y, x + templ_cols_) + at(table, y, x);
+  };
+  const double sum = window(sums_), squares = window(squares_);
+  const double n = std::max(1.0, static_cast<double>(templ_cols_) * templ_rows_);
+  const double mean = sum / n;
+  return std::max(squares / n - mean * mean, 0.0);
 }
 
 }  // namespace sphere::internal

@@ -106,6 +106,45 @@ TEST(NccMatcherTest, FlatTemplateAndFlatWindowFollowOpenCv) {
   EXPECT_EQ(cv::countNonZero(scores), 0) << "a flat window scores 0";
 }
 
+// The window variance the engine weighs a shift by (its contrast share) comes from the
+// matcher's integral images instead of summing the window again: it must be the same double,
+// bit for bit, as that sum, or the engine's choice of a look match (and its output) would move.
+// Views of an odd offset, looks small (direct sums) and large (FFT), a saturated window.
+TEST(NccMatcherTest, WindowVarianceIsTheWindowsOwnSumBitForBit) {
+  constexpr int kMaxMismatches = 0;  // exact: the integral images hold exact integers
+  auto summed_variance = [](const cv::Mat& image, const cv::Rect& rect) {
+    double sum = 0.0, squares = 0.0;
+    for (int y = rect.y; y < rect.y + rect.height; ++y) {
+      for (int x = rect.x; x < rect.x + rect.width; ++x) {
+        const double v = image.at<std::uint8_t>(y, x);
+        sum += v;
+        squares += v * v;
+      }
+    }
+    const double n = static_cast<double>(rect.area());
+    const double mean = sum / n;
+    return std::max(squares / n - mean * mean, 0.0);
+  };
+  cv::Mat frame = TexturedFrame(300, 260, 6);
+  frame(cv::Rect(200, 180, 60, 50)).setTo(255);
+  internal::NccMatcher matcher;
+  cv::Mat scores;
+  int mismatches = 0, compared = 0;
+  for (const int side : {9, 23, 61}) {
+    const cv::Mat image = frame(cv::Rect(3, 7, 290, 250));
+    matcher.Match(image, frame(cv::Rect(120, 100, side, side)), &scores);
+    for (int y = 0; y < scores.rows; y += 3) {
+      for (int x = 0; x < scores.cols; x += 3) {
+        const double expected = summed_variance(image, cv::Rect(x, y, side, side));
+        mismatches += matcher.WindowVariance(x, y) != expected;
+        ++compared;
+      }
+    }
+  }
+  EXPECT_GT(compared, 10000);
+  EXPECT_LE(mismatches, kMaxMismatches);
+}
+
 // Issue 7: once the largest window and look were seen, matching allocates nothing.
 TEST(NccMatcherTest, AllocatesNothingOnceTheLargestSizesWereSeen) {
   constexpr std::int64_t kMaxAllocations = 0;

@@ -47,6 +47,14 @@ class NccMatcher {
   // directly (exact to float rounding of the score), large ones through the 2-D FFT (~1e-6).
   void Match(const cv::Mat& image, const cv::Mat& templ, cv::Mat* scores);
 
+  // Variance of the gray levels of the last Match's image window at shift (x, y) (inside the
+  // map), of the template's size: the same double, bit for bit, as summing the window's
+  // pixels and their squares and taking squares / n - mean^2 (floored at 0), because the
+  // integral images Match builds hold exact integers. Why: a caller weighing shifts by their
+  // contrast measured each window again, ~2.5 M instructions per wide match. Only after a
+  // Match whose template was not flat (a flat one builds no integral images).
+  double WindowVariance(int x, int y) const;
+
   // Sizes the scratch for images and templates up to these sizes, so that no later Match
   // within them allocates.
   void Reserve(const cv::Size& largest_image, const cv::Size& largest_templ);
@@ -62,6 +70,8 @@ class NccMatcher {
   void FftNumerators(int width, int height, int out_w, int out_h, int tw, int th, double templ_mean,
                      double image_mean);
 
+  int width_ = 0, templ_cols_ = 0, templ_rows_ = 0;  // the last Match's image and template
+  bool have_sums_ = false;             // the last Match built sums_ and squares_ (WindowVariance)
   cv::Mat scores_storage_;             // see internal::ScratchMat
   std::vector<float> image_;           // the image as floats, row-major
   std::vector<float> weights_;         // the template as floats
