@@ -245,7 +245,8 @@ constexpr double kAnchorScaleSigmaRadii = 0.05;
 // is known best, not renewed from later estimates: the anchor (StoreAnchor), renewed from the
 // filter's circle, had taken on the fits' bias by frame 60. Approach P@1 0.829 / 0.713 / 0.975
 // -> 1.000 / 0.996 / 0.979 (seeds 7 / 11 / 2019). Its match is trusted as a look match
-// (kLookPositionSigmaPx, and kAnchorScaleSigmaRadii for its radius; 0.2..0.4 px and 0.03..0.1 r
+// (kLookPositionSigmaPx per unit of scale, kFirstLookSigmaPerScale, and kAnchorScaleSigmaRadii
+// for its radius; 0.2..0.4 px and 0.03..0.1 r
 // gave P@1 0.96..1.00 there) when it correlates as a whole marker does (kWholeLookCorrelation),
 // and the partial fit keeps a say as loose as its bias (kPartialArcFitSigmaRadii). A marker
 // 10..20 % behind an occluder still matches at 0.93..0.99 (occlusion preset), 0.5..1.5 px off.
@@ -311,6 +312,27 @@ constexpr double kSaturatedGray = 250.0;
 // bias (on the approach preset 0.1..0.2 r at r 9..12 px). 0.1, 0.15 and 0.25 gave the same
 // P@1 within 0.01 on approach seeds 7, 11 and 2019 (with the match trusted to 0.3 px).
 constexpr double kPartialArcFitSigmaRadii = 0.15;
+// px: that floor's ceiling. Why: a partial arc's centre is off by about its radius's error
+// (along the arc's axis), and that error comes from where the blur and the shading put the lit
+// rim, a few tenths of a pixel whatever the marker's size, so the fit's error does not grow
+// with the radius as the floor above does. Measured on approach seeds 2019, 7, 11, 3, 5, 13,
+// 21, 42, 99 (fits on < 70 % of the rim, from main's runs): 0.40..0.86 px off median at r < 14
+// px, 0.12..0.37 px at r >= 14 px on every seed, while the first look's match grew from
+// 0.12..0.32 px to 0.37..1.21 px (kFirstLookSigmaPerScale). Beyond r = 10 px the floor stays
+// at 1.5 px. Chosen among 1.0, 1.5 and 2.0 px on those nine seeds: P@1 mean 0.995 / 0.996 /
+// 0.996 (main 0.984), median 0.227 / 0.226 / 0.235 px (main 0.248); 1.0 px cost seeds 7, 21
+// and 99 0.02..0.04 px of median at r < 14 px (the fit trusted more where it errs most).
+constexpr double kMaxPartialArcFitSigmaPx = 1.5;
+// The first look's match is a match on the look's own pixel grid, taken where the marker had
+// radius first_look_r: matched at scale s = r / first_look_r its error in this frame's pixels
+// is s times its error there, and more, as the look's blur (a fixed PSF at the first scale)
+// is s times the frame's (the lit rim's blurred band, s times too wide, pulls the match
+// towards the light). So its position sigma is kLookPositionSigmaPx per unit of scale beyond
+// 1. Measured on the same nine seeds: the match's error at r < 10 px (s ~1.2) 0.12..0.32 px
+// median, at r >= 28 px (s ~4.7) 0.37..1.21 px: about proportional to s. Trusted at
+// kLookPositionSigmaPx at any scale, the match outweighed fits 3..5 times closer to the truth
+// at large scales (approach seed 42: 1.15 px off median at r >= 28 px, P@1 0.925).
+constexpr double kFirstLookSigmaPerScale = kLookPositionSigmaPx;
 
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
@@ -2039,7 +2061,7 @@ struct Engine::Impl {
         correlation < kWholeLookCorrelation ||
         FirstLookWorstQuadrantResidual(t, m->circle) > kMaxFirstLookQuadrantResidual)
       return false;
-    m->position_sigma_px = kLookPositionSigmaPx;
+    m->position_sigma_px = kFirstLookSigmaPerScale * std::max(1.0, m->circle.r / t.first_look_r);
     m->radius_sigma_px = kAnchorScaleSigmaRadii * m->circle.r;
     return t.filter.Gate(*m);
   }
@@ -2582,9 +2604,10 @@ struct Engine::Impl {
             d.edge_support < kWellSupportedEdgeShare &&
             FirstLookMeasurement(t, t.filter.circle(), &first_look)) {
           t.filter.Update(first_look, false);
-          m.position_sigma_px =
-              std::max(m.position_sigma_px, kPartialArcFitSigmaRadii * d.circle.r);
-          m.radius_sigma_px = std::max(m.radius_sigma_px, kPartialArcFitSigmaRadii * d.circle.r);
+          const double partial_arc_sigma_px =
+              std::min(kPartialArcFitSigmaRadii * d.circle.r, kMaxPartialArcFitSigmaPx);
+          m.position_sigma_px = std::max(m.position_sigma_px, partial_arc_sigma_px);
+          m.radius_sigma_px = std::max(m.radius_sigma_px, partial_arc_sigma_px);
         }
         if (t.look_match && t.look_is_fine) {
           // The look's shift from the last frame is the finer position (a streak matches a

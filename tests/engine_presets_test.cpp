@@ -247,6 +247,51 @@ TEST_P(EngineApproachOffsetStartTest, AStartOffByAPixelIsNotKeptAsTheMarkerGrows
 INSTANTIATE_TEST_SUITE_P(Seeds, EngineApproachOffsetStartTest, ::testing::Values(7u, 2019u),
                          [](const auto& info) { return "seed" + std::to_string(info.param); });
 
+// The first look is taken at the marker's first radius (7 px here) and matched at up to 6 times
+// that scale: its error grows with the scale (a match on the look's own pixel grid, whose blur
+// also grows with it), and it erred towards the light by 1..1.7 px at r >= 28 px on seed 42,
+// while the partial-arc fits it outweighed were 0.2..0.4 px off: P@1 0.925 (seed 202: 0.933).
+// Its sigma now grows with the scale and the partial fit's floor stops at a pixel and a half
+// (engine.cpp, kFirstLookSigmaPerScale, kMaxPartialArcFitSigmaPx): 0.996 and 1.000. The frames
+// where the marker has grown to kMinGrownScale times its start (r >= 21 px, the last 48) are
+// also held to a median error: 0.74 / 0.80 px on seeds 42 / 202 with the old sigmas, 0.42 /
+// 0.61 px with the new (sphere_tracker on the rendered files); 0.7 px lies between.
+constexpr double kMinGrownScale = 3.0;
+constexpr double kMaxGrownMedianErrorPx = 0.7;
+
+class EngineApproachLargeScaleTest : public ::testing::TestWithParam<std::uint64_t> {};
+
+TEST_P(EngineApproachLargeScaleTest, TheFirstLookDoesNotOutweighTheFitsAtLargeScales) {
+  const testing::RenderedSequence seq =
+      testing::RenderPreset("approach", kFramesPerPreset, GetParam());
+  const EngineRun run = RunEngine(seq);
+  std::map<std::pair<int, std::int64_t>, Circle> truth;
+  std::map<int, double> first_r;
+  for (const GroundTruthRow& g : seq.truth) {
+    truth[{g.id, g.frame}] = g.circle;
+    if (g.frame == 0) first_r[g.id] = g.circle.r;
+  }
+  std::vector<double> grown_errors;
+  for (const TrajectoryRow& r : run.rows) {
+    const auto it = truth.find({r.id, r.frame});
+    if (it == truth.end() || r.status == MarkerStatus::kLost) continue;
+    if (it->second.r < kMinGrownScale * first_r[r.id]) continue;
+    grown_errors.push_back(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy));
+  }
+  ASSERT_FALSE(grown_errors.empty());
+  std::nth_element(grown_errors.begin(), grown_errors.begin() + grown_errors.size() / 2,
+                   grown_errors.end());
+  const double grown_median = grown_errors[grown_errors.size() / 2];
+  std::cout << "approach seed " << GetParam() << ": " << run.metrics.BriefReport()
+            << "; median error at >= " << kMinGrownScale << "x the first radius " << grown_median
+            << " px over " << grown_errors.size() << " frames\n";
+  EXPECT_GE(run.metrics.precision_at_1px, kMinPrecisionAt1Px);
+  EXPECT_LE(grown_median, kMaxGrownMedianErrorPx);
+}
+
+INSTANTIATE_TEST_SUITE_P(Seeds, EngineApproachLargeScaleTest, ::testing::Values(42u, 202u),
+                         [](const auto& info) { return "seed" + std::to_string(info.param); });
+
 constexpr double kUnderexposedGain = 0.5;
 constexpr std::uint64_t kUnderexposedSeed = 7;
 
