@@ -107,6 +107,10 @@ constexpr double kMinMergedColourScore = 0.5;
 constexpr double kMaxMergedWindowShare = 0.25;
 constexpr int kMaxFullResolutionWindowPx = 40000;
 constexpr int kMergedSearchBudgetPx = 50000;
+// Share of the frame's signature mask above which the mask cannot tell a marker from the
+// background (see unselective_search in Detect): the share from which a merged component
+// counts as background (kMaxMergedWindowShare), for the mask as a whole.
+constexpr double kUnselectiveMaskShare = kMaxMergedWindowShare;
 // Shading test (see ShadingSnr): the interior measured (inside the rim's blur and the
 // limb's darkest band), the fewest pixels worth a verdict, the gray level from which the
 // interior counts as clipped, and the noise floor of an 8-bit frame.
@@ -507,16 +511,26 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   // too large or too ragged to be a disc, so the mask alone never proposes it. In the gray
   // image it is still a circle of edges: Hough searches the boxes of those components, a few
   // windows instead of the whole frame.
-  const bool merged_search = full && use_hsv && !use_hough &&
-                             options_.source == DetectorSource::kBoth &&
-                             options_.merged_blob_hough && !hsv.merged_boxes().empty();
+  const bool colour_proposes =
+      full && use_hsv && !use_hough && options_.source == DetectorSource::kBoth;
+  // Full frame: a signature that matches much of the frame (a white or gray marker over a
+  // light table or wall) merges its markers with the background into one component, so the
+  // mask proposes nothing there and the merged-component search skips that component as
+  // background. The frame's gray edges still hold the markers' circles: the whole-frame
+  // Hough (shrunk, as full_frame_hough's) proposes them, at its cost, but only on such
+  // frames, where the mask is no proposal at all.
+  const bool unselective_search = colour_proposes && options_.unselective_mask_hough &&
+                                  cv::countNonZero(hsv.signature_mask()) >=
+                                      kUnselectiveMaskShare * hsv.signature_mask().total();
+  const bool merged_search = colour_proposes && !unselective_search && options_.merged_blob_hough &&
+                             !hsv.merged_boxes().empty();
   // With the mask's candidates at max_refined, refine_from drops every Hough circle (the
   // whole-frame Hough shares their budget): the search, most of a full_frame_hough call,
   // would be wasted.
   const bool hough_refinable = raw_.size() < max_refined;
-  if ((use_hough && !settled && hough_refinable) || merged_search) {
+  if ((use_hough && !settled && hough_refinable) || merged_search || unselective_search) {
     const std::size_t first = raw_.size();
-    if (use_hough) {
+    if (use_hough || unselective_search) {
       hough.Detect(frame, roi, &raw_);
     } else {
       // The box plus a marker's radius: a marker at the component's edge (or one that

@@ -341,6 +341,82 @@ TEST(MarkerDetectorAcceptance, FullFrameSmearedMarkerAtMidExposure) {
 
 // Issue 4, "real balls": ../shared/data/real/av1, signatures learned from labelled discs of
 // the first frames (one per ball colour), full-frame detection on every frame.
+// Full frame, a light gray signature over a light table of that gray (issue 4: the white
+// balls of av1 over their white table, the lab's gray markers): the mask matches most of the
+// frame and merges every ball with the table, so the colour mask proposes none of them; the
+// whole-frame Hough that the detector runs on such an unselective mask must.
+TEST(MarkerDetectorTest, FullFrameFindsLightSpheresOnTableOfTheirGray) {
+  // Share of the spheres found within kMatchPx: four of five. The mask alone finds none
+  // (measured 0.0), the Hough proposals all five; the fit of the sphere at (430, 301) is
+  // pulled ~5 px onto its own shadow by the refiner (measured 4.9 px), which is the
+  // refinement's limit, not the proposal's.
+  constexpr double kMinRecall = 0.8;
+  // px: the refiner places a drawn sphere well inside 1 px (RoiModeWithPriorOnDrawnSphere:
+  // 0.3 px); 1.5 px leaves room for the unguided full-frame fit, not for a neighbour's arc.
+  constexpr double kMatchPx = 1.5;
+  // Outputs off every sphere: at most the issue's one false positive per frame.
+  constexpr int kMaxFalsePositives = 1;
+  cv::RNG rng(47);
+  cv::Mat bgr;
+  constexpr double kTableGray = 185;
+  // A plain table lit unevenly (a gray ramp of 30 levels across it), as av1's white table.
+  bgr.create(400, 640, CV_8UC3);
+  for (int y = 0; y < bgr.rows; ++y) {
+    for (int x = 0; x < bgr.cols; ++x) {
+      bgr.at<cv::Vec3b>(y, x) = cv::Vec3b::all(cv::saturate_cast<std::uint8_t>(
+          kTableGray - 15.0 + 30.0 * (x + y) / (bgr.cols + bgr.rows)));
+    }
+  }
+  std::vector<test_scenes::DrawnSphere> spheres(5);
+  const std::vector<Circle> circles{{110.4, 95.7, 14},
+                                    {300.2, 140.3, 15},
+                                    {505.6, 110.1, 13},
+                                    {200.8, 290.5, 16},
+                                    {430.3, 300.6, 14}};
+  for (std::size_t i = 0; i < spheres.size(); ++i) {
+    spheres[i].circle = circles[i];
+    spheres[i].albedo_bgr = {215, 215, 215};  // lit side a little brighter than the table
+    spheres[i].ambient = 0.6;                 // unlit side at the table's gray
+    test_scenes::DrawShadedSphere(&bgr, spheres[i]);
+  }
+  test_scenes::Degrade(&bgr, 0.6, 2.0, &rng);
+  MarkerDetector::Options options;
+  options.max_candidates = 10;
+  options.hsv.signature =
+      EstimateSignature({bgr}, {{Circle{circles[0].cx, circles[0].cy, 10}}}, 0.9);
+  options.hsv.min_radius_px = 6;
+  options.hsv.max_radius_px = 30;
+  options.hough.min_radius_px = 6;
+  options.hough.max_radius_px = 30;
+  auto found = [&](const MarkerDetector::Options& o, int* false_positives) {
+    MarkerDetector detector(o);
+    std::vector<CircleCandidate> out;
+    detector.Detect(bgr, cv::Rect(0, 0, bgr.cols, bgr.rows), std::nullopt, 0, &out);
+    int hits = 0;
+    for (const Circle& c : circles) {
+      hits += std::any_of(out.begin(), out.end(), [&](const CircleCandidate& k) {
+        return std::hypot(k.circle.cx - c.cx, k.circle.cy - c.cy) <= kMatchPx;
+      });
+    }
+    *false_positives = 0;
+    for (const CircleCandidate& k : out) {
+      *false_positives += std::none_of(circles.begin(), circles.end(), [&](const Circle& c) {
+        return std::hypot(k.circle.cx - c.cx, k.circle.cy - c.cy) <= kMatchPx;
+      });
+    }
+    return static_cast<double>(hits) / static_cast<double>(circles.size());
+  };
+  int false_positives = 0;
+  MarkerDetector::Options mask_only = options;
+  mask_only.unselective_mask_hough = false;
+  const double mask_only_recall = found(mask_only, &false_positives);
+  const double recall = found(options, &false_positives);
+  std::printf("light spheres on their gray: recall %.2f (mask only %.2f), %d false positives\n",
+              recall, mask_only_recall, false_positives);
+  EXPECT_GE(recall, kMinRecall);
+  EXPECT_LE(false_positives, kMaxFalsePositives);
+}
+
 TEST(MarkerDetectorAcceptance, RealBallsAv1) {
   constexpr double kMinRecall = 0.85;
   constexpr double kMatchPx = 3.0;

@@ -63,6 +63,12 @@ class MarkerDetector {
     // Measured: synthetic markers 30..47 sigmas, a wheel hub 2..3, a panel corner 5, real balls
     // of the av1 clip 9..89.
     static constexpr double kShadingSnr = 6.0;
+    // kBoth in full-frame mode without full_frame_hough: when the signature mask covers a
+    // quarter of the frame or more (a light marker on a light table), the whole-frame Hough,
+    // shrunk, proposes instead of the mask's merged components (see Detect). On by default:
+    // it runs only on such frames, where the mask proposes nothing (av1: the mask covers
+    // 0.69..0.71 of each frame; every synthetic detector scene 0.15 or less).
+    bool unselective_mask_hough = true;
     bool keep_unrefined = true;  // an HSV blob whose refinement fails is kept (refined = false)
     double early_accept_score = 0.6;         // 0..1, ROI mode: a prior-seeded fit scoring this much
                                              // is returned alone, without running the detectors
