@@ -527,8 +527,14 @@ void MarkerDetector::Detect(const cv::Mat& frame, const cv::Rect& roi,
   // With the mask's candidates at max_refined, refine_from drops every Hough circle (the
   // whole-frame Hough shares their budget): the search, most of a full_frame_hough call,
   // would be wasted.
+  // The same holds for the unselective-mask search: there the Hough circles get a budget of
+  // their own, and on the default gray signature over gray clutter (detector_bench's
+  // 848x480 row, every frame at max_refined mask blobs) the search plus those refinements
+  // took the row from 6 to ~20 ms CPU while finding no marker; gated, av1 keeps 182 of the
+  // 188 balls found ungated, at 0.677 precision instead of 0.667.
   const bool hough_refinable = raw_.size() < max_refined;
-  if ((use_hough && !settled && hough_refinable) || merged_search || unselective_search) {
+  if ((use_hough && !settled && hough_refinable) || merged_search ||
+      (unselective_search && hough_refinable)) {
     const std::size_t first = raw_.size();
     if (use_hough || unselective_search) {
       hough.Detect(frame, roi, &raw_);
