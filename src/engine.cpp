@@ -2799,6 +2799,7 @@ struct Engine::Impl {
         const double radius_ratio = d.circle.r / std::max(0.5, t.lost_anchor.r);
         if (std::abs(std::log(radius_ratio)) > options.max_reacquire_radius_log_ratio) continue;
         if (!LooksLike(t, d)) continue;
+        if (t.left_frame && !LooksLikeFirstLook(t, d.circle)) continue;
         const double reach = ReachPx(t, time_s);
         const double distance = Distance(d.circle, t.lost_anchor);
         if (distance > reach) continue;
