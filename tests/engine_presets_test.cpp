@@ -300,5 +300,43 @@ TEST(EngineLowlightSeedThreeTest, MarkersOnASleeveOfTheirOwnBrightnessAreNotLost
   EXPECT_EQ(m.identity_switches, 0);
 }
 
+// The exits preset, seed 17 (frames 0..174 suffice): marker 2 leaves through the bottom border
+// at frame ~26. At frame 37 a rectangle's corner 24 px inside that border, fitted for ten frames
+// only as a larger cut disc (so never remembered in place), was first fitted as a whole disc
+// of the marker's size and mean gray and taken at once: 3 frames measured on it (ghosts), its
+// look and size became the marker's, and the marker, back from frame 160, was never measured
+// again (seed 17, 240 frames: P@1 0.424). Its first look correlated with the corner at -0.40
+// (the marker's own discs at 0.22..0.98, kMinCoastFirstLookCorrelation).
+constexpr int kExitsSeed17Frames = 175;
+constexpr int kExitsSeed17Marker = 2;
+
+TEST(EngineExitsSeed17Test, AMarkerOutOfTheFrameIsNotTakenByACornerOfItsGray) {
+  const testing::RenderedSequence seq = testing::RenderPreset("exits", kExitsSeed17Frames, 17);
+  const EngineRun run = RunEngine(seq);
+  std::cout << "exits seed 17, " << kExitsSeed17Frames << " frames: " << run.metrics.BriefReport()
+            << "\n";
+  std::map<std::int64_t, double> visible;
+  for (const GroundTruthRow& g : seq.truth)
+    if (g.id == kExitsSeed17Marker) visible[g.frame] = g.visible;
+  // design.md: a ghost is a marker `measured` while under 10 % visible.
+  constexpr double kGhostVisible = 0.1;
+  int ghosts = 0;
+  for (const TrajectoryRow& r : run.rows) {
+    if (r.id == kExitsSeed17Marker && r.status == MarkerStatus::kMeasured &&
+        visible[r.frame] < kGhostVisible)
+      ++ghosts;
+  }
+  EXPECT_EQ(ghosts, 0);
+  int returns = 0;
+  for (const Reappearance& r : Reappearances(seq.truth, run.rows)) {
+    if (r.id != kExitsSeed17Marker) continue;
+    ++returns;
+    EXPECT_GE(r.frames_to_measure, 0)
+        << "marker " << r.id << " back in view at frame " << r.frame << " was not measured within "
+        << kMaxReacquireFrames << " frames";
+  }
+  EXPECT_EQ(returns, 1) << "marker " << kExitsSeed17Marker << " should come back once";
+}
+
 }  // namespace
 }  // namespace sphere
