@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <string>
 #include <vector>
@@ -43,6 +44,26 @@ EngineRun RunEngine(const testing::RenderedSequence& seq, const Engine::Options&
   run.rows = testing::TrackRestOfSequence(*engine, seq);
   run.metrics = Evaluate(seq.truth, run.rows);
   return run;
+}
+
+// Median centre error over the rows that are not lost and for which `keep(row, truth circle)`
+// holds; NaN when no row qualifies.
+template <typename Keep>
+double MedianCentreError(const std::vector<GroundTruthRow>& truth,
+                         const std::vector<TrajectoryRow>& rows, Keep keep,
+                         std::size_t* counted = nullptr) {
+  std::map<std::pair<int, std::int64_t>, Circle> by_key;
+  for (const GroundTruthRow& g : truth) by_key[{g.id, g.frame}] = g.circle;
+  std::vector<double> errors;
+  for (const TrajectoryRow& r : rows) {
+    const auto it = by_key.find({r.id, r.frame});
+    if (it == by_key.end() || r.status == MarkerStatus::kLost || !keep(r, it->second)) continue;
+    errors.push_back(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy));
+  }
+  if (counted) *counted = errors.size();
+  if (errors.empty()) return std::numeric_limits<double>::quiet_NaN();
+  std::nth_element(errors.begin(), errors.begin() + errors.size() / 2, errors.end());
+  return errors[errors.size() / 2];
 }
 
 // Frames (per id) where a marker becomes >= 50 % visible again after having been < 50 %, and
@@ -227,18 +248,12 @@ TEST_P(EngineApproachOffsetStartTest, AStartOffByAPixelIsNotKeptAsTheMarkerGrows
   auto engine = Engine::Create({});
   engine->Init(seq.frames[0], seq.times_s[0], circles, ids);
   const std::vector<TrajectoryRow> rows = testing::TrackRestOfSequence(*engine, seq);
-  std::map<std::pair<int, std::int64_t>, Circle> truth;
-  for (const GroundTruthRow& g : seq.truth) truth[{g.id, g.frame}] = g.circle;
-  std::vector<double> errors;
-  for (const TrajectoryRow& r : rows) {
-    if (r.frame < kFramesPerPreset / 2 || r.status == MarkerStatus::kLost) continue;
-    const auto it = truth.find({r.id, r.frame});
-    if (it == truth.end()) continue;
-    errors.push_back(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy));
-  }
-  ASSERT_GE(errors.size(), static_cast<std::size_t>(kFramesPerPreset / 2 - 1));
-  std::nth_element(errors.begin(), errors.begin() + errors.size() / 2, errors.end());
-  const double median = errors[errors.size() / 2];
+  std::size_t counted = 0;
+  const double median = MedianCentreError(
+      seq.truth, rows,
+      [](const TrajectoryRow& r, const Circle&) { return r.frame >= kFramesPerPreset / 2; },
+      &counted);
+  ASSERT_GE(counted, static_cast<std::size_t>(kFramesPerPreset / 2 - 1));
   std::cout << "approach seed " << GetParam() << " from " << kStartOffsetPx
             << " px off: median error over the last half " << median << " px\n";
   EXPECT_LE(median, kMaxLastHalfMedianErrorFromOffsetStartPx);
@@ -265,26 +280,21 @@ TEST_P(EngineApproachLargeScaleTest, TheFirstLookDoesNotOutweighTheFitsAtLargeSc
   const testing::RenderedSequence seq =
       testing::RenderPreset("approach", kFramesPerPreset, GetParam());
   const EngineRun run = RunEngine(seq);
-  std::map<std::pair<int, std::int64_t>, Circle> truth;
   std::map<int, double> first_r;
   for (const GroundTruthRow& g : seq.truth) {
-    truth[{g.id, g.frame}] = g.circle;
     if (g.frame == 0) first_r[g.id] = g.circle.r;
   }
-  std::vector<double> grown_errors;
-  for (const TrajectoryRow& r : run.rows) {
-    const auto it = truth.find({r.id, r.frame});
-    if (it == truth.end() || r.status == MarkerStatus::kLost) continue;
-    if (it->second.r < kMinGrownScale * first_r[r.id]) continue;
-    grown_errors.push_back(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy));
-  }
-  ASSERT_FALSE(grown_errors.empty());
-  std::nth_element(grown_errors.begin(), grown_errors.begin() + grown_errors.size() / 2,
-                   grown_errors.end());
-  const double grown_median = grown_errors[grown_errors.size() / 2];
+  std::size_t grown_frames = 0;
+  const double grown_median = MedianCentreError(
+      seq.truth, run.rows,
+      [&](const TrajectoryRow& r, const Circle& truth) {
+        return truth.r >= kMinGrownScale * first_r[r.id];
+      },
+      &grown_frames);
+  ASSERT_GT(grown_frames, 0u);
   std::cout << "approach seed " << GetParam() << ": " << run.metrics.BriefReport()
             << "; median error at >= " << kMinGrownScale << "x the first radius " << grown_median
-            << " px over " << grown_errors.size() << " frames\n";
+            << " px over " << grown_frames << " frames\n";
   EXPECT_GE(run.metrics.precision_at_1px, kMinPrecisionAt1Px);
   EXPECT_LE(grown_median, kMaxGrownMedianErrorPx);
 }
