@@ -2606,16 +2606,17 @@ struct Engine::Impl {
         // disc of its 10.3 px, 0.89 of it and so whole, 2.9 px from its look matched at 0.97,
         // 0.6 px off; trusted at its 0.4 px residual, the fits stayed 3..9 px behind for 11
         // frames). Its say is then as loose as the disagreement.
+        const double fit_look_distance_px = t.look_match ? Distance(d.circle, *t.look_match) : 0.0;
         const bool fit_off_look =
             t.look_match &&
-            Distance(d.circle, *t.look_match) >
+            fit_look_distance_px >
                 kFitLookDisagreementSigmas * std::hypot(m.position_sigma_px, kLookPositionSigmaPx);
         if ((!whole_disc || fit_off_look) && rim_inside >= 1.0 && t.look_match && !t.look_is_fine &&
             t.look_correlation >= kWholeLookCorrelation && UpdateByLook(&t, true)) {
           m.position_sigma_px =
               std::max(m.position_sigma_px, 0.5 * std::max(t.marker_r - d.circle.r, 0.0));
           if (fit_off_look)
-            m.position_sigma_px = std::max(m.position_sigma_px, Distance(d.circle, *t.look_match));
+            m.position_sigma_px = std::max(m.position_sigma_px, fit_look_distance_px);
         }
         // A sharp, bright marker's first look measures where it is and how large. Where only
         // part of its rim has edges, the partial fit keeps a say as loose as its bias
