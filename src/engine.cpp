@@ -1744,6 +1744,14 @@ struct Engine::Impl {
             t->filter.RaiseToManoeuvreNoise() && UpdateByLook(t, true)))
         return false;
     }
+    // A look-only chain of a smeared marker drifts: each frame's look is matched to the last
+    // frame's, which was stored where the filter then was, and the background the look's square
+    // holds beside the streak moves with respect to the ball. The anchor, taken once on a whole
+    // sharp disc, does not drift, and measures the position beside the chain as it does beside a
+    // fit (step 5). (exits, seed 42: marker 1, a 9 px ball at 1 radius a frame over a bright
+    // wheel rim, unfitted for 19 frames: the chain slid 3 px onto the rim, its anchor matched
+    // 0.0-0.6 px from the truth on every one of those frames.)
+    if (t->look_is_fine) UpdateBySmearedAnchor(t, *t->look_match, time_s - last_time_s);
     t->status = MarkerStatus::kMeasured;
     t->quality = 0.5 * t->look_correlation;
     // A look match does not measure the radius (kLookRadiusSigmaPx), so the filter's radius
@@ -2221,6 +2229,18 @@ struct Engine::Impl {
     return true;
   }
 
+  // A smeared marker's anchor, matched around `around` (DiscCorrectedAnchorMeasurementAround),
+  // updates the filter's position if it passes the gate; false when the marker travels too far
+  // a frame for its anchor (kMaxAnchorTravelRadii), has none, or the match fails or is gated out.
+  bool UpdateBySmearedAnchor(Track* t, const Circle& around, double dt_s) {
+    CircleMeasurement anchored;
+    if (t->filter.velocity_px_s().norm() * dt_s > kMaxAnchorTravelRadii * around.r ||
+        !DiscCorrectedAnchorMeasurementAround(*t, around, &anchored) || !t->filter.Gate(anchored))
+      return false;
+    t->filter.Update(anchored, false);
+    return true;
+  }
+
   // Updates the filter's position with this frame's look match (the radius is left to the
   // filter: a match does not measure it). With `gate`, refused outside the filter's gate.
   bool UpdateByLook(Track* t, bool gate) {
@@ -2585,11 +2605,8 @@ struct Engine::Impl {
         // a mid-gray background (exits, seed 11: r 9 px at 0.7..0.9 radii a frame, every fit
         // unrefined) was placed by proposals on the lit cap, 1.3 px towards the light and
         // 1.2 px small for 50 frames, and the frame-to-frame look chained on from there.
-        if (fast && whole_disc && rim_inside >= 1.0 &&
-            t.filter.velocity_px_s().norm() * (time_s - last_time_s) <=
-                kMaxAnchorTravelRadii * d.circle.r &&
-            DiscCorrectedAnchorMeasurementAround(t, d.circle, &anchored) && t.filter.Gate(anchored))
-          t.filter.Update(anchored, false);
+        if (fast && whole_disc && rim_inside >= 1.0)
+          UpdateBySmearedAnchor(&t, d.circle, time_s - last_time_s);
         // A fit smaller than the marker and off its prediction is a part of its disc (the lit
         // cap of a ball whose shaded limb sinks into a background as dark, or a disc smeared
         // by a motion the filter does not know yet): its centre lies towards the visible part

@@ -428,5 +428,42 @@ TEST(EngineExitsSeed17Test, AMarkerOutOfTheFrameIsNotTakenByACornerOfItsGray) {
   EXPECT_EQ(returns, 1) << "marker " << kExitsSeed17Marker << " should come back once";
 }
 
+// The exits preset, seed 42: marker 1, a 9 px ball at about a radius a frame, crosses a bright
+// wheel rim on frames 214..232 where no fit of its smeared rim is taken, and is measured by its
+// look alone. That chain matches each frame's look to the last frame's, so it drifted 3 px onto
+// the rim (P@1 0.937); the anchor, taken on a whole sharp disc, matched within 0.6 px of the
+// truth on those frames and now measures the position beside the chain
+// (Engine::Impl::UpdateBySmearedAnchor).
+TEST(EngineExitsSeed42Test, ASmearedMarkerMeasuredByItsLookAloneDoesNotDriftOntoClutter) {
+  // px: issue 6's 1 px precision; the chain alone was 1.6..3.1 px off on 15 of these frames.
+  constexpr double kMaxLookOnlyErrorPx = 1.0;
+  constexpr int kMarker = 1;
+  constexpr std::int64_t kFirstLookOnlyFrame = 214, kLastLookOnlyFrame = 232;
+  const testing::RenderedSequence seq =
+      testing::RenderPreset("exits", static_cast<int>(kLastLookOnlyFrame) + 1, 42);
+  const EngineRun run = RunEngine(seq);
+  std::cout << "exits seed 42, " << kLastLookOnlyFrame + 1
+            << " frames: " << run.metrics.BriefReport() << "\n";
+  std::map<std::int64_t, Circle> truth;
+  for (const GroundTruthRow& g : seq.truth) {
+    if (g.id == kMarker && g.frame >= kFirstLookOnlyFrame && g.frame <= kLastLookOnlyFrame)
+      truth[g.frame] = g.circle;
+  }
+  ASSERT_EQ(truth.size(), static_cast<std::size_t>(kLastLookOnlyFrame - kFirstLookOnlyFrame + 1));
+  int checked = 0;
+  for (const TrajectoryRow& r : run.rows) {
+    auto it = truth.find(r.frame);
+    if (r.id != kMarker || it == truth.end()) continue;
+    ASSERT_NE(r.status, MarkerStatus::kLost) << "frame " << r.frame;
+    EXPECT_LE(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy),
+              kMaxLookOnlyErrorPx)
+        << "frame " << r.frame;
+    ++checked;
+  }
+  EXPECT_EQ(checked, static_cast<int>(truth.size()));
+  EXPECT_GE(run.metrics.precision_at_1px, kMinPrecisionAt1Px);
+  EXPECT_EQ(run.metrics.identity_switches, 0);
+}
+
 }  // namespace
 }  // namespace sphere
