@@ -1735,6 +1735,19 @@ struct Engine::Impl {
       // must still look like it and pass the gate (MeasurementCost).
       if (HiddenBehindOtherMarker(*t)) return false;
     }
+    // Each look-only measurement stores the look it matched (StoreLook), and the next frame
+    // matches that: nothing in such a chain keeps it on the marker, and a chain that slid onto
+    // textured scenery matches itself there from then on (av1 at 20 fps: chains of up to 44
+    // look-only frames on a cushion and a door's corner, one with its radius run down to
+    // nothing). The marker's appearance (its disc mean against the frame's level) is updated
+    // by fits of its rim only, so it anchors the chain: a look found where the disc does not
+    // look like the marker is not the marker. (Synthetic presets: look-only chains of at most
+    // 13 frames, on the marker within 0.7 px, none refused; the marker's first look as the
+    // anchor refused none on av1 either.)
+    CircleCandidate at_look;
+    at_look.circle = *t->look_match;
+    at_look.circle.r = t->marker_r;
+    if (!LooksLike(*t, at_look)) return false;
     // A fast marker's look found well beyond the gate is a turn the filter's noise level did
     // not allow for (the fit of its smeared rim was missed or gated out): the prediction is
     // redone at the manoeuvre level and the match gated again. A strong correlation is
