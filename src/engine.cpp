@@ -1394,8 +1394,7 @@ struct Engine::Impl {
       if (static_cast<int>(tracks.size()) >= acquisition_target) break;
       if (c.detection.score < options.min_reacquire_score) continue;
       if (!ShowsWholeBallRim(c)) continue;
-      if (NearActiveTrack(c.detection.circle) || NearLostTrack(c.detection.circle, time_s))
-        continue;
+      if (NearActiveTrack(c.detection.circle) || MayBeLostMarker(c.detection, time_s)) continue;
       int id = 0;
       for (const Track& t : tracks) id = std::max(id, t.id + 1);
       tracks.emplace_back(id, options);
@@ -1414,10 +1413,15 @@ struct Engine::Impl {
     }
   }
 
-  // A candidate near where a lost marker may be is left to re-acquisition (same id).
-  bool NearLostTrack(const Circle& c, double time_s) const {
+  // A candidate that a lost marker may take back is left to re-acquisition (same id). Only
+  // one it may take: a lost marker's reach grows to max_reacquire_distance_px within a
+  // fraction of a second, and the disc of that radius around each marker lost for good
+  // (gone out of view, or lost on scenery) kept every other ball there from being acquired
+  // for the rest of the clip (av1: three such markers, balls of other colours and sizes in
+  // their reach never acquired).
+  bool MayBeLostMarker(const CircleCandidate& c, double time_s) const {
     for (const Track& t : tracks) {
-      if (t.status == MarkerStatus::kLost && Distance(c, t.lost_anchor) <= ReachPx(t, time_s))
+      if (t.status == MarkerStatus::kLost && ReacquisitionCost(t, c, time_s) < kForbiddenCost)
         return true;
     }
     return false;
@@ -1562,6 +1566,17 @@ struct Engine::Impl {
     // of a marker going behind an occluder (visible share 0.2 .. 0) held on for 3-4 frames at
     // support ~0.3 (occlusion, seeds 7 and 11: ghosts 1.6 % and 1.1 %, 0 with this test).
     if (!coasting && d.refined && d.edge_support < kMinRimShareWithoutLook && !LooksLike(t, d))
+      return kForbiddenCost;
+    // A followed marker's gate spans more than its radius only where its prediction is
+    // unreliable (a new marker's unknown velocity, a manoeuvre, a low frame rate), and there
+    // another disc of its size fits the gate too: a candidate whose disc is off the predicted
+    // centre is the marker only if it also looks like the marker, as after a gap. Measured:
+    // on av1 (20 fps, balls 30-60 px a frame) a track left its ball on its second frame for
+    // a door's edge 50-100 px away, measured there for 19 frames (engine precision 0.216 ->
+    // 0.242 with this test); on
+    // fast, seed 3, P@2 0.949 -> 0.972; exits, seed 42, P@1 0.937 -> 0.951; exits, seed 11,
+    // median 0.234 -> 0.233 px; the other presets unchanged.
+    if (!coasting && Distance(d.circle, predicted) > reference_r && !LooksLike(t, d))
       return kForbiddenCost;
     if (coasting) {
       const double coast_s = time_s - t.last_measured_time_s;
@@ -2851,8 +2866,24 @@ struct Engine::Impl {
     }
   }
 
-  // Lost markers take the candidates nobody else took, nearest to where they were lost first.
-  // Identity across a loss rests on this cost.
+  // The cost of lost marker `t` taking candidate `d` back (kForbiddenCost where it may not):
+  // nearest to where it was lost, of its size and look. Identity across a loss rests on it.
+  double ReacquisitionCost(const Track& t, const CircleCandidate& d, double time_s) const {
+    if (SeenInPlaceWhileOut(t, d.circle)) return kForbiddenCost;
+    const double radius_ratio = d.circle.r / std::max(0.5, t.lost_anchor.r);
+    if (std::abs(std::log(radius_ratio)) > options.max_reacquire_radius_log_ratio)
+      return kForbiddenCost;
+    if (!LooksLike(t, d)) return kForbiddenCost;
+    if (t.left_frame && !LooksLikeFirstLook(t, d.circle)) return kForbiddenCost;
+    const double reach = ReachPx(t, time_s);
+    const double distance = Distance(d.circle, t.lost_anchor);
+    if (distance > reach) return kForbiddenCost;
+    if (t.left_frame && BorderDistancePx(d.circle) > EntryMarginPx(t, time_s))
+      return kForbiddenCost;
+    return distance / reach + std::abs(std::log(radius_ratio)) + (1.0 - d.score);
+  }
+
+  // Lost markers take the candidates nobody else took, cheapest first (ReacquisitionCost).
   void Reacquire(double time_s) {
     lost_tracks.clear();
     for (std::size_t i = 0; i < tracks.size(); ++i) {
@@ -2867,19 +2898,8 @@ struct Engine::Impl {
     for (int c = 0; c < cols; ++c) {
       const CircleCandidate& d = candidates[c].detection;
       if (taken[c] || d.score < options.min_reacquire_score || NearActiveTrack(d.circle)) continue;
-      for (int r = 0; r < rows; ++r) {
-        const Track& t = tracks[lost_tracks[r]];
-        if (SeenInPlaceWhileOut(t, d.circle)) continue;
-        const double radius_ratio = d.circle.r / std::max(0.5, t.lost_anchor.r);
-        if (std::abs(std::log(radius_ratio)) > options.max_reacquire_radius_log_ratio) continue;
-        if (!LooksLike(t, d)) continue;
-        if (t.left_frame && !LooksLikeFirstLook(t, d.circle)) continue;
-        const double reach = ReachPx(t, time_s);
-        const double distance = Distance(d.circle, t.lost_anchor);
-        if (distance > reach) continue;
-        if (t.left_frame && BorderDistancePx(d.circle) > EntryMarginPx(t, time_s)) continue;
-        cost[r * cols + c] = distance / reach + std::abs(std::log(radius_ratio)) + (1.0 - d.score);
-      }
+      for (int r = 0; r < rows; ++r)
+        cost[r * cols + c] = ReacquisitionCost(tracks[lost_tracks[r]], d, time_s);
     }
     solver.Solve(cost, rows, cols, &assignment);
     for (int r = 0; r < rows; ++r) {

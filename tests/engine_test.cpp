@@ -530,6 +530,59 @@ TEST(EngineTest, AcquisitionRankingOptionsRejectBadValuesNamingTheField) {
   }
 }
 
+// A marker lost for good (gone from view) must not keep a ball that it cannot take back from
+// being acquired near where it was lost. Before, every candidate within a lost marker's reach
+// (max_reacquire_distance_px, reached 0.08 s after the loss at 240 fps) was left to it, also
+// one of another look, which re-acquisition then refused: on av1 three markers lost for good
+// kept the balls of other colours in their reach from being acquired for the rest of the
+// clip. Here a bright ball is acquired, vanishes and is lost; a much darker ball then appears
+// 120 px away and must be acquired, as a new marker, within the acquisition interval.
+TEST(EngineTest, ABallUnlikeALostMarkerNearWhereItWasLostIsAcquired) {
+  constexpr double kFps = 240.0;
+  constexpr int kFrames = 180;
+  constexpr int kFirstGoneFrame = 20;   // the bright ball vanishes (lost 0.25 s later)
+  constexpr int kFirstDarkFrame = 120;  // the dark ball appears, its bright one long lost
+  // acquisition_interval_s (0.1 s = 24 frames) plus two frames for the new track's start.
+  constexpr int kMaxFramesToAcquire = 26;
+  constexpr double kMatchPx = 2.0;  // a whole sharp disc of 12 px: fits are within tenths
+  const Circle bright{200.0, 240.0, 12.0};
+  const Circle dark{320.0, 240.0, 12.0};
+  auto render = [&](int f) {
+    cv::Mat frame(480, 640, CV_8UC3, cv::Scalar(40, 40, 40));
+    // Gray levels of the two balls on a 40 background: relative disc means 5.7 and 3.0, half
+    // apart, far outside appearance_tolerance (0.3), so the lost marker may not take the dark
+    // one back (LooksLike).
+    if (f < kFirstGoneFrame)
+      cv::circle(frame, cv::Point(200, 240), 12, cv::Scalar(230, 230, 230), cv::FILLED,
+                 cv::LINE_AA);
+    if (f >= kFirstDarkFrame)
+      cv::circle(frame, cv::Point(320, 240), 12, cv::Scalar(120, 120, 120), cv::FILLED,
+                 cv::LINE_AA);
+    cv::GaussianBlur(frame, frame, cv::Size(5, 5), 0.8);
+    return frame;
+  };
+  auto engine = Engine::Create({});
+  ASSERT_EQ(engine->Acquire(render(0), 0.0, 2), 1);
+  const MarkerState& first = engine->InitialResult().markers.front();
+  ASSERT_LE(std::hypot(first.circle.cx - bright.cx, first.circle.cy - bright.cy), kMatchPx);
+  int acquired_frame = -1;
+  bool lost_marker_on_dark = false;
+  for (int f = 1; f < kFrames; ++f) {
+    const FrameResult& r = engine->Process(render(f), f / kFps, f);
+    ASSERT_TRUE(r.ok()) << r.error;
+    for (const MarkerState& m : r.markers) {
+      if (m.status != MarkerStatus::kMeasured) continue;
+      if (std::hypot(m.circle.cx - dark.cx, m.circle.cy - dark.cy) > kMatchPx) continue;
+      if (m.id == first.id) lost_marker_on_dark = true;
+      if (acquired_frame < 0) acquired_frame = f;
+    }
+  }
+  EXPECT_FALSE(lost_marker_on_dark) << "the lost bright marker took the dark ball";
+  ASSERT_GE(acquired_frame, 0) << "the dark ball was never acquired";
+  EXPECT_LE(acquired_frame - kFirstDarkFrame, kMaxFramesToAcquire)
+      << "appeared at frame " << kFirstDarkFrame << ", acquired at " << acquired_frame;
+}
+
 // Automatic acquisition, the README's main command without --init-file: on an athlete-like
 // clip through H.264 (six gray markers on the arms, a wheelchair with spokes and hubs behind)
 // Acquire must pick the six markers, not a hub or a circle of spokes, and follow them about
@@ -658,9 +711,12 @@ TEST(EngineRealFootageTest, AutomaticAcquisitionFindsTheRealBallsOfAv1) {
   // sequence's 240 fps default it acquired no ball at all. This engine: 0.125 and 0.125. The
   // floors lie between, a few labels below today's figures, because the clip is chaotic for a
   // tracker built for 240 fps (balls move 30-60 px a frame and bounce): at 15 and 30 fps the
-  // figures are 0.161 / 0.149 and 0.132 / 0.120.
-  constexpr double kMinRecall = 0.09;
-  constexpr double kMinPrecision = 0.09;
+  // figures are 0.161 / 0.149 and 0.132 / 0.120. Then 0.136 / 0.155 (37 of 273, 37 of 238);
+  // with look-only chains anchored on the marker's appearance, far fits asked to look like it
+  // and lost markers reserving only what they may take back: 0.179 / 0.259 (49 of 273, 49 of
+  // 189). The floors are a few labels below those figures.
+  constexpr double kMinRecall = 0.16;
+  constexpr double kMinPrecision = 0.23;
   // Not an improvement claim (main switched 2 on its 6 recalled labels): a guard against
   // tracks hopping between balls, at twice today's 3.
   constexpr int kMaxIdentitySwitches = 6;
