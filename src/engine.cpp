@@ -1573,9 +1573,8 @@ struct Engine::Impl {
     // centre is the marker only if it also looks like the marker, as after a gap. Measured:
     // on av1 (20 fps, balls 30-60 px a frame) a track left its ball on its second frame for
     // a door's edge 50-100 px away, measured there for 19 frames (engine precision 0.216 ->
-    // 0.242 with this test); on
-    // fast, seed 3, P@2 0.949 -> 0.972; exits, seed 42, P@1 0.937 -> 0.951; exits, seed 11,
-    // median 0.234 -> 0.233 px; the other presets unchanged.
+    // 0.242 with this test); on fast, seed 3, P@2 0.949 -> 0.972; exits, seed 42, P@1 0.937 ->
+    // 0.951; exits, seed 11, median 0.234 -> 0.233 px; every other guard cell unchanged.
     if (!coasting && Distance(d.circle, predicted) > reference_r && !LooksLike(t, d))
       return kForbiddenCost;
     if (coasting) {
@@ -1756,9 +1755,9 @@ struct Engine::Impl {
     // look-only frames on a cushion and a door's corner, one with its radius run down to
     // nothing). The marker's appearance (its disc mean against the frame's level) is updated
     // by fits of its rim only, so it anchors the chain: a look found where the disc does not
-    // look like the marker is not the marker. (Synthetic presets: look-only chains of at most
-    // 13 frames, on the marker within 0.7 px, none refused; the marker's first look as the
-    // anchor refused none on av1 either.)
+    // look like the marker is not the marker. (On the synthetic guards look-only chains are at
+    // most 13 frames long, on the marker within 0.7 px, and their output did not change. The
+    // marker's first look as the anchor changed nothing on av1.)
     CircleCandidate at_look;
     at_look.circle = *t->look_match;
     at_look.circle.r = t->marker_r;
