@@ -1394,8 +1394,7 @@ struct Engine::Impl {
       if (static_cast<int>(tracks.size()) >= acquisition_target) break;
       if (c.detection.score < options.min_reacquire_score) continue;
       if (!ShowsWholeBallRim(c)) continue;
-      if (NearActiveTrack(c.detection.circle) || NearLostTrack(c.detection.circle, time_s))
-        continue;
+      if (NearActiveTrack(c.detection.circle) || MayBeLostMarker(c.detection, time_s)) continue;
       int id = 0;
       for (const Track& t : tracks) id = std::max(id, t.id + 1);
       tracks.emplace_back(id, options);
@@ -1414,10 +1413,15 @@ struct Engine::Impl {
     }
   }
 
-  // A candidate near where a lost marker may be is left to re-acquisition (same id).
-  bool NearLostTrack(const Circle& c, double time_s) const {
+  // A candidate that a lost marker may take back is left to re-acquisition (same id). Only
+  // one it may take: a lost marker's reach grows to max_reacquire_distance_px within a
+  // fraction of a second, and the disc of that radius around each marker lost for good
+  // (gone out of view, or lost on scenery) kept every other ball there from being acquired
+  // for the rest of the clip (av1: three such markers, balls of other colours and sizes in
+  // their reach never acquired).
+  bool MayBeLostMarker(const CircleCandidate& c, double time_s) const {
     for (const Track& t : tracks) {
-      if (t.status == MarkerStatus::kLost && Distance(c, t.lost_anchor) <= ReachPx(t, time_s))
+      if (t.status == MarkerStatus::kLost && ReacquisitionCost(t, c, time_s) < kForbiddenCost)
         return true;
     }
     return false;
@@ -1562,6 +1566,16 @@ struct Engine::Impl {
     // of a marker going behind an occluder (visible share 0.2 .. 0) held on for 3-4 frames at
     // support ~0.3 (occlusion, seeds 7 and 11: ghosts 1.6 % and 1.1 %, 0 with this test).
     if (!coasting && d.refined && d.edge_support < kMinRimShareWithoutLook && !LooksLike(t, d))
+      return kForbiddenCost;
+    // A followed marker's gate spans more than its radius only where its prediction is
+    // unreliable (a new marker's unknown velocity, a manoeuvre, a low frame rate), and there
+    // another disc of its size fits the gate too: a candidate whose disc is off the predicted
+    // centre is the marker only if it also looks like the marker, as after a gap. Measured:
+    // on av1 (20 fps, balls 30-60 px a frame) a track left its ball on its second frame for
+    // a door's edge 50-100 px away, measured there for 19 frames (engine precision 0.216 ->
+    // 0.242 with this test); on fast, seed 3, P@2 0.949 -> 0.972; exits, seed 42, P@1 0.937 ->
+    // 0.951; exits, seed 11, median 0.234 -> 0.233 px; every other guard cell unchanged.
+    if (!coasting && Distance(d.circle, predicted) > reference_r && !LooksLike(t, d))
       return kForbiddenCost;
     if (coasting) {
       const double coast_s = time_s - t.last_measured_time_s;
@@ -1735,6 +1749,19 @@ struct Engine::Impl {
       // must still look like it and pass the gate (MeasurementCost).
       if (HiddenBehindOtherMarker(*t)) return false;
     }
+    // Each look-only measurement stores the look it matched (StoreLook), and the next frame
+    // matches that: nothing in such a chain keeps it on the marker, and a chain that slid onto
+    // textured scenery matches itself there from then on (av1 at 20 fps: chains of up to 44
+    // look-only frames on a cushion and a door's corner, one with its radius run down to
+    // nothing). The marker's appearance (its disc mean against the frame's level) is updated
+    // by fits of its rim only, so it anchors the chain: a look found where the disc does not
+    // look like the marker is not the marker. (On the synthetic guards look-only chains are at
+    // most 13 frames long, on the marker within 0.7 px, and their output did not change. The
+    // marker's first look as the anchor changed nothing on av1.)
+    CircleCandidate at_look;
+    at_look.circle = *t->look_match;
+    at_look.circle.r = t->marker_r;
+    if (!LooksLike(*t, at_look)) return false;
     // A fast marker's look found well beyond the gate is a turn the filter's noise level did
     // not allow for (the fit of its smeared rim was missed or gated out): the prediction is
     // redone at the manoeuvre level and the match gated again. A strong correlation is
@@ -2855,8 +2882,24 @@ struct Engine::Impl {
     }
   }
 
-  // Lost markers take the candidates nobody else took, nearest to where they were lost first.
-  // Identity across a loss rests on this cost.
+  // The cost of lost marker `t` taking candidate `d` back (kForbiddenCost where it may not):
+  // nearest to where it was lost, of its size and look. Identity across a loss rests on it.
+  double ReacquisitionCost(const Track& t, const CircleCandidate& d, double time_s) const {
+    if (SeenInPlaceWhileOut(t, d.circle)) return kForbiddenCost;
+    const double radius_ratio = d.circle.r / std::max(0.5, t.lost_anchor.r);
+    if (std::abs(std::log(radius_ratio)) > options.max_reacquire_radius_log_ratio)
+      return kForbiddenCost;
+    if (!LooksLike(t, d)) return kForbiddenCost;
+    if (t.left_frame && !LooksLikeFirstLook(t, d.circle)) return kForbiddenCost;
+    const double reach = ReachPx(t, time_s);
+    const double distance = Distance(d.circle, t.lost_anchor);
+    if (distance > reach) return kForbiddenCost;
+    if (t.left_frame && BorderDistancePx(d.circle) > EntryMarginPx(t, time_s))
+      return kForbiddenCost;
+    return distance / reach + std::abs(std::log(radius_ratio)) + (1.0 - d.score);
+  }
+
+  // Lost markers take the candidates nobody else took, cheapest first (ReacquisitionCost).
   void Reacquire(double time_s) {
     lost_tracks.clear();
     for (std::size_t i = 0; i < tracks.size(); ++i) {
@@ -2871,19 +2914,8 @@ struct Engine::Impl {
     for (int c = 0; c < cols; ++c) {
       const CircleCandidate& d = candidates[c].detection;
       if (taken[c] || d.score < options.min_reacquire_score || NearActiveTrack(d.circle)) continue;
-      for (int r = 0; r < rows; ++r) {
-        const Track& t = tracks[lost_tracks[r]];
-        if (SeenInPlaceWhileOut(t, d.circle)) continue;
-        const double radius_ratio = d.circle.r / std::max(0.5, t.lost_anchor.r);
-        if (std::abs(std::log(radius_ratio)) > options.max_reacquire_radius_log_ratio) continue;
-        if (!LooksLike(t, d)) continue;
-        if (t.left_frame && !LooksLikeFirstLook(t, d.circle)) continue;
-        const double reach = ReachPx(t, time_s);
-        const double distance = Distance(d.circle, t.lost_anchor);
-        if (distance > reach) continue;
-        if (t.left_frame && BorderDistancePx(d.circle) > EntryMarginPx(t, time_s)) continue;
-        cost[r * cols + c] = distance / reach + std::abs(std::log(radius_ratio)) + (1.0 - d.score);
-      }
+      for (int r = 0; r < rows; ++r)
+        cost[r * cols + c] = ReacquisitionCost(tracks[lost_tracks[r]], d, time_s);
     }
     solver.Solve(cost, rows, cols, &assignment);
     for (int r = 0; r < rows; ++r) {
