@@ -30,7 +30,8 @@ target_sources(sphere_core PRIVATE trajectory_io.cpp)
 
 # detectors: HSV, Hough, sub-pixel refinement, combined
 target_sources(sphere_core PRIVATE
-  hsv_detector.cpp hough_detector.cpp circle_refinement.cpp marker_detector.cpp)
+  hsv_detector.cpp hough_detector.cpp circle_refinement.cpp segment_sampler.cpp
+  marker_detector.cpp)
 target_sources(sphere_core PRIVATE gradient_circle_finder.cpp)
 
 # trackers and filter: Kalman + RTS, LK point tracker, KCF, combined tracker

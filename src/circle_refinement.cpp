@@ -9,11 +9,9 @@
 #include <utility>
 
 #include <Eigen/Dense>
-#if defined(__SSE2__)
-#include <emmintrin.h>
-#endif
 
 #include "sphere/internal/detector_checks.hpp"
+#include "sphere/internal/segment_sampler.hpp"
 
 namespace sphere {
 
@@ -123,82 +121,6 @@ inline bool Sample(const cv::Mat& gray, double x, double y, double* value) {
   return true;
 }
 
-// One bilinear sample at (x, y), inside [0, cols - 1) x [0, rows - 1) of the image at `base`.
-inline double BilinearInside(const std::uint8_t* base, std::size_t stride, double x, double y) {
-  const int xi = static_cast<int>(x), yi = static_cast<int>(y);
-  const double fx = x - xi, fy = y - yi;
-  const std::uint8_t* p = base + static_cast<std::size_t>(yi) * stride + xi;
-  const double top = p[0] + fx * (p[1] - p[0]);
-  const double bottom = p[stride] + fx * (p[stride + 1] - p[stride]);
-  return top + fy * (bottom - top);
-}
-
-// out[k] = BilinearInside at (x0, y0) moved k times by (sx, sy), each move one addition as in
-// a scalar loop, every sample inside [0, cols - 1) x [0, rows - 1).
-//
-// With SSE2, two samples per step in the same IEEE operations on the same operands (the pixel
-// differences, integers, are exact as doubles; baseline x86-64 has no FMA to fuse them), so
-// the profile is bit-identical to BilinearInside's. Why: the scalar loop was 42 instructions
-// a sample, a quarter of the tracking thread's, most of them conversions of each pixel and
-// coordinate between int and double, which two lanes share. Offsets are computed with 16-bit
-// multiplies: only for images and strides below 32768 (else the scalar loop).
-void SampleSegmentInside(const std::uint8_t* base, std::size_t stride, int cols, int rows,
-                         double x0, double y0, double sx, double sy, int count, double* out) {
-  double x = x0, y = y0;
-  int k = 0;
-#if defined(__SSE2__)
-  constexpr int kMaxPacked = 32767;
-  if (stride <= kMaxPacked && cols <= kMaxPacked && rows <= kMaxPacked) {
-    const __m128i zero = _mm_setzero_si128();
-    const __m128i row_weights =
-        _mm_set_epi16(static_cast<short>(stride), 1, static_cast<short>(stride), 1,
-                      static_cast<short>(stride), 1, static_cast<short>(stride), 1);
-    auto load16 = [](const std::uint8_t* p) {
-      std::uint16_t v;
-      std::memcpy(&v, p, sizeof(v));
-      return static_cast<int>(v);
-    };
-    // The position (x, y) in one register: each lane moves by one addition, as x and y do.
-    __m128d position = _mm_set_pd(y, x);
-    const __m128d move = _mm_set_pd(sy, sx);
-    for (; k + 1 < count; k += 2) {
-      const __m128d at_a = position;
-      const __m128d at_b = _mm_add_pd(at_a, move);
-      position = _mm_add_pd(at_b, move);
-      const __m128d px = _mm_unpacklo_pd(at_a, at_b), py = _mm_unpackhi_pd(at_a, at_b);
-      const __m128i ix = _mm_cvttpd_epi32(px), iy = _mm_cvttpd_epi32(py);
-      const __m128d fx = _mm_sub_pd(px, _mm_cvtepi32_pd(ix));
-      const __m128d fy = _mm_sub_pd(py, _mm_cvtepi32_pd(iy));
-      // xi + yi * stride of both samples.
-      const __m128i xy16 = _mm_packs_epi32(_mm_unpacklo_epi32(ix, iy), zero);
-      const __m128i offsets = _mm_madd_epi16(xy16, row_weights);
-      const std::uint8_t* pa = base + _mm_cvtsi128_si32(offsets);
-      const std::uint8_t* pb = base + _mm_cvtsi128_si32(_mm_shuffle_epi32(offsets, 1));
-      // Bytes p00 p01 p10 p11 of a, then of b; interleaved into p00 a b, p01 a b, p10 .., p11 ..
-      __m128i bytes = _mm_cvtsi32_si128(load16(pa) | (load16(pa + stride) << 16));
-      bytes = _mm_insert_epi16(bytes, load16(pb), 2);
-      bytes = _mm_insert_epi16(bytes, load16(pb + stride), 3);
-      const __m128i pairs =
-          _mm_unpacklo_epi8(_mm_unpacklo_epi8(bytes, _mm_srli_si128(bytes, 4)), zero);
-      const __m128i top32 = _mm_unpacklo_epi16(pairs, zero);     // p00 a, b; p01 a, b
-      const __m128i bottom32 = _mm_unpackhi_epi16(pairs, zero);  // p10 a, b; p11 a, b
-      const __m128d p00 = _mm_cvtepi32_pd(top32);
-      const __m128d p01 = _mm_cvtepi32_pd(_mm_shuffle_epi32(top32, _MM_SHUFFLE(3, 2, 3, 2)));
-      const __m128d p10 = _mm_cvtepi32_pd(bottom32);
-      const __m128d p11 = _mm_cvtepi32_pd(_mm_shuffle_epi32(bottom32, _MM_SHUFFLE(3, 2, 3, 2)));
-      const __m128d top = _mm_add_pd(p00, _mm_mul_pd(fx, _mm_sub_pd(p01, p00)));
-      const __m128d bottom = _mm_add_pd(p10, _mm_mul_pd(fx, _mm_sub_pd(p11, p10)));
-      _mm_storeu_pd(out + k, _mm_add_pd(top, _mm_mul_pd(fy, _mm_sub_pd(bottom, top))));
-    }
-    x = _mm_cvtsd_f64(position);
-    y = _mm_cvtsd_f64(_mm_unpackhi_pd(position, position));
-  }
-#endif
-  (void)cols;
-  (void)rows;
-  for (; k < count; ++k, x += sx, y += sy) out[k] = BilinearInside(base, stride, x, y);
-}
-
 // Least-squares line v = a + b t over samples k in [k0, k1] of `profile` at positions
 // `t[k]`; `positions` holds the sums of 1, t and t^2 over those k (CrossingGeometryFor).
 template <typename Sums>
@@ -249,8 +171,8 @@ bool CircleRefiner::SampleRay(const cv::Mat& gray, double cx, double cy, double 
   // Every sample is written below; resizing from the last ray's length (not from empty) spares
   // zero-filling them first (~1 % of a tracked frame's instructions).
   profile_.resize(static_cast<std::size_t>(count));
-  SampleSegmentInside(gray.ptr<std::uint8_t>(0), gray.step[0], gray.cols, gray.rows, x0, y0,
-                      step * dx, step * dy, count, profile_.data());
+  internal::SampleSegmentInside(gray.ptr<std::uint8_t>(0), gray.step[0], gray.cols, gray.rows, x0,
+                                y0, step * dx, step * dy, count, profile_.data());
   return profile_.size() >= 7;
 }
 
