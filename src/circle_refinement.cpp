@@ -1634,6 +1634,7 @@ bool CircleRefiner::Refine(const cv::Mat& gray, const Circle& initial, double ra
   out->edge_support = static_cast<double>(support) / n;
   out->mean_contrast = support > 0 ? contrast_sum / support : 0.0;
   out->converged = converged;
+  out->edge_sigma_px = sigma;
   return support >= 5 && out->edge_support >= options_.min_edge_support;
 }
 

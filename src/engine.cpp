@@ -338,6 +338,8 @@ constexpr double kMaxPartialArcFitSigmaPx = 1.5;
 // kLookPositionSigmaPx at any scale, the match outweighed fits 3..5 times closer to the truth
 // at large scales (approach seed 42: 1.15 px off median at r >= 28 px, P@1 0.925).
 constexpr double kFirstLookSigmaPerScale = kLookPositionSigmaPx;
+// Fits whose rim blur measures the first look's (Track::look_blur_sigma_px).
+constexpr int kLookBlurFits = 8;
 
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
@@ -424,6 +426,30 @@ bool SampleGrayAndGradient(const cv::Mat& gray, double x, double y, double* valu
   *value = (1 - fy) * top + fy * bottom;
   *gx = (1 - fy) * (r0[x0 + 1] - r0[x0]) + fy * (r1[x0 + 1] - r1[x0]);
   *gy = bottom - top;
+  return true;
+}
+
+// SampleGrayAndGradient of `gray` blurred by a Gaussian of about `sigma_px`, from five bilinear
+// samples (the point and four at +-d along each axis, equal weights: variance 0.4 d^2 per axis);
+// sigma_px <= 0: the point alone.
+bool SampleBlurredGrayAndGradient(const cv::Mat& gray, double x, double y, double sigma_px,
+                                  double* value, double* gx, double* gy) {
+  if (!(sigma_px > 0)) return SampleGrayAndGradient(gray, x, y, value, gx, gy);
+  const double d = sigma_px / std::sqrt(0.4);
+  constexpr int kTaps = 5;
+  const double tap_x[kTaps] = {0.0, -d, d, 0.0, 0.0};
+  const double tap_y[kTaps] = {0.0, 0.0, 0.0, -d, d};
+  double v_sum = 0.0, gx_sum = 0.0, gy_sum = 0.0;
+  for (int k = 0; k < kTaps; ++k) {
+    double v = 0.0, tx = 0.0, ty = 0.0;
+    if (!SampleGrayAndGradient(gray, x + tap_x[k], y + tap_y[k], &v, &tx, &ty)) return false;
+    v_sum += v;
+    gx_sum += tx;
+    gy_sum += ty;
+  }
+  *value = v_sum / kTaps;
+  *gx = gx_sum / kTaps;
+  *gy = gy_sum / kTaps;
   return true;
 }
 
@@ -599,7 +625,12 @@ struct Engine::Impl {
     std::vector<cv::Point2d> first_look_offsets;
     std::vector<double> first_look_values;
     double first_look_r = 0.0;  // px, the radius of that first circle
-    bool started = false;       // StartTrack has run (the first look is taken on the first start)
+    // px, the camera's blur around the first look: the mean rim blur (CircleCandidate::
+    // edge_sigma_px) of the marker's first kLookBlurFits refined fits after it was taken
+    // (LookBlurMatchSigmaPx); look_blur_fits counts them.
+    double look_blur_sigma_px = 0.0;
+    int look_blur_fits = 0;
+    bool started = false;  // StartTrack has run (the first look is taken on the first start)
     // The first look's offset, measured (CalibrateFirstLook): its matches on the marker's
     // well-supported fits, as (match - fit) centre in the look's own px and ln(match r / fit r).
     // An acquired marker's look is used (FirstLookMeasurement) only once they agree, and is
@@ -1860,6 +1891,17 @@ struct Engine::Impl {
       }
     }
     t->first_look_r = c.r;
+    t->look_blur_sigma_px = 0.0;
+    t->look_blur_fits = 0;
+  }
+
+  // Keeps up marker `t`'s look blur (Track::look_blur_sigma_px) from the rim blur of fit `d`.
+  static void MeasureLookBlur(Track* t, const CircleCandidate& d) {
+    if (t->first_look_values.empty() || t->look_blur_fits >= kLookBlurFits || !d.refined ||
+        !(d.edge_sigma_px > 0))
+      return;
+    ++t->look_blur_fits;
+    t->look_blur_sigma_px += (d.edge_sigma_px - t->look_blur_sigma_px) / t->look_blur_fits;
   }
 
   // Correlation of marker `t`'s first look with this frame's disc of centre (cx, cy) and radius
@@ -1883,11 +1925,22 @@ struct Engine::Impl {
   // when the marker has no first look, the fit leaves its bounds, or a disc it tried leaves the
   // frame or is saturated (a disc partly saturated is no longer a gain and offset away from
   // the look, and the fit would be drawn to the shifts that avoid its saturated pixels).
+  // px: the blur to add to this frame so that, at scale s, it matches marker `t`'s first look:
+  // the look holds the camera's blur sigma of its own frame, s sigma wide in this frame's
+  // pixels, so the frame needs sigma sqrt(s^2 - 1) more (none at s <= 1, or while the look's
+  // blur is not measured yet).
+  static double LookBlurMatchSigmaPx(const Track& t, double scale) {
+    return scale > 1.0 ? t.look_blur_sigma_px * std::sqrt(scale * scale - 1.0) : 0.0;
+  }
+
   bool FirstLookMatch(const Track& t, const Circle& start, Circle* matched,
                       double* correlation) const {
     if (t.first_look_values.empty() || !(start.r > 0)) return false;
     const double start_log_scale = std::log(start.r / t.first_look_r);
-    EnsureGrayAround(start.cx, start.cy, start.r * (1.0 + std::exp(kMaxAnchorScaleLogRatio)) + 2.0);
+    const double widest_scale = std::exp(start_log_scale + kMaxAnchorScaleLogRatio);
+    EnsureGrayAround(start.cx, start.cy,
+                     start.r * (1.0 + std::exp(kMaxAnchorScaleLogRatio)) + 2.0 +
+                         2.0 * LookBlurMatchSigmaPx(t, widest_scale));
     double cx = start.cx, cy = start.cy, log_scale = start_log_scale;
     // The gain and offset that map the disc at the start onto the look (the correlation's
     // invariants), refined with the centre and scale below.
@@ -1915,7 +1968,8 @@ struct Engine::Impl {
       for (std::size_t i = 0; i < t.first_look_values.size(); ++i) {
         const cv::Point2d& o = t.first_look_offsets[i];
         double value = 0.0, gx = 0.0, gy = 0.0;
-        if (!SampleGrayAndGradient(gray, cx + scale * o.x, cy + scale * o.y, &value, &gx, &gy))
+        if (!SampleBlurredGrayAndGradient(gray, cx + scale * o.x, cy + scale * o.y,
+                                          LookBlurMatchSigmaPx(t, scale), &value, &gx, &gy))
           return false;
         const double j[5] = {-gain * gx, -gain * gy, -gain * scale * (o.x * gx + o.y * gy), -value,
                              -1.0};
@@ -2558,6 +2612,7 @@ struct Engine::Impl {
             d.refined && rim_inside >= 1.0 &&
             std::abs(d.circle.r - expected_r) / expected_r <= kWholeDiscRadiusChange;
         CircleMeasurement m = MeasurementOf(d, t.filter.circle().r);
+        if (rim_inside >= 1.0 && !near_other) MeasureLookBlur(&t, d);
         if (rim_inside < 1.0) {
           const double cut_sigma_px = 2.0 * (1.0 - rim_inside) * d.circle.r;
           m.position_sigma_px = std::max(m.position_sigma_px, cut_sigma_px);

@@ -236,6 +236,7 @@ bool MarkerDetector::RefineCandidate(const CircleCandidate& raw, const cv::Rect&
   out->circle.cy += region.y;
   out->edge_support = fit.edge_support;
   out->fit_residual_px = fit.fit_residual_px;
+  out->edge_sigma_px = fit.edge_sigma_px;
   out->refined = true;
   if (hsv != nullptr) out->colour_score = hsv->ColourScore(out->circle);
   out->score = Score(*out, prior, prior_sigma_px, hsv != nullptr && colour_informative_);

@@ -12,6 +12,7 @@ struct CircleCandidate {
   double fill_ratio = 0.0;       // 0..1, component area / circle area (HSV)
   double edge_support = 0.0;     // 0..1, share of angles with a consistent edge (refinement)
   double fit_residual_px = 0.0;  // px, RMS geometric residual of the refined fit
+  double edge_sigma_px = 0.0;    // px, blur of the refined fit's rim (RefinedCircle); 0: unknown
   bool refined = false;          // true when circle comes from the sub-pixel refinement
   // HSV: > 0 when the component is a marker smeared along its motion during the exposure (a
   // capsule): the streak's length in px; circle is then its middle (the marker at

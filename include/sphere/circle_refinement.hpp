@@ -51,6 +51,9 @@ struct RefinedCircle {
   double edge_support = 0;     // 0..1, share of rays with an inlier edge of enough contrast
   double mean_contrast = 0;    // gray levels, mean |step| of the inlier edges
   bool converged = false;      // the geometric fit converged
+  // px, Gaussian sigma of the rim's transition measured by the final pass (lens, motion and
+  // codec blur; kShadedProfile only, else the options' psf_sigma_px)
+  double edge_sigma_px = 0;
 };
 
 class CircleRefiner {
