@@ -222,6 +222,16 @@ TEST_P(EngineApproachSeedTest, MeetsTheAccuracyTargetsWhileTheMarkerGrows) {
 INSTANTIATE_TEST_SUITE_P(Seeds, EngineApproachSeedTest, ::testing::Values(7u, 11u),
                          [](const auto& info) { return "seed" + std::to_string(info.param); });
 
+// The first look holds the camera's blur of its first frame; matched at scale s its blurred rim
+// is s times as wide as this frame's, and on a shaded ball the NCC match then slides towards the
+// light (seed 42: 0.48 px along the light at r 14..24 px, s 2..3.4, where the fits were 0.28 px
+// off; the look, at a sigma of 0.4 s px under the partial fit's 1.5 px, placed the marker:
+// median 0.412 px; seed 77 P@1 0.842, median 0.352 px; sphere_tracker on the rendered files).
+// The frame is now sampled blurred by the look's measured blur times sqrt(s^2 - 1) (engine.cpp,
+// LookBlurMatchSigmaPx): 0.339 and 0.203 px, P@1 1.000 on both. Held to issue 6's targets.
+INSTANTIATE_TEST_SUITE_P(LookBlurSeeds, EngineApproachSeedTest, ::testing::Values(42u, 77u),
+                         [](const auto& info) { return "seed" + std::to_string(info.param); });
+
 // The first look is taken on the circle the marker was started on. Started 1 px off (what an
 // automatic acquisition or a hand-placed circle gives: the sample's acquisition was 1.5 px off
 // on two of six markers), a look trusted for good carries that offset into every match, grown
