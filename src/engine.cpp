@@ -85,6 +85,26 @@ constexpr double kMinCoastFirstLookCorrelation = 0.2;
 // marker on a turn, where the constant-velocity prediction lags: with 0.15 r the estimates
 // trailed by 1.6 px on average, with 0.05 r by 0.2 px.
 constexpr double kBlurredFitSigmaRadii = 0.05;
+// A fast marker's look match that correlates below kWholeLookCorrelation (not the marker's whole
+// look) and lies farther than this share of its radius from the prediction is not taken. A weak
+// match has two causes: the smear changed (then the marker is where it was predicted, a right
+// match sits on the prediction) or the look slid onto something else (a partly hidden marker's
+// look onto its occluder or a neighbour, a smeared streak onto clutter of its shape). Measured on
+// the fast preset (seeds 3, 2019, 7, 11, 42, 23, 77: the 76 fast matches below 0.9 after the
+// first frames): the 57 right ones (< 2 px off) on a right prediction (< 2 px) lay within 0.31
+// radii of it, down to 0.72 correlation; the 3 right ones farther (0.72..1.04 radii) were off a
+// prediction itself 7..11 px off, two of them the frame after a wrong weak match had pulled it
+// there. The wrong ones (3..10 px off) on a right prediction lay 0.46..0.99 radii off it (seed
+// 3, frame 86: a marker 63 % visible matched at 0.78, 8 px off; its fit was fused with the match
+// at the look's 0.4 px, and coasting from there the marker was lost for 36 frames). A strong
+// match far from the prediction is left alone: that is a turn.
+// A correlation threshold alone (0.9) also refused the right weak matches of seed 2019 and lost
+// a marker there; a threshold in prediction sigmas did not separate either (the manoeuvre
+// adaptation had widened seed 3's prediction to 3.5 px, the wrong match at 2.3 sigmas, right ones
+// up to 3.4). Chosen among 0.3, 0.4, 0.5, 0.7 and 1.0 on those seeds: 0.7 and 1.0 kept seed 3's
+// match at 0.61 radii; 0.3 and 0.4 also refused weak matches at 0.3..0.48 radii on the first
+// frames of new markers, whose prediction has no velocity yet.
+constexpr double kMaxWeakLookOffPredictionRadii = 0.5;
 
 // A detection within this relative radius change of the filtered radius is a whole disc (the
 // same bound below which MeasurementOf does not inflate its sigma).
@@ -1598,6 +1618,13 @@ struct Engine::Impl {
     return Circle{area.x + x + half + (from.cx - cx), area.y + y + half + (from.cy - cy), from.r};
   }
 
+  // True when a fast marker's look match is too weak to be its whole look and too far from its
+  // prediction to be its smear changing (kMaxWeakLookOffPredictionRadii).
+  static bool IsStrayWeakLook(const Track& t, const Circle& matched, double correlation) {
+    return correlation < kWholeLookCorrelation &&
+           Distance(matched, t.filter.circle()) > kMaxWeakLookOffPredictionRadii * t.marker_r;
+  }
+
   bool MatchLastLook(const Track& t, Circle* matched, double* correlation) {
     if (t.look.empty() || t.search.area() == 0) return false;
     return MatchLook(t, t.look, t.look_centre, t.search, matched, correlation);
@@ -2446,7 +2473,8 @@ struct Engine::Impl {
         double correlation = 0.0;
         const bool found = MatchLastLook(t, &matched, &correlation);
         t.look_visibility = found ? correlation : 0.0;
-        if (found) {
+        const bool taken = found && !(fast && IsStrayWeakLook(t, matched, correlation));
+        if (taken) {
           // A fast marker's fit is seeded from the match, loosely: the fit is fused with the
           // match, so it must not lean on it. A slow marker's fit keeps the filter's prior
           // (a sharp disc's fit does not need the help, and the match only vetoes a fit
