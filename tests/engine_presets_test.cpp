@@ -340,6 +340,46 @@ TEST(EngineFastSeedThreeTest, AFastNewMarkerIsNotTakenByAFlatShapeItsLookCorrela
   EXPECT_TRUE(found) << "no marker " << kFastSeedThreeMarker << " in the fast preset, seed 3";
 }
 
+// The fast preset, seed 3, frame 86: marker 0 (r 15 px) passes 63 % visible behind marker 1,
+// and its last look matches there at 0.78, 8 px off a prediction that was 0.5 px right. Fused
+// with its fit at the look's 0.4 px, the match pulled the marker off; it coasted from there and
+// was not measured again until frame 122 (1 failure event, P@2 0.949 over 240 frames). A weak match
+// (below a whole look's 0.9) more than half a radius off the prediction is now not taken
+// (kMaxWeakLookOffPredictionRadii): the marker is within 0.9 px on every frame.
+constexpr int kFastSeedThreeCrossingFrames = 122;  // frames 0..121: until it was measured again
+constexpr int kFastSeedThreeCrossingMarker = 0;
+constexpr std::int64_t kFastSeedThreeCrossingFirst = 84;  // two frames before the weak match
+// px: issue 6's fast tolerance (P@2); 8..163 px off on every one of frames 86..121 before.
+constexpr double kMaxFastCrossingErrorPx = 2.0;
+
+TEST(EngineFastSeedThreeTest, APartlyHiddenMarkersWeakLookFarFromItsPredictionIsNotTaken) {
+  const testing::RenderedSequence seq =
+      testing::RenderPreset("fast", kFastSeedThreeCrossingFrames, 3);
+  const EngineRun run = RunEngine(seq);
+  std::cout << "fast seed 3, " << kFastSeedThreeCrossingFrames
+            << " frames: " << run.metrics.BriefReport() << "\n";
+  std::map<std::int64_t, Circle> truth;
+  for (const GroundTruthRow& g : seq.truth) {
+    if (g.id == kFastSeedThreeCrossingMarker && g.frame >= kFastSeedThreeCrossingFirst)
+      truth[g.frame] = g.circle;
+  }
+  ASSERT_EQ(truth.size(),
+            static_cast<std::size_t>(kFastSeedThreeCrossingFrames - kFastSeedThreeCrossingFirst));
+  int checked = 0;
+  for (const TrajectoryRow& r : run.rows) {
+    auto it = truth.find(r.frame);
+    if (r.id != kFastSeedThreeCrossingMarker || it == truth.end()) continue;
+    ASSERT_NE(r.status, MarkerStatus::kLost) << "frame " << r.frame;
+    EXPECT_LE(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy),
+              kMaxFastCrossingErrorPx)
+        << "frame " << r.frame;
+    ++checked;
+  }
+  EXPECT_EQ(checked, static_cast<int>(truth.size()));
+  EXPECT_EQ(run.metrics.failure_events, 0);
+  EXPECT_EQ(run.metrics.identity_switches, 0);
+}
+
 // The lowlight preset, seed 3: a light shirt and a light from almost above leave the wrists'
 // balls about as bright as the sleeve (rim step ~8 gray levels, 16-17 on seeds 2019 and 7);
 // their fits held ~0.38 of their rims, fell below the refiner's support, and the markers were
