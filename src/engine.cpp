@@ -599,7 +599,10 @@ struct Engine::Impl {
     std::vector<cv::Point2d> first_look_offsets;
     std::vector<double> first_look_values;
     double first_look_r = 0.0;  // px, the radius of that first circle
-    bool started = false;       // StartTrack has run (the first look is taken on the first start)
+    // The first look was taken on a dim start (IsDim): it is a measurement only where the
+    // marker is bright (FirstLookMeasurement), and no judge of dim candidates (StartTrack).
+    bool first_look_dim = false;
+    bool started = false;  // StartTrack has run (the first look is taken on the first start)
     // The first look's offset, measured (CalibrateFirstLook): its matches on the marker's
     // well-supported fits, as (match - fit) centre in the look's own px and ln(match r / fit r).
     // An acquired marker's look is used (FirstLookMeasurement) only once they agree, and is
@@ -992,7 +995,7 @@ struct Engine::Impl {
   // `t`'s first look at least at kMinCoastFirstLookCorrelation. True when that cannot be told:
   // the marker has no first look, or the disc leaves the frame or holds saturated pixels.
   bool LooksLikeFirstLook(const Track& t, const Circle& c) const {
-    if (t.first_look_values.empty() || !(t.first_look_r > 0)) return true;
+    if (t.first_look_values.empty() || !(t.first_look_r > 0) || t.first_look_dim) return true;
     EnsureGrayAround(c.cx, c.cy, 1.5 * t.marker_r + 2.0);
     const double correlation = FirstLookCorrelation(t, c.cx, c.cy, t.marker_r / t.first_look_r);
     return correlation == kNoFirstLookCorrelation || correlation >= kMinCoastFirstLookCorrelation;
@@ -1024,13 +1027,25 @@ struct Engine::Impl {
     track->has_turn_velocity = false;
     track->left_frame = false;
     track->appearance = RelativeDiscMean(circle);
-    // The first look is a reference only where the marker is seen well: not on a dim start,
-    // whose shaded limb has sunk into the noise (IsDim), nor later, where the filter's circle
-    // it would be centred on carries the error of the dim frames (brightness preset, seeds 7
-    // and 11: taken at the first bright, whole fit after them, 0.3..0.8 px off, and every match
-    // carried that offset: seed 11 P@1 0.992 -> 0.987).
-    if (!track->started && !IsDim(*track, circle)) {
+    // The first look is taken on the first start, dim or not, and not later, where the
+    // filter's circle it would be centred on carries the error of the dim frames (brightness
+    // preset, seeds 7 and 11: taken at the first bright, whole fit after them, 0.3..0.8 px off,
+    // and every match carried that offset: seed 11 P@1 0.992 -> 0.987). Centred on the fit
+    // instead, it is no better: on brightness seed 3 marker 4's first bright, whole,
+    // well-supported fit comes at frame 117, inside the 80 frames (72..150) where its fits grow
+    // 1.2 px onto the sleeve's outline and shift 1.6 px; seed 23's marker 0 never has one.
+    // A dim start's look is the start's circle (Init's: the marker) in a dim frame, where the
+    // shaded limb has sunk into the noise; matched where the marker is bright, its centre was
+    // 0.2..0.6 px from the truth on seed 3's marker 4 at frames 72..117, where the fits were
+    // 0.3..0.8 px off and growing. But judging candidates by it (LooksLikeFirstLook, the coasting
+    // look's worst quarter), mostly in dim frames, refused the right ones: lowlight seed 3, markers
+    // 2 and 5 on the sleeve, 15 -> 23 and 15 -> 22 frames > 1 px (P@1 0.947 -> 0.933). So it is
+    // used only as the bright frames' measurement (first_look_dim). Brightness P@1 seeds 3 / 7 / 11
+    // / 23 / 77 / 2019 / 42: 0.915 / 0.985 / 0.994 / 0.906 / 0.990 / 0.997 / 1.000 without it,
+    // 0.942 / 0.995 / 0.995 / 0.912 / 0.995 / 0.995 / 1.000 with it; lowlight byte-identical.
+    if (!track->started) {
       StoreFirstLook(track, circle);
+      track->first_look_dim = IsDim(*track, circle);
       track->first_look_sample_count = 0;
       track->first_look_calibrated = false;
       track->first_look_disagreement_px = -1.0;
@@ -1782,9 +1797,10 @@ struct Engine::Impl {
     // visible, matched 5 px off and the update reversed its velocity). Its hidden part does not
     // follow the look's gain and offset: the same worst-quarter residual of the first look that
     // refuses partly hidden first-look matches (kMaxFirstLookQuadrantResidual) refuses it. A
-    // marker without a first look (a dim one: lowlight preset, seed 3, every coasting match) is
+    // marker whose first look is missing or dim (first_look_dim: lowlight preset, seed 3, every
+    // coasting match) is
     // left to the whole-last-fit and distance gates.
-    if (!t->first_look_values.empty() &&
+    if (!t->first_look_values.empty() && !t->first_look_dim &&
         FirstLookWorstQuadrantResidual(*t, Circle{matched.cx, matched.cy, t->marker_r}) >
             kMaxFirstLookQuadrantResidual)
       return false;
