@@ -340,6 +340,36 @@ TEST(EngineFastSeedThreeTest, AFastNewMarkerIsNotTakenByAFlatShapeItsLookCorrela
   EXPECT_TRUE(found) << "no marker " << kFastSeedThreeMarker << " in the fast preset, seed 3";
 }
 
+// The brightness preset, seed 3: marker 4, a wrist ball, starts at gain 0.15, so dim. From
+// frame 72 (gain 0.8) to 150 the ball's dark limb meets a sleeve as dark, and its fits take
+// the sleeve's outline 2.9 px beyond the rim as theirs: 1.2 px large, 1.6 px off, on edge
+// support and residuals that look sound. Its first bright, whole, well-supported fit comes only
+// at frame 117, inside that span, so no look taken later is free of the bias. The look of its
+// dim start (Init's circle) is, and measures it where it is bright (first_look_dim): marker 4
+// held 74 of its 240 frames > 1 px without it (P@1 0.69 on sphere_synth's clip), 41 with it
+// (0.83).
+constexpr int kBrightnessSeedThreeMarker = 4;
+// Halfway between the 0.69 without and the 0.83 with (this test's rendering: 0.829), so that
+// a rendering's frame-to-frame noise does not decide it.
+constexpr double kMinDimStartMarkerPrecisionAt1Px = 0.76;
+
+TEST(EngineBrightnessSeedThreeTest, AMarkerStartedDimIsMeasuredByItsStartsLookOnceBright) {
+  const testing::RenderedSequence seq = testing::RenderPreset("brightness", kFramesPerPreset, 3);
+  const SequenceMetrics m = RunEngine(seq).metrics;
+  std::cout << "brightness seed 3: " << m.BriefReport() << "\n";
+  bool found = false;
+  for (const MarkerMetrics& mm : m.markers) {
+    if (mm.gt_id != kBrightnessSeedThreeMarker) continue;
+    found = true;
+    EXPECT_EQ(mm.output_id, kBrightnessSeedThreeMarker);
+    EXPECT_EQ(mm.failure_events, 0);
+    EXPECT_GE(mm.precision_at_1px, kMinDimStartMarkerPrecisionAt1Px);
+  }
+  EXPECT_TRUE(found) << "no marker " << kBrightnessSeedThreeMarker
+                     << " in the brightness preset, seed 3";
+  EXPECT_EQ(m.identity_switches, 0);
+}
+
 // The lowlight preset, seed 3: a light shirt and a light from almost above leave the wrists'
 // balls about as bright as the sleeve (rim step ~8 gray levels, 16-17 on seeds 2019 and 7);
 // their fits held ~0.38 of their rims, fell below the refiner's support, and the markers were
