@@ -1997,20 +1997,26 @@ struct Engine::Impl {
     return sums.Score();
   }
 
+  // px: the blur to add to this frame so that, at scale s, it matches marker `t`'s first look:
+  // the look holds the camera's blur sigma of its own frame, s sigma wide in this frame's
+  // pixels, so the frame needs sigma sqrt(s^2 - 1) more (none at s <= 1, or while the look's
+  // blur is not measured yet). None for a look taken on a dim start (first_look_dim): its
+  // shaded limb sank into the noise of its frame, and matched where the marker is bright its
+  // scale comes out 8-14 % large on a marker that did not grow (brightness seed 3, marker 4:
+  // r +0.8..1.5 px), so s there is the look's own error, not growth; blurring by it cost that
+  // marker P@1 0.829 -> 0.742 (brightness s3 0.942 -> 0.926, s2019 0.995 -> 0.993, s7 0.995 ->
+  // 0.997).
+  static double LookBlurMatchSigmaPx(const Track& t, double scale) {
+    if (!(scale > 1.0) || t.first_look_dim) return 0.0;
+    return t.look_blur_sigma_px * std::sqrt(scale * scale - 1.0);
+  }
+
   // The circle where marker `t`'s first look, shifted and scaled, correlates best with this
   // frame, fitted from `start` (kFirstLookMaxIterations: the correlation of a shaded disc is
   // smooth and single-peaked within about a radius of its centre), and that correlation; false
   // when the marker has no first look, the fit leaves its bounds, or a disc it tried leaves the
   // frame or is saturated (a disc partly saturated is no longer a gain and offset away from
   // the look, and the fit would be drawn to the shifts that avoid its saturated pixels).
-  // px: the blur to add to this frame so that, at scale s, it matches marker `t`'s first look:
-  // the look holds the camera's blur sigma of its own frame, s sigma wide in this frame's
-  // pixels, so the frame needs sigma sqrt(s^2 - 1) more (none at s <= 1, or while the look's
-  // blur is not measured yet).
-  static double LookBlurMatchSigmaPx(const Track& t, double scale) {
-    return scale > 1.0 ? t.look_blur_sigma_px * std::sqrt(scale * scale - 1.0) : 0.0;
-  }
-
   bool FirstLookMatch(const Track& t, const Circle& start, Circle* matched,
                       double* correlation) const {
     if (t.first_look_values.empty() || !(start.r > 0)) return false;
