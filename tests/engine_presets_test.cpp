@@ -46,6 +46,27 @@ EngineRun RunEngine(const testing::RenderedSequence& seq, const Engine::Options&
   return run;
 }
 
+// Marker `id` of `run` is output on every frame `first`..`last` of `seq`, never lost there and
+// within `max_error_px` of its truth (a failure names the frame).
+void ExpectMarkerFollowedWithin(const testing::RenderedSequence& seq, const EngineRun& run, int id,
+                                std::int64_t first, std::int64_t last, double max_error_px) {
+  std::map<std::int64_t, Circle> truth;
+  for (const GroundTruthRow& g : seq.truth) {
+    if (g.id == id && g.frame >= first && g.frame <= last) truth[g.frame] = g.circle;
+  }
+  ASSERT_EQ(truth.size(), static_cast<std::size_t>(last - first + 1));
+  std::size_t checked = 0;
+  for (const TrajectoryRow& r : run.rows) {
+    const auto it = truth.find(r.frame);
+    if (r.id != id || it == truth.end()) continue;
+    EXPECT_NE(r.status, MarkerStatus::kLost) << "frame " << r.frame;
+    EXPECT_LE(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy), max_error_px)
+        << "frame " << r.frame;
+    ++checked;
+  }
+  EXPECT_EQ(checked, truth.size());
+}
+
 // Median centre error over the rows that are not lost and for which `keep(row, truth circle)`
 // holds; NaN when no row qualifies.
 template <typename Keep>
@@ -368,24 +389,8 @@ TEST(EngineFastSeedThreeTest, APartlyHiddenMarkersWeakLookFarFromItsPredictionIs
   const EngineRun run = RunEngine(seq);
   std::cout << "fast seed 3, " << kFastSeedThreeCrossingFrames
             << " frames: " << run.metrics.BriefReport() << "\n";
-  std::map<std::int64_t, Circle> truth;
-  for (const GroundTruthRow& g : seq.truth) {
-    if (g.id == kFastSeedThreeCrossingMarker && g.frame >= kFastSeedThreeCrossingFirst)
-      truth[g.frame] = g.circle;
-  }
-  ASSERT_EQ(truth.size(),
-            static_cast<std::size_t>(kFastSeedThreeCrossingFrames - kFastSeedThreeCrossingFirst));
-  int checked = 0;
-  for (const TrajectoryRow& r : run.rows) {
-    auto it = truth.find(r.frame);
-    if (r.id != kFastSeedThreeCrossingMarker || it == truth.end()) continue;
-    ASSERT_NE(r.status, MarkerStatus::kLost) << "frame " << r.frame;
-    EXPECT_LE(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy),
-              kMaxFastCrossingErrorPx)
-        << "frame " << r.frame;
-    ++checked;
-  }
-  EXPECT_EQ(checked, static_cast<int>(truth.size()));
+  ExpectMarkerFollowedWithin(seq, run, kFastSeedThreeCrossingMarker, kFastSeedThreeCrossingFirst,
+                             kFastSeedThreeCrossingFrames - 1, kMaxFastCrossingErrorPx);
   EXPECT_EQ(run.metrics.failure_events, 0);
   EXPECT_EQ(run.metrics.identity_switches, 0);
 }
@@ -448,22 +453,7 @@ TEST(EngineExitsSeedThreeTest, ANewMarkerFittedFarFromItsStrongLookIsPlacedByThe
   constexpr std::int64_t kStartFrames = 12;
   const testing::RenderedSequence seq = testing::RenderPreset("exits", kFramesPerPreset, 3);
   const EngineRun run = RunEngine(seq);
-  std::map<std::int64_t, Circle> truth;
-  for (const GroundTruthRow& g : seq.truth) {
-    if (g.id == kMarker && g.frame >= 1 && g.frame <= kStartFrames) truth[g.frame] = g.circle;
-  }
-  ASSERT_EQ(truth.size(), static_cast<std::size_t>(kStartFrames));
-  int checked = 0;
-  for (const TrajectoryRow& r : run.rows) {
-    auto it = truth.find(r.frame);
-    if (r.id != kMarker || it == truth.end()) continue;
-    ASSERT_NE(r.status, MarkerStatus::kLost) << "frame " << r.frame;
-    EXPECT_LE(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy),
-              kMaxStartErrorPx)
-        << "frame " << r.frame;
-    ++checked;
-  }
-  EXPECT_EQ(checked, kStartFrames);
+  ExpectMarkerFollowedWithin(seq, run, kMarker, 1, kStartFrames, kMaxStartErrorPx);
   std::cout << "exits seed 3: " << run.metrics.BriefReport() << "\n";
   EXPECT_GE(run.metrics.precision_at_1px, kMinPrecisionAt1Px);  // 0.983 (0.952 before)
   EXPECT_EQ(run.metrics.failure_events, 0);
@@ -524,23 +514,8 @@ TEST(EngineExitsSeed42Test, ASmearedMarkerMeasuredByItsLookAloneDoesNotDriftOnto
   const EngineRun run = RunEngine(seq);
   std::cout << "exits seed 42, " << kLastLookOnlyFrame + 1
             << " frames: " << run.metrics.BriefReport() << "\n";
-  std::map<std::int64_t, Circle> truth;
-  for (const GroundTruthRow& g : seq.truth) {
-    if (g.id == kMarker && g.frame >= kFirstLookOnlyFrame && g.frame <= kLastLookOnlyFrame)
-      truth[g.frame] = g.circle;
-  }
-  ASSERT_EQ(truth.size(), static_cast<std::size_t>(kLastLookOnlyFrame - kFirstLookOnlyFrame + 1));
-  int checked = 0;
-  for (const TrajectoryRow& r : run.rows) {
-    auto it = truth.find(r.frame);
-    if (r.id != kMarker || it == truth.end()) continue;
-    ASSERT_NE(r.status, MarkerStatus::kLost) << "frame " << r.frame;
-    EXPECT_LE(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy),
-              kMaxLookOnlyErrorPx)
-        << "frame " << r.frame;
-    ++checked;
-  }
-  EXPECT_EQ(checked, static_cast<int>(truth.size()));
+  ExpectMarkerFollowedWithin(seq, run, kMarker, kFirstLookOnlyFrame, kLastLookOnlyFrame,
+                             kMaxLookOnlyErrorPx);
   EXPECT_GE(run.metrics.precision_at_1px, kMinPrecisionAt1Px);
   EXPECT_EQ(run.metrics.identity_switches, 0);
 }
