@@ -1891,8 +1891,7 @@ struct Engine::Impl {
     // follow the look's gain and offset: the same worst-quarter residual of the first look that
     // refuses partly hidden first-look matches (kMaxFirstLookQuadrantResidual) refuses it. A
     // marker whose first look is missing or dim (first_look_dim: lowlight preset, seed 3, every
-    // coasting match) is
-    // left to the whole-last-fit and distance gates.
+    // coasting match) is left to the whole-last-fit and distance gates.
     if (!t->first_look_values.empty() && !t->first_look_dim &&
         FirstLookWorstQuadrantResidual(*t, Circle{matched.cx, matched.cy, t->marker_r}) >
             kMaxFirstLookQuadrantResidual)
@@ -2989,18 +2988,20 @@ struct Engine::Impl {
 
   // The cost of lost marker `t` taking candidate `d` back (kForbiddenCost where it may not):
   // nearest to where it was lost, of its size and look. Identity across a loss rests on it.
+  // (Geometric tests first: MayBeLostMarker asks it of every acquisition candidate, and the
+  // look tests sample the frame.)
   double ReacquisitionCost(const Track& t, const CircleCandidate& d, double time_s) const {
-    if (SeenInPlaceWhileOut(t, d.circle)) return kForbiddenCost;
     const double radius_ratio = d.circle.r / std::max(0.5, t.lost_anchor.r);
     if (std::abs(std::log(radius_ratio)) > options.max_reacquire_radius_log_ratio)
       return kForbiddenCost;
-    if (!LooksLike(t, d)) return kForbiddenCost;
-    if (t.left_frame && !LooksLikeFirstLook(t, d.circle)) return kForbiddenCost;
     const double reach = ReachPx(t, time_s);
     const double distance = Distance(d.circle, t.lost_anchor);
     if (distance > reach) return kForbiddenCost;
     if (t.left_frame && BorderDistancePx(d.circle) > EntryMarginPx(t, time_s))
       return kForbiddenCost;
+    if (SeenInPlaceWhileOut(t, d.circle)) return kForbiddenCost;
+    if (!LooksLike(t, d)) return kForbiddenCost;
+    if (t.left_frame && !LooksLikeFirstLook(t, d.circle)) return kForbiddenCost;
     return distance / reach + std::abs(std::log(radius_ratio)) + (1.0 - d.score);
   }
 

@@ -82,17 +82,14 @@ __attribute__((target("avx2"))) int SampleSegmentInsideAvx2(const std::uint8_t* 
   return k;
 }
 #endif
+}  // namespace
 
-// out[k] = BilinearInside at (x0, y0) moved k times by (sx, sy), each move one addition as in
-// a scalar loop, every sample inside [0, cols - 1) x [0, rows - 1).
-//
-// With SSE2, two samples per step in the same IEEE operations on the same operands (the pixel
-// differences, integers, are exact as doubles; baseline x86-64 has no FMA to fuse them), so
-// the profile is bit-identical to BilinearInside's. Why: the scalar loop was 42 instructions
-// a sample, a quarter of the tracking thread's, most of them conversions of each pixel and
+// With SSE2, two samples per step in the same IEEE operations on the same operands as
+// BilinearInside (the pixel differences, integers, are exact as doubles; baseline x86-64 has no
+// FMA to fuse them), so the profile is bit-identical. Why: the scalar loop was 42 instructions a
+// sample, a quarter of the tracking thread's, most of them conversions of each pixel and
 // coordinate between int and double, which two lanes share. Offsets are computed with 16-bit
 // multiplies: only for images and strides below 32768 (else the scalar loop).
-}  // namespace
 
 void SampleSegmentInside(const std::uint8_t* base, std::size_t stride, int cols, int rows,
                          double x0, double y0, double sx, double sy, int count, double* out,
