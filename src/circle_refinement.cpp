@@ -1234,8 +1234,14 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
     // The robust scale settles within a few iterations; the median costs more than the rest.
     if (it < 3) scale = std::max(kMadToSigma * median_abs_residual(c), scale_floor);
     const double cutoff = kTukeyC * scale;
-    Eigen::Matrix3d jtj = Eigen::Matrix3d::Zero();
-    Eigen::Vector3d jtr = Eigen::Vector3d::Zero();
+    // The normal equations J^T W J and J^T W r of the rows j = (-ex / d, -ey / d, -1), summed
+    // as plain scalars: the lower triangle only (all LDLT reads) and the -1 column folded in.
+    // Why: Eigen's 3x3 outer product per edge point was ~90 M of the tracking thread's 2002 M
+    // instructions on the athlete sample (callgrind); each sum here is the same product
+    // (w j_a) j_b added in the same order (w (-1) and w (-1) (-1) are exact), so the matrices,
+    // and every fit, are bit for bit what they were.
+    double jtj00 = 0, jtj10 = 0, jtj11 = 0, jtj20 = 0, jtj21 = 0, jtj22 = 0;
+    double jtr0 = 0, jtr1 = 0, jtr2 = 0;
     int used = 0;
     double sum_weight = 0;
     for (const Ray& ray : rays_) {
@@ -1248,12 +1254,24 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
       if (std::abs(res) >= cutoff) continue;
       const double u = res / cutoff;
       const double w = p.weight * (1 - u * u) * (1 - u * u);
-      const Eigen::Vector3d j(-ex / d, -ey / d, -1.0);
-      jtj.noalias() += w * j * j.transpose();
-      jtr.noalias() += w * res * j;
+      const double j0 = -ex / d, j1 = -ey / d;
+      const double wj0 = w * j0, wj1 = w * j1;
+      jtj00 += wj0 * j0;
+      jtj10 += wj1 * j0;
+      jtj11 += wj1 * j1;
+      jtj20 -= wj0;
+      jtj21 -= wj1;
+      jtj22 += w;
+      const double wres = w * res;
+      jtr0 += wres * j0;
+      jtr1 += wres * j1;
+      jtr2 -= wres;
       sum_weight += w;
       ++used;
     }
+    Eigen::Matrix3d jtj;
+    jtj << jtj00, jtj10, jtj20, jtj10, jtj11, jtj21, jtj20, jtj21, jtj22;
+    Eigen::Vector3d jtr(jtr0, jtr1, jtr2);
     if (used < 5) return false;
     if (radius_sigma_px > 0) {
       // In units of unit-weight edge points of the current robust scale, but the edge points'
