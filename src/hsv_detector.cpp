@@ -14,6 +14,11 @@
 
 #include <opencv2/imgproc.hpp>
 
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+#include <immintrin.h>
+#define SPHERE_HAVE_AVX2_PATH 1
+#endif
+
 #include "sphere/frame_format.hpp"
 #include "sphere/internal/detector_checks.hpp"
 #include "sphere/internal/scratch_mat.hpp"
@@ -95,6 +100,9 @@ const std::vector<std::uint8_t>& SaturationByMaxMin() {
   return table;
 }
 
+// Bytes a 4-byte gather at the table's last entry reads past it.
+constexpr std::size_t kGatherSlack = 3;
+
 // The verdict table (see MaxMinMask) of `sig`, which passes every hue: only S and V decide.
 // One table per distinct signature in the process, shared by its detectors. Why: an engine
 // builds ~80 HsvDetectors of a handful of signatures, and a 64 KB table each was ~1300 page
@@ -109,7 +117,9 @@ std::shared_ptr<const std::vector<std::uint8_t>> SharedMaxMinMatch(const HsvSign
   const std::lock_guard<std::mutex> lock(mutex);
   if (auto shared = tables[key].lock()) return shared;
   const std::vector<std::uint8_t>& saturation = SaturationByMaxMin();
-  auto match = std::make_shared<std::vector<std::uint8_t>>(saturation.size(), 0);
+  // kGatherSlack zero bytes past the last entry: the AVX2 loop reads each verdict as the low
+  // byte of a 4-byte gather.
+  auto match = std::make_shared<std::vector<std::uint8_t>>(saturation.size() + kGatherSlack, 0);
   for (int hi = 0; hi < 256; ++hi) {
     for (int lo = 0; lo <= hi; ++lo) {
       const auto i = static_cast<std::size_t>(hi * 256 + lo);
@@ -128,12 +138,70 @@ std::shared_ptr<const std::vector<std::uint8_t>> SharedMaxMinMatch(const HsvSign
 // max channel and S a function of the max and the min, so a pixel's verdict is
 // match[max * 256 + min] (255 or 0). Why: the HSV conversion of each search window, whose hue
 // a gray marker's signature never reads, was 6 % of the tracking thread's instructions.
+#if defined(SPHERE_HAVE_AVX2_PATH)
+// Whether this CPU runs AVX2, asked once (MaxMinMask picks its eight-pixel loop by it).
+const bool kCpuHasAvx2 = [] {
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx2") != 0;
+}();
+
+// MaxMinMask's verdicts of one row eight pixels at a time, while the 16-byte loads stay inside
+// the row's pixels; returns how many pixels it wrote. The same integers as the scalar loop: the
+// channels spread to 32-bit lanes, their max and min, the index max * 256 + min and the table's
+// byte there (a gather of 4 bytes, of which the low one is kept). Why: the scalar loop, three
+// byte loads, four compares and a dependent table load per pixel, was ~5 % of the tracking
+// thread's instructions on the athlete sample (callgrind, 107 M of 2002 M).
+__attribute__((target("avx2"))) int MaxMinMaskRowAvx2(const std::uint8_t* p, int cols,
+                                                      const std::uint8_t* table, std::uint8_t* m) {
+  // In each 128-bit lane: pixels 0..3 of the lane's 12 bytes, one channel per 32-bit slot.
+  const __m256i blue = _mm256_setr_epi8(0, -1, -1, -1, 3, -1, -1, -1, 6, -1, -1, -1, 9, -1, -1, -1,
+                                        0, -1, -1, -1, 3, -1, -1, -1, 6, -1, -1, -1, 9, -1, -1, -1);
+  const __m256i green =
+      _mm256_setr_epi8(1, -1, -1, -1, 4, -1, -1, -1, 7, -1, -1, -1, 10, -1, -1, -1, 1, -1, -1, -1,
+                       4, -1, -1, -1, 7, -1, -1, -1, 10, -1, -1, -1);
+  const __m256i red = _mm256_setr_epi8(2, -1, -1, -1, 5, -1, -1, -1, 8, -1, -1, -1, 11, -1, -1, -1,
+                                       2, -1, -1, -1, 5, -1, -1, -1, 8, -1, -1, -1, 11, -1, -1, -1);
+  // The low byte of each 32-bit verdict, packed into the lane's first four bytes.
+  const __m256i low_bytes =
+      _mm256_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, 0, 4, 8, 12, -1,
+                       -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1);
+  const auto* verdicts = reinterpret_cast<const int*>(table);
+  int x = 0;
+  // Pixels x..x+7 load bytes 3x .. 3x+27: inside the row's 3 cols bytes while x + 10 <= cols.
+  for (; x + 10 <= cols; x += 8, p += 24) {
+    const __m128i first = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p));
+    const __m128i second = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 12));
+    const __m256i pixels = _mm256_inserti128_si256(_mm256_castsi128_si256(first), second, 1);
+    const __m256i b = _mm256_shuffle_epi8(pixels, blue);
+    const __m256i g = _mm256_shuffle_epi8(pixels, green);
+    const __m256i r = _mm256_shuffle_epi8(pixels, red);
+    const __m256i hi = _mm256_max_epi32(b, _mm256_max_epi32(g, r));
+    const __m256i lo = _mm256_min_epi32(b, _mm256_min_epi32(g, r));
+    const __m256i index = _mm256_or_si256(_mm256_slli_epi32(hi, 8), lo);
+    const __m256i gathered = _mm256_i32gather_epi32(verdicts, index, 1);
+    const __m256i packed = _mm256_shuffle_epi8(gathered, low_bytes);
+    const auto lane0 = static_cast<std::uint32_t>(_mm256_extract_epi32(packed, 0));
+    const auto lane1 = static_cast<std::uint32_t>(_mm256_extract_epi32(packed, 4));
+    const std::uint64_t eight = lane0 | (static_cast<std::uint64_t>(lane1) << 32);
+    std::memcpy(m + x, &eight, sizeof(eight));
+  }
+  return x;
+}
+#endif
+
 void MaxMinMask(const cv::Mat& bgr, const std::vector<std::uint8_t>& match, cv::Mat* mask) {
   const std::uint8_t* table = match.data();
   for (int y = 0; y < bgr.rows; ++y) {
     const std::uint8_t* p = bgr.ptr<std::uint8_t>(y);
     std::uint8_t* m = mask->ptr<std::uint8_t>(y);
-    for (int x = 0; x < bgr.cols; ++x, p += 3) {
+    int x = 0;
+#if defined(SPHERE_HAVE_AVX2_PATH)
+    if (kCpuHasAvx2) {
+      x = MaxMinMaskRowAvx2(p, bgr.cols, table, m);
+      p += 3 * x;
+    }
+#endif
+    for (; x < bgr.cols; ++x, p += 3) {
       const int hi = std::max(p[0], std::max(p[1], p[2]));
       const int lo = std::min(p[0], std::min(p[1], p[2]));
       m[x] = table[hi * 256 + lo];

@@ -373,6 +373,52 @@ TEST(HsvDetectorTest, EveryHueSignatureMaskEqualsTheHsvConversionsOverAllColours
   }
 }
 
+// The same over all 2^24 colours, asked of search-window-sized regions (under the 2^16 pixels
+// up to which the verdict table is read straight from BGR, eight pixels at a time where AVX2
+// runs): every band of rows whole, and again without its first and last three columns so the
+// rows end on each remainder of the eight-pixel loop. Zero mismatches: the engine's CSVs must
+// not move.
+TEST(HsvDetectorTest, WindowMasksEqualTheHsvConversionsOverAllColours) {
+  cv::Mat all(4096, 4096, CV_8UC3);
+  for (int i = 0; i < 1 << 24; ++i) {
+    all.at<cv::Vec3b>(i >> 12, i & 4095) =
+        cv::Vec3b(static_cast<std::uint8_t>(i & 255), static_cast<std::uint8_t>((i >> 8) & 255),
+                  static_cast<std::uint8_t>(i >> 16));
+  }
+  cv::Mat hsv;
+  cv::cvtColor(all, hsv, cv::COLOR_BGR2HSV);
+  const HsvSignature signatures[] = {
+      HsvSignature{},                         // the default gray marker's
+      HsvSignature{0, 179, 30, 200, 0, 255},  // a saturation band
+      HsvSignature{0, 179, 0, 255, 1, 254},   // every saturation, V without its ends
+  };
+  constexpr int kBandRows = 15;  // 15 x 4096 = 61440 pixels, under the table's 65536
+  constexpr long kMaxMismatches = 0;
+  for (const HsvSignature& sig : signatures) {
+    HsvDetector::Options o;
+    o.signature = sig;
+    HsvDetector d(o);
+    long mismatches = 0;
+    for (int inset = 0; inset <= 3; inset += 3) {
+      for (int y0 = 0; y0 < all.rows; y0 += kBandRows) {
+        const cv::Rect band(inset, y0, all.cols - 2 * inset, std::min(kBandRows, all.rows - y0));
+        d.ComputeMask(all, band);
+        const cv::Mat& mask = d.signature_mask();
+        ASSERT_EQ(mask.size(), band.size());
+        for (int y = 0; y < band.height; ++y) {
+          const cv::Vec3b* p = hsv.ptr<cv::Vec3b>(band.y + y) + band.x;
+          const std::uint8_t* m = mask.ptr<std::uint8_t>(y);
+          for (int x = 0; x < band.width; ++x) {
+            mismatches += sig.Contains(p[x][0], p[x][1], p[x][2]) != (m[x] != 0);
+          }
+        }
+      }
+    }
+    EXPECT_LE(mismatches, kMaxMismatches) << "sat " << sig.sat_min << ".." << sig.sat_max
+                                          << ", val " << sig.val_min << ".." << sig.val_max;
+  }
+}
+
 // Detectors share one verdict table per signature (SharedMaxMinMatch in the .cpp). Detectors
 // of two signatures alive at once, one built while another of its signature lives, and one
 // built after the last of its signature is gone must each keep their own signature's
