@@ -1236,10 +1236,11 @@ bool CircleRefiner::FitCircle(const Circle& initial, double radius_sigma_px, Cir
     const double cutoff = kTukeyC * scale;
     // The normal equations J^T W J and J^T W r of the rows j = (-ex / d, -ey / d, -1), summed
     // as plain scalars: the lower triangle only (all LDLT reads) and the -1 column folded in.
-    // Why: Eigen's 3x3 outer product per edge point was ~90 M of the tracking thread's 2002 M
-    // instructions on the athlete sample (callgrind); each sum here is the same product
-    // (w j_a) j_b added in the same order (w (-1) and w (-1) (-1) are exact), so the matrices,
-    // and every fit, are bit for bit what they were.
+    // Why: it skips the products by the constant -1 and the upper triangle (callgrind, athlete
+    // sample: the tracking thread 2001.7 -> 1996.5 M instructions; the loop is bound by its
+    // divisions and the select's square roots, not by these sums). Each sum is the same
+    // product (w j_a) j_b added in the same order (w (-1) and w (-1) (-1) are exact), so the
+    // matrices, and every fit, are bit for bit what they were.
     double jtj00 = 0, jtj10 = 0, jtj11 = 0, jtj20 = 0, jtj21 = 0, jtj22 = 0;
     double jtr0 = 0, jtr1 = 0, jtr2 = 0;
     int used = 0;
