@@ -60,6 +60,16 @@ constexpr double kManoeuvreLookCorrelation = 0.7;
 // the score of any measurement (MeasurementCost): the filter's gate (chi^2, 3 dof, 0.999: ~4
 // sigma) then spans about a radius around the prediction.
 constexpr double kTightCoastSigmaRadii = 0.3;
+// LeaveAmbiguousTakeBacksOut: least margin (in MeasurementCost's units, -2 ln of a likelihood
+// ratio: 2 is a ratio of e) by which a coasting marker's take-back of a candidate must beat the
+// assignment with another coasting marker in its place. Measured on the occlusion preset (15
+// renderings: seeds 2019, 7, 11, 3, 42, 5, 13, 21, 99, 101, 202, 303 and 3, 42, 11 re-encoded):
+// the wrong take-backs (seeds 202 and 21, 11 re-encoded) beat the swap by 0.11..1.52, the right
+// ones by 0.79..6.9. Chosen among 1, 2 and 4: 1 left seed 202's switch (taken at 1.25 a frame
+// later); 4 delayed right take-backs by up to 8 frames (seed 21: P@1 0.983 -> 0.973, a failure
+// event more; seed 11: 0.988 -> 0.982); 2 delays them by at most 2 frames (seed 21: a failure
+// event of one frame at 59 % visible, P@1 0.983 -> 0.981).
+constexpr double kAmbiguousTakeBackCost = 2.0;
 // A coasting marker is taken back only by a candidate whose disc, at the marker's whole-disc
 // size, correlates with the marker's first look at least this much (LooksLikeFirstLook). The
 // coast's window grows by coast_drift_px_s around a prediction whose velocity may have been set
@@ -688,6 +698,9 @@ struct Engine::Impl {
     double lost_speed_px_s = 0.0;  // px/s, its filtered speed when it was lost
     // Whether its last fit showed the whole disc of its size, inside the frame (FindCoastingLook).
     bool last_fit_whole = false;
+    // This frame's candidate for this coasting marker is one that another coasting marker
+    // explains about as well (LeaveAmbiguousTakeBacksOut): it coasts on, by fit and by look.
+    bool take_back_ambiguous = false;
     // While it is out of the frame: where whole discs were seen on the frames since (the last
     // kSeenWhileOutCapacity places; Reacquire: what is seen again in place is scenery).
     std::array<Circle, kSeenWhileOutCapacity> seen_while_out{};
@@ -2655,6 +2668,7 @@ struct Engine::Impl {
       }
     }
     solver.Solve(cost, rows, cols, &assignment);
+    LeaveAmbiguousTakeBacksOut(rows, cols);
     if (options.use_tracker) {
       for (int r = 0; r < rows; ++r) {
         if (tracks[r].status != MarkerStatus::kLost && assignment[r] < 0) {
@@ -2826,10 +2840,11 @@ struct Engine::Impl {
           StoreAnchor(&t, t.filter.circle());
           if (d.refined && rim_inside >= 1.0 && !near_other) CalibrateFirstLook(&t, d.circle);
         }
-      } else if (t.look_match && MeasureByLook(&t, time_s)) {
+      } else if (!t.take_back_ambiguous && t.look_match && MeasureByLook(&t, time_s)) {
         // Measured by the look alone: position only, coarse.
-      } else if (options.use_tracker && t.status == MarkerStatus::kPredicted && !t.look_match &&
-                 FindCoastingLook(&t) && MeasureByLook(&t, time_s)) {
+      } else if (options.use_tracker && t.status == MarkerStatus::kPredicted &&
+                 !t.take_back_ambiguous && !t.look_match && FindCoastingLook(&t) &&
+                 MeasureByLook(&t, time_s)) {
         // A coasting marker whose rim no fit holds but whose whole look is there.
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
                  InsideFraction(t.filter.circle()) > 0.0) {
@@ -2871,6 +2886,43 @@ struct Engine::Impl {
         DetectIn(SearchDetector(&full_frame_detector, window, t.lost_anchor.r), frame, window,
                  t.lost_anchor, std::max(ReachPx(t, time_s), 1.0), static_cast<int>(i));
       }
+    }
+  }
+
+  // A coasting marker whose assigned candidate another coasting marker explains about as well
+  // (the assignment with the two swapped costs less than kAmbiguousTakeBackCost more) is not
+  // taken back on this frame: which of two hidden markers came out, their predictions cannot
+  // tell, and a wrong guess is an identity switch that no later frame undoes, with "measured"
+  // rows on nothing while the other marker is still hidden. Both coast on; the marker is taken
+  // back once its prediction tells it from the other's. Measured (occlusion, seed 202, frame
+  // 221): markers 4 and 5 hidden for 25 and 18 frames (position sigmas 43 and 27 px), marker
+  // 4 coming out 29 px from its prediction and 24 px from marker 5's; both gates held it, the
+  // costs differed by 0.11, and marker 5 took it (an identity switch, then 13 frames measured
+  // on marker 4's disc while marker 5 was hidden: 11 % ghosts).
+  void LeaveAmbiguousTakeBacksOut(int rows, int cols) {
+    for (Track& t : tracks) t.take_back_ambiguous = false;
+    const auto cost_of = [&](int r, int c) {
+      return cost[static_cast<std::size_t>(r) * static_cast<std::size_t>(cols) +
+                  static_cast<std::size_t>(c)];
+    };
+    for (int r = 0; r < rows; ++r) {
+      const int c = assignment[r];
+      if (c < 0 || tracks[r].status != MarkerStatus::kPredicted) continue;
+      for (int o = 0; o < rows; ++o) {
+        if (o == r || tracks[o].status != MarkerStatus::kPredicted) continue;
+        const double other_takes_c = cost_of(o, c);
+        if (other_takes_c >= kForbiddenCost) continue;
+        // In the swap, the other's own candidate (if it has one) goes to `r`.
+        const int other_c = assignment[o];
+        const double r_takes_other_c = other_c >= 0 ? cost_of(r, other_c) : 0.0;
+        if (r_takes_other_c >= kForbiddenCost) continue;
+        const double chosen = cost_of(r, c) + (other_c >= 0 ? cost_of(o, other_c) : 0.0);
+        const double swapped = other_takes_c + r_takes_other_c;
+        if (swapped - chosen < kAmbiguousTakeBackCost) tracks[r].take_back_ambiguous = true;
+      }
+    }
+    for (int r = 0; r < rows; ++r) {
+      if (tracks[r].take_back_ambiguous) assignment[r] = -1;
     }
   }
 
