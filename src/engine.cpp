@@ -65,10 +65,11 @@ constexpr double kTightCoastSigmaRadii = 0.3;
 // assignment with another coasting marker in its place. Measured on the occlusion preset (15
 // renderings: seeds 2019, 7, 11, 3, 42, 5, 13, 21, 99, 101, 202, 303 and 3, 42, 11 re-encoded):
 // the wrong take-backs (seeds 202 and 21, 11 re-encoded) beat the swap by 0.11..1.52, the right
-// ones by 0.79..6.9. Chosen among 1, 2 and 4: 1 left seed 202's switch (taken at 1.25 a frame
-// later); 4 delayed right take-backs by up to 8 frames (seed 21: P@1 0.983 -> 0.973, a failure
-// event more; seed 11: 0.988 -> 0.982); 2 delays them by at most 2 frames (seed 21: a failure
-// event of one frame at 59 % visible, P@1 0.983 -> 0.981).
+// ones by 0.79..6.9. Chosen between 2 and 4 (1 was not run: seed 202's next frame beats the
+// swap by 1.25, so it would keep the switch): 4 delayed right take-backs by up to 8 frames (seed
+// 21: P@1 0.983 -> 0.973, a failure event more; seed 11: 0.988 -> 0.982); 2 delays them by at
+// most 2 frames on these renderings (seed 21: a failure event of one frame at 59 % visible, P@1
+// 0.983 -> 0.981).
 constexpr double kAmbiguousTakeBackCost = 2.0;
 // A coasting marker is taken back only by a candidate whose disc, at the marker's whole-disc
 // size, correlates with the marker's first look at least this much (LooksLikeFirstLook). The
