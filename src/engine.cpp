@@ -234,15 +234,20 @@ constexpr double kWholeLookCorrelation = 0.9;
 // of the marker's whole last look disagree: 3, the usual bound for two measurements of one
 // point (0.3 % of agreeing pairs beyond it for Gaussian errors), not tuned on a score.
 constexpr double kFitLookDisagreementSigmas = 3.0;
-// Radii: a whole disc seen again within this of where one was seen on an earlier frame did not
-// move (SeenInPlaceWhileOut). The fits of a static disc wander by ~0.05 radii between frames
-// (exits, seed 42: 0.54 px at r 8.3); a marker coming back into the frame moves a radius or more
-// over the frames it takes to show whole. A quarter radius lies between the two, chosen by that
-// reasoning, not tuned on a score.
-constexpr double kStillDiscRadii = 0.25;
-// How many places of whole discs a marker out of the frame remembers (SeenInPlaceWhileOut): the
-// border strips hold a few static discs; the oldest place is forgotten first.
-constexpr int kSeenWhileOutCapacity = 16;
+// Correlation from which a candidate's disc, compared pixel for pixel with the same place in the
+// frame on which a marker that left the frame was lost, shows what was already there with the
+// marker gone: scenery (a bolt, a ball lying there), not the marker coming back (InViewWhileOut).
+// An unchanged patch correlates with itself as far as its noise allows (a ball of 25..60 gray
+// levels' contrast under 2..5 of noise: > 0.9); the marker's own disc covers what was there.
+// Measured on 34 exits clips (seeds 2019, 7, 11, 3, 42, 101, 202, 303, 5, 13, 21, 99, 17, 23, 77
+// and re-encodings at crf 18..30): every disc the marker came back as correlated at -0.2..0.70
+// (101 candidates); the four still discs that were taken for a returning marker there (exits
+// 42r, 17 and two re-encodings of 17) at 0.96..0.998. 0.8 lies between the two, not tuned on a
+// score.
+constexpr double kSceneryCorrelation = 0.8;
+// Fewest pixels of a disc in view for InViewWhileOut to judge it (a disc cut by the border
+// shows fewer): below, one correlation is noise.
+constexpr int kMinSceneryPixels = 20;
 // Share of blur_speed_px_per_frame below which a fast marker counts as slow again (IsFast):
 // the filtered speed of a marker moving steadily is noisy by a few percent frame to frame.
 constexpr double kLeaveFastSpeedShare = 0.8;
@@ -688,10 +693,10 @@ struct Engine::Impl {
     double lost_speed_px_s = 0.0;  // px/s, its filtered speed when it was lost
     // Whether its last fit showed the whole disc of its size, inside the frame (FindCoastingLook).
     bool last_fit_whole = false;
-    // While it is out of the frame: where whole discs were seen on the frames since (the last
-    // kSeenWhileOutCapacity places; Reacquire: what is seen again in place is scenery).
-    std::array<Circle, kSeenWhileOutCapacity> seen_while_out{};
-    int seen_while_out_count = 0, seen_while_out_next = 0;
+    // While it is out of the frame (left_frame): the gray frame it was lost on, with the marker
+    // gone from view (InViewWhileOut: what is seen there again is scenery). Its pixels are kept
+    // across exits (the same size: one allocation, on the first exit).
+    cv::Mat scene_while_out;
 
     Track(int track_id, const Options& o) : id(track_id), filter(o.filter), tracker(o.tracking) {
       // A marker re-acquired mid-run stores its first look then: room for the grid's rounding
@@ -1543,8 +1548,12 @@ struct Engine::Impl {
     // across the frame's border (Reacquire).
     t->left_frame = InsideFraction(Circle{p.cx, p.cy, t->marker_r}) < options.min_inside_fraction;
     t->lost_speed_px_s = t->filter.velocity_px_s().norm();
-    t->seen_while_out_count = 0;
-    t->seen_while_out_next = 0;
+    // A marker is lost out of the frame once its prediction has left it wholly (or after its
+    // coast): this frame shows what the border holds without it.
+    if (t->left_frame) {
+      gray_lazy.EnsureAll();
+      gray.copyTo(t->scene_while_out);
+    }
   }
 
   // The acceleration that turns the marker's velocity by its turn rate over dt_s (a marker on
@@ -2946,44 +2955,34 @@ struct Engine::Impl {
     }
   }
 
-  // Whether a whole disc at `c` was in view in the same place on an earlier frame, while
-  // marker `t` was out of the frame: then it is scenery (a bolt, a ball lying there), not the
-  // marker coming back. A marker that left has its centre out of the frame; to show a whole
-  // disc again it crossed the border, a radius at least, and so it moved between the frames it
-  // was seen whole in, unless it crept in over many frames, seen as a cut disc first (which
-  // this does not refuse). On the exits preset, seed 42, a static disc 16 px inside the left
-  // border (fits 0.5 px apart on frames 47 and 48) was taken, as soon as the search's reach
-  // grew to it, for a marker that had left 35 px above two frames before, and held it for 190
-  // frames: 104 with the marker out (ghosts), and the marker's return at frame 153 missed.
-  bool SeenInPlaceWhileOut(const Track& t, const Circle& c) const {
-    if (!t.left_frame || RimInsideShare(c) < 1.0) return false;
-    for (int k = 0; k < t.seen_while_out_count; ++k) {
-      if (Distance(t.seen_while_out[k], c) < kStillDiscRadii * t.lost_anchor.r) return true;
-    }
-    return false;
-  }
-
-  // Keeps this frame's whole discs in the memory of each marker that is out of the frame
-  // (after this frame's choice: a disc is not refused for being seen on its own frame).
-  void RememberSeenWhileOut(double time_s) {
-    for (const int i : lost_tracks) {
-      Track& t = tracks[i];
-      if (!t.left_frame || t.status != MarkerStatus::kLost) continue;
-      for (std::size_t k = 0; k < candidates.size(); ++k) {
-        const CircleCandidate& d = candidates[k].detection;
-        const Circle& c = d.circle;
-        // Only where the marker could come back (Reacquire's tests): other markers' discs
-        // and the rest of the frame would crowd out the border's few static ones.
-        if (taken[k] || d.score < options.min_reacquire_score || NearActiveTrack(c) ||
-            BorderDistancePx(c) > EntryMarginPx(t, time_s) ||
-            Distance(c, t.lost_anchor) > options.max_reacquire_distance_px)
-          continue;
-        if (RimInsideShare(c) < 1.0 || SeenInPlaceWhileOut(t, c)) continue;
-        t.seen_while_out[t.seen_while_out_next] = c;
-        t.seen_while_out_next = (t.seen_while_out_next + 1) % kSeenWhileOutCapacity;
-        t.seen_while_out_count = std::min(t.seen_while_out_count + 1, kSeenWhileOutCapacity);
+  // Whether candidate `c` for marker `t`, which left the frame, shows what was already in view
+  // where it lies on the frame the marker was lost on (scene_while_out), when the marker was
+  // out of view: then it is scenery, not the marker coming back. Pixels, not places: a still
+  // thing's fits may wander by more than a marker moves between frames (exits, seed 42: a still
+  // ball crossed by a bar fits as two circles 6 px apart, alternately; re-encoded with libx264
+  // crf 23 only one of them was seen on the frames after the loss, the other was taken for the
+  // marker on its first frame and held for 190 frames, 30 % ghosts; seed 17: fits of a still
+  // disc 13 px apart), and a place remembered from a marker's own first whole disc refused it
+  // for as long as it stayed there. The disc's pixels in view (of the marker's whole size) are
+  // compared, so a disc cut by the border is judged too.
+  bool InViewWhileOut(const Track& t, const Circle& c) const {
+    if (!t.left_frame || t.scene_while_out.size() != gray.size()) return false;
+    const double r = t.marker_r;
+    EnsureGrayAround(c.cx, c.cy, r + 2.0);
+    const int x0 = std::max(0, static_cast<int>(std::floor(c.cx - r)));
+    const int x1 = std::min(gray.cols - 1, static_cast<int>(std::ceil(c.cx + r)));
+    const int y0 = std::max(0, static_cast<int>(std::floor(c.cy - r)));
+    const int y1 = std::min(gray.rows - 1, static_cast<int>(std::ceil(c.cy + r)));
+    internal::NccSums sums;
+    for (int y = y0; y <= y1; ++y) {
+      const unsigned char* now = gray.ptr<unsigned char>(y);
+      const unsigned char* then = t.scene_while_out.ptr<unsigned char>(y);
+      for (int x = x0; x <= x1; ++x) {
+        const double dx = x - c.cx, dy = y - c.cy;
+        if (dx * dx + dy * dy <= r * r) sums.Add(now[x], then[x]);
       }
     }
+    return sums.n >= kMinSceneryPixels && sums.Score() >= kSceneryCorrelation;
   }
 
   // The cost of lost marker `t` taking candidate `d` back (kForbiddenCost where it may not):
@@ -2999,7 +2998,7 @@ struct Engine::Impl {
     if (distance > reach) return kForbiddenCost;
     if (t.left_frame && BorderDistancePx(d.circle) > EntryMarginPx(t, time_s))
       return kForbiddenCost;
-    if (SeenInPlaceWhileOut(t, d.circle)) return kForbiddenCost;
+    if (InViewWhileOut(t, d.circle)) return kForbiddenCost;
     if (!LooksLike(t, d)) return kForbiddenCost;
     if (t.left_frame && !LooksLikeFirstLook(t, d.circle)) return kForbiddenCost;
     return distance / reach + std::abs(std::log(radius_ratio)) + (1.0 - d.score);
@@ -3044,7 +3043,6 @@ struct Engine::Impl {
       }
       StartTrack(&t, d.circle, time_s, d.score);
     }
-    RememberSeenWhileOut(time_s);
   }
 };
 
