@@ -402,6 +402,28 @@ TEST(EngineTest, MarkerThatLeftIsNotTakenBackByAStillDiscInsideTheBorder) {
   ExpectExitAndReturnWithoutTheLookAlike(seq, still_disc, /*predicted_counts=*/false);
 }
 
+// A marker that left the frame comes back far from where it went out, sooner than the search's
+// reach grows to it (Options::reacquire_speed_px_s), and stops just inside the border: it may
+// be taken back only once the reach covers it, and must be then, though its disc has stayed in
+// one place for a few frames. Scenery is told from it by what was in view on the frame it was
+// lost on, not by what stayed still since: a memory of where whole discs had been seen since the
+// loss refused this marker for as long as it rested (never measured again here), and missed a
+// still ball whose fits alternate between two circles 6 px apart (exits, seed 42, re-encoded:
+// 30 % ghosts). Here it leaves 180 px below its return point and is whole again ~10 frames
+// after its loss, when the reach is ~120 px; the reach covers it ~6 frames later.
+TEST(EngineTest, MarkerThatComesBackAndStopsInsideTheBorderIsTakenBack) {
+  const Circle look_alike{250.0, 60.0, 11.0};  // deep inside: never a returning marker
+  const testing::RenderedSequence seq = RenderExitAndReturn(72,
+                                                            {{0.0, {40.0, 225.0, 11.0}},
+                                                             {0.03, {-20.0, 225.0, 11.0}},
+                                                             {0.04, {-20.0, 45.0, 11.0}},
+                                                             {0.05, {-20.0, 45.0, 11.0}},
+                                                             {0.07, {16.0, 45.0, 11.0}},
+                                                             {0.3, {16.0, 45.0, 11.0}}},
+                                                            look_alike);
+  ExpectExitAndReturnWithoutTheLookAlike(seq, look_alike, /*predicted_counts=*/true);
+}
+
 // A marker coasts behind an occluder while a flat disc of its size and gray level sits within
 // the coast's drift bound (Options::coast_drift_px_s) but off its path, and a second marker
 // waits near where the first comes out. The flat disc passes every test of size, score and
