@@ -1903,6 +1903,55 @@ struct Engine::Impl {
     return true;
   }
 
+  // A dim, slow marker that no fit holds, measured by its anchor's look alone (position, and
+  // radius by the look's scale): false when it is not dim, its prediction is not sharp
+  // (kTightCoastSigmaRadii), the anchor is not matched as the marker's whole look
+  // (kWholeLookCorrelation) or the match is gated out or does not look like the marker.
+  // Why: on a dark frame the shaded limb of a ball over a surface as dark as it has no rim step
+  // (a few gray levels), and a second lossy encode flattens what is left of it. Measured on the
+  // lowlight preset, seed 3, re-encoded with libx264 crf 23: marker 4 (r 11.4 px, its disc 20..47
+  // gray on an arm of 20..22) was fitted on 31..40 % of its rays on the original frames and
+  // below the refiner's 30 % on the re-encoded ones from frame 9 on; its last look had been
+  // chained through partial fits (FindCoastingLook asks for a whole last fit), so it coasted
+  // 60 frames on a constant-velocity prediction of an arc and was lost for good (P@1 0.04).
+  // Its anchor, the start's look, matched at 0.96..0.99 on every one of those frames, within
+  // 0.5 px of the truth. The anchor is what a dim marker's fits are checked by anyway
+  // (DimAnchorMeasurement), taken on a whole disc and never renewed from a biased estimate, so
+  // a chain of such measurements does not drift as a chain of last looks does; a marker going
+  // behind something no longer matches its whole look (kMinAnchorCorrelation's 0.71 at 30 %
+  // hidden). The prediction must be sharp because markers look alike: on the occlusion preset
+  // (seed 11, frame 177) a marker hidden for ~30 frames, coasting on a wide prediction, matched
+  // its anchor at >= 0.9 on another marker coming out from behind the same occluder ~37 px from
+  // it, and the two swapped identities (without this test: P@1 0.988 -> 0.902, 2 switches). With a
+  // sharp prediction the match is searched for within about a radius of it
+  // (AnchorMeasurementAround: 3 sigmas and a margin), where no other whole ball fits beside the
+  // marker.
+  bool MeasureByDimAnchor(Track* t, double time_s) {
+    if (IsFast(*t, time_s - last_time_s)) return false;
+    if (t->filter.PositionSigmaPx() > kTightCoastSigmaRadii * t->marker_r) return false;
+    const Circle predicted = t->filter.circle();
+    if (!IsDim(*t, Circle{predicted.cx, predicted.cy, t->marker_r})) return false;
+    // A prediction behind another marker is expected hidden (as for MeasureByLook).
+    if (HiddenBehindOtherMarker(*t)) return false;
+    CircleMeasurement anchored;
+    double correlation = 0.0;
+    if (!DimAnchorMeasurement(*t, &anchored, &correlation) || correlation < kWholeLookCorrelation)
+      return false;
+    CircleCandidate at_anchor;
+    at_anchor.circle = anchored.circle;
+    at_anchor.circle.r = t->marker_r;
+    if (!LooksLike(*t, at_anchor)) return false;
+    t->filter.Update(anchored, false);
+    t->status = MarkerStatus::kMeasured;
+    t->quality = 0.5 * correlation;
+    t->last_measured = t->filter.circle();
+    t->last_measured.r = std::max(t->last_measured.r, kMinOutputRadiusPx);
+    t->last_measured_time_s = time_s;
+    UpdateTurnRate(t, time_s, !NearOtherMarker(*t, t->filter.circle()));
+    StoreLook(t);
+    return true;
+  }
+
   // Keeps the measured marker's look (blur included) for the next frames' MatchLastLook.
   void StoreLook(Track* t) {
     const Circle c = t->filter.circle();
@@ -2213,8 +2262,10 @@ struct Engine::Impl {
   // The position of dim marker `t` by its anchor's look, matched near the prediction, and its
   // radius by the scale of that look (AnchorScaleAt; left to the filter when it has no peak),
   // as a measurement; false when the anchor is missing, of another scale, or not found.
-  bool DimAnchorMeasurement(const Track& t, CircleMeasurement* m) {
-    if (!AnchorMeasurementAround(t, t.filter.circle(), m) || !t.filter.Gate(*m)) return false;
+  // `correlation` (optional) receives the match's.
+  bool DimAnchorMeasurement(const Track& t, CircleMeasurement* m, double* correlation = nullptr) {
+    if (!AnchorMeasurementAround(t, t.filter.circle(), m, correlation) || !t.filter.Gate(*m))
+      return false;
     const double scale = AnchorScaleAt(t, m->circle);
     if (scale > 0) {
       m->circle.r = scale * t.anchor_centre.r;
@@ -2318,8 +2369,10 @@ struct Engine::Impl {
     return true;
   }
 
-  // The anchor's match searched for around `around` (ungated).
-  bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m) {
+  // The anchor's match searched for around `around` (ungated); `match_correlation` (optional)
+  // receives its correlation.
+  bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m,
+                               double* match_correlation = nullptr) {
     if (t.anchor_look.empty()) return false;
     const Circle predicted = t.filter.circle();
     // Its scale is the marker's whole-disc size's, not the filter's radius: that follows a dim
@@ -2341,6 +2394,7 @@ struct Engine::Impl {
     m->circle.r = predicted.r;
     m->position_sigma_px = kLookPositionSigmaPx;
     m->radius_sigma_px = kLookRadiusSigmaPx;
+    if (match_correlation) *match_correlation = correlation;
     return true;
   }
 
@@ -2831,6 +2885,8 @@ struct Engine::Impl {
       } else if (options.use_tracker && t.status == MarkerStatus::kPredicted && !t.look_match &&
                  FindCoastingLook(&t) && MeasureByLook(&t, time_s)) {
         // A coasting marker whose rim no fit holds but whose whole look is there.
+      } else if (MeasureByDimAnchor(&t, time_s)) {
+        // A dim marker whose rim no fit holds but whose anchor's whole look is there.
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
                  InsideFraction(t.filter.circle()) > 0.0) {
         t.status = MarkerStatus::kPredicted;
