@@ -12,6 +12,7 @@
 
 #include "sphere/engine.hpp"
 #include "sphere/metrics.hpp"
+#include "sphere/synthetic_scene.hpp"
 #include "support/engine_run.hpp"
 #include "support/rendered_sequence.hpp"
 
@@ -438,6 +439,35 @@ TEST(EngineLowlightSeedThreeTest, MarkersOnASleeveOfTheirOwnBrightnessAreNotLost
   EXPECT_LE(m.median_error_px, kMaxMedianErrorPxHard);
   EXPECT_EQ(m.failure_events, 0);
   EXPECT_EQ(m.identity_switches, 0);
+}
+
+// The same clip encoded twice, as footage is that was cut or converted after the camera (the
+// H.264 round trip of RenderPreset, then another in-process): the second lossy encode flattens
+// what was left of marker 4's shaded limb against the arm (r 11.4 px, its disc 20..47 gray on
+// 20..22). Its fits fell below the refiner's support; its last look, chained through partial
+// fits, was not searched for (FindCoastingLook asks for a whole last fit), and it coasted off
+// its arc and was lost for good: here P@1 0.815, P@2 0.862, 1 failure event, marker 4 more than
+// 2 px off from frame 34 (the guard's libx264 crf 23 re-encode of the same clip: 0.756, 0.832, 1).
+// A dim marker no fit holds is now measured by its anchor's whole look
+// (Engine::Impl::MeasureByDimAnchor), which matched it at 0.96..0.99 on those frames: 0.968,
+// 0.997, 0 (the guard's re-encode: 0.968, 0.994, 0).
+TEST(EngineLowlightSeedThreeTest, ADimMarkerWhoseRimASecondEncodeFlattenedIsNotLost) {
+  constexpr int kMarker = 4;
+  // px: marker 4 stays within the lowlight target's 2 px (issue 6) on every frame; without the
+  // anchor it was lost (tens of px off) from frame 34 on.
+  constexpr double kMaxMarkerErrorPx = 2.0;
+  testing::RenderedSequence seq = testing::RenderPreset("lowlight", kFramesPerPreset, 3);
+  std::vector<cv::Mat> reencoded;
+  synth::RoundTripThroughCodec(seq.frames, seq.fps, synth::Codec::kH264, &reencoded);
+  ASSERT_EQ(reencoded.size(), seq.frames.size());
+  seq.frames = std::move(reencoded);
+  const EngineRun run = RunEngine(seq);
+  std::cout << "lowlight seed 3, encoded twice: " << run.metrics.BriefReport() << "\n";
+  ExpectMarkerFollowedWithin(seq, run, kMarker, 1, kFramesPerPreset - 1, kMaxMarkerErrorPx);
+  EXPECT_GE(run.metrics.precision_at_2px, kMinPrecisionAt2PxHard);  // issue 6, lowlight
+  EXPECT_LE(run.metrics.median_error_px, kMaxMedianErrorPxHard);
+  EXPECT_EQ(run.metrics.failure_events, 0);
+  EXPECT_EQ(run.metrics.identity_switches, 0);
 }
 
 // Exits, seed 3: marker 2 starts at 0.7 radii a frame down a bright bar. From frame 0 its
