@@ -520,5 +520,44 @@ TEST(EngineExitsSeed42Test, ASmearedMarkerMeasuredByItsLookAloneDoesNotDriftOnto
   EXPECT_EQ(run.metrics.identity_switches, 0);
 }
 
+// The occlusion preset, seed 202: markers 4 and 5 coast behind the occluder (hidden for 25 and 18
+// frames, position sigmas 43 and 27 px). At frame 221 marker 4 comes out 29 px from its
+// prediction and 24 px from marker 5's; both gates hold its disc and the two assignments' costs
+// differ by 0.11, so marker 5 took it: an identity switch, then marker 5 measured on marker 4's
+// disc on frames 221..233 while it was still hidden (ghosts 11.2 %). A take-back that another
+// coasting marker explains within kAmbiguousTakeBackCost now waits a frame
+// (Engine::Impl::LeaveAmbiguousTakeBacksOut): 0 switches, 0 ghosts.
+TEST(EngineOcclusionSeed202Test, AnAmbiguousTakeBackOfTwoCoastingMarkersWaitsAFrame) {
+  constexpr int kTakenMarker = 5;  // the marker that took the other's disc
+  constexpr int kOutMarker = 4;    // the marker whose disc came out
+  constexpr std::int64_t kFirstWrongFrame = 221, kLastWrongFrame = 233;
+  // px: on these frames the two markers' truths are 40..46 px apart and marker 5 is < 10 %
+  // visible, so a row of marker 5 within 3 px (a quarter of marker 4's 11.6 px radius) of
+  // marker 4's truth is on marker 4's disc (without the fix: 0.1..2.6 px on frames 223..233).
+  constexpr double kOnOtherDiscPx = 3.0;
+  constexpr int kOcclusionSeed202Frames = 240;
+  const testing::RenderedSequence seq =
+      testing::RenderPreset("occlusion", kOcclusionSeed202Frames, 202);
+  const EngineRun run = RunEngine(seq);
+  std::cout << "occlusion seed 202: " << run.metrics.BriefReport() << "\n";
+  // Issue 6: no identity switch, ghosts <= 1 % (the wrong take-back gave 1 and 11.2 %).
+  EXPECT_EQ(run.metrics.identity_switches, 0);
+  EXPECT_LE(run.metrics.ghost_rate, kMaxGhostRate);
+  std::map<std::int64_t, Circle> out_truth;
+  for (const GroundTruthRow& g : seq.truth) {
+    if (g.id == kOutMarker && g.frame >= kFirstWrongFrame && g.frame <= kLastWrongFrame)
+      out_truth[g.frame] = g.circle;
+  }
+  ASSERT_EQ(out_truth.size(), static_cast<std::size_t>(kLastWrongFrame - kFirstWrongFrame + 1));
+  for (const TrajectoryRow& r : run.rows) {
+    const auto it = out_truth.find(r.frame);
+    if (r.id != kTakenMarker || r.status != MarkerStatus::kMeasured || it == out_truth.end())
+      continue;
+    EXPECT_GT(std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy), kOnOtherDiscPx)
+        << "marker " << kTakenMarker << " measured on marker " << kOutMarker << "'s disc, frame "
+        << r.frame;
+  }
+}
+
 }  // namespace
 }  // namespace sphere
