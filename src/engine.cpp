@@ -1875,8 +1875,15 @@ struct Engine::Impl {
     // wheel rim, unfitted for 19 frames: the chain slid 3 px onto the rim, its anchor matched
     // 0.0-0.6 px from the truth on every one of those frames.)
     if (t->look_is_fine) UpdateBySmearedAnchor(t, *t->look_match, time_s - last_time_s);
+    MarkMeasuredByLook(t, 0.5 * t->look_correlation, time_s);
+    return true;
+  }
+
+  // The bookkeeping of a marker measured by a look match alone (MeasureByLook,
+  // MeasureByDimAnchor), after its filter update.
+  void MarkMeasuredByLook(Track* t, double quality, double time_s) {
     t->status = MarkerStatus::kMeasured;
-    t->quality = 0.5 * t->look_correlation;
+    t->quality = quality;
     // A look match does not measure the radius (kLookRadiusSigmaPx), so the filter's radius
     // follows its own rate alone and can run through zero over a chain of look-only frames
     // (av1 at 20 fps: a ball's radius 12 -> -0.2 px in 20 frames); the tracker's next seed
@@ -1886,7 +1893,6 @@ struct Engine::Impl {
     t->last_measured_time_s = time_s;
     UpdateTurnRate(t, time_s, !NearOtherMarker(*t, t->filter.circle()));
     StoreLook(t);
-    return true;
   }
 
   // A slow coasting marker's last look, searched for in its window: a marker the detector no
@@ -1965,13 +1971,7 @@ struct Engine::Impl {
     at_anchor.circle.r = t->marker_r;
     if (!LooksLike(*t, at_anchor)) return false;
     t->filter.Update(anchored, false);
-    t->status = MarkerStatus::kMeasured;
-    t->quality = 0.5 * correlation;
-    t->last_measured = t->filter.circle();
-    t->last_measured.r = std::max(t->last_measured.r, kMinOutputRadiusPx);
-    t->last_measured_time_s = time_s;
-    UpdateTurnRate(t, time_s, !NearOtherMarker(*t, t->filter.circle()));
-    StoreLook(t);
+    MarkMeasuredByLook(t, 0.5 * correlation, time_s);
     return true;
   }
 

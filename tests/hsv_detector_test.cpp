@@ -332,16 +332,22 @@ TEST(HsvDetectorTest, HueWrapAroundFindsRed) {
   EXPECT_EQ(out.size(), 2u);
 }
 
-// A signature passing every hue is tested on the max and min channel alone (no HSV
-// conversion, see MaxMinMask in the .cpp): its mask must be cv::cvtColor's, pixel for pixel,
-// for every one of the 2^24 colours. Zero mismatches: the engine's CSVs must not move.
-TEST(HsvDetectorTest, EveryHueSignatureMaskEqualsTheHsvConversionsOverAllColours) {
+// Each of the 2^24 BGR colours once, in a 4096 x 4096 image.
+cv::Mat EveryColourImage() {
   cv::Mat all(4096, 4096, CV_8UC3);
   for (int i = 0; i < 1 << 24; ++i) {
     all.at<cv::Vec3b>(i >> 12, i & 4095) =
         cv::Vec3b(static_cast<std::uint8_t>(i & 255), static_cast<std::uint8_t>((i >> 8) & 255),
                   static_cast<std::uint8_t>(i >> 16));
   }
+  return all;
+}
+
+// A signature passing every hue is tested on the max and min channel alone (no HSV
+// conversion, see MaxMinMask in the .cpp): its mask must be cv::cvtColor's, pixel for pixel,
+// for every one of the 2^24 colours. Zero mismatches: the engine's CSVs must not move.
+TEST(HsvDetectorTest, EveryHueSignatureMaskEqualsTheHsvConversionsOverAllColours) {
+  const cv::Mat all = EveryColourImage();
   cv::Mat hsv;
   cv::cvtColor(all, hsv, cv::COLOR_BGR2HSV);
   const HsvSignature signatures[] = {
@@ -379,12 +385,7 @@ TEST(HsvDetectorTest, EveryHueSignatureMaskEqualsTheHsvConversionsOverAllColours
 // rows end on each remainder of the eight-pixel loop. Zero mismatches: the engine's CSVs must
 // not move.
 TEST(HsvDetectorTest, WindowMasksEqualTheHsvConversionsOverAllColours) {
-  cv::Mat all(4096, 4096, CV_8UC3);
-  for (int i = 0; i < 1 << 24; ++i) {
-    all.at<cv::Vec3b>(i >> 12, i & 4095) =
-        cv::Vec3b(static_cast<std::uint8_t>(i & 255), static_cast<std::uint8_t>((i >> 8) & 255),
-                  static_cast<std::uint8_t>(i >> 16));
-  }
+  const cv::Mat all = EveryColourImage();
   cv::Mat hsv;
   cv::cvtColor(all, hsv, cv::COLOR_BGR2HSV);
   const HsvSignature signatures[] = {
