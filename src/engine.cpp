@@ -1049,6 +1049,15 @@ struct Engine::Impl {
     return std::max(1.0, n > 0 ? static_cast<double>(sum) / static_cast<double>(n) : 0.0);
   }
 
+  // LooksLike of a position-only measurement centred at `at` (a look or anchor match, which
+  // measures no radius), judged at the marker's whole-disc size.
+  bool LooksLikeAtItsSize(const Track& t, const Circle& at) const {
+    CircleCandidate disc;
+    disc.circle = at;
+    disc.circle.r = t.marker_r;
+    return LooksLike(t, disc);
+  }
+
   // After a gap, a candidate must also look like the marker did: other balls and bolts of
   // the same size differ in brightness. The marker's look is kept relative to the frame's
   // level, so a change of light during the gap does not make the marker a stranger.
@@ -1854,10 +1863,7 @@ struct Engine::Impl {
     // look like the marker is not the marker. (On the synthetic guards look-only chains are at
     // most 13 frames long, on the marker within 0.7 px, and their output did not change. The
     // marker's first look as the anchor changed nothing on av1.)
-    CircleCandidate at_look;
-    at_look.circle = *t->look_match;
-    at_look.circle.r = t->marker_r;
-    if (!LooksLike(*t, at_look)) return false;
+    if (!LooksLikeAtItsSize(*t, *t->look_match)) return false;
     // A fast marker's look found well beyond the gate is a turn the filter's noise level did
     // not allow for (the fit of its smeared rim was missed or gated out): the prediction is
     // redone at the manoeuvre level and the match gated again. A strong correlation is
@@ -1966,10 +1972,7 @@ struct Engine::Impl {
     double correlation = 0.0;
     if (!DimAnchorMeasurement(*t, &anchored, &correlation) || correlation < kWholeLookCorrelation)
       return false;
-    CircleCandidate at_anchor;
-    at_anchor.circle = anchored.circle;
-    at_anchor.circle.r = t->marker_r;
-    if (!LooksLike(*t, at_anchor)) return false;
+    if (!LooksLikeAtItsSize(*t, anchored.circle)) return false;
     t->filter.Update(anchored, false);
     MarkMeasuredByLook(t, 0.5 * correlation, time_s);
     return true;

@@ -343,13 +343,19 @@ cv::Mat EveryColourImage() {
   return all;
 }
 
+// OpenCV's own HSV conversion of `bgr`: what the masks are checked against.
+cv::Mat HsvOf(const cv::Mat& bgr) {
+  cv::Mat hsv;
+  cv::cvtColor(bgr, hsv, cv::COLOR_BGR2HSV);
+  return hsv;
+}
+
 // A signature passing every hue is tested on the max and min channel alone (no HSV
 // conversion, see MaxMinMask in the .cpp): its mask must be cv::cvtColor's, pixel for pixel,
 // for every one of the 2^24 colours. Zero mismatches: the engine's CSVs must not move.
 TEST(HsvDetectorTest, EveryHueSignatureMaskEqualsTheHsvConversionsOverAllColours) {
   const cv::Mat all = EveryColourImage();
-  cv::Mat hsv;
-  cv::cvtColor(all, hsv, cv::COLOR_BGR2HSV);
+  const cv::Mat hsv = HsvOf(all);
   const HsvSignature signatures[] = {
       HsvSignature{},                          // the default gray marker's
       HsvSignature{0, 179, 30, 200, 0, 255},   // a saturation band
@@ -386,8 +392,7 @@ TEST(HsvDetectorTest, EveryHueSignatureMaskEqualsTheHsvConversionsOverAllColours
 // not move.
 TEST(HsvDetectorTest, WindowMasksEqualTheHsvConversionsOverAllColours) {
   const cv::Mat all = EveryColourImage();
-  cv::Mat hsv;
-  cv::cvtColor(all, hsv, cv::COLOR_BGR2HSV);
+  const cv::Mat hsv = HsvOf(all);
   const HsvSignature signatures[] = {
       HsvSignature{},                         // the default gray marker's
       HsvSignature{0, 179, 30, 200, 0, 255},  // a saturation band
