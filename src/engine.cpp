@@ -14,6 +14,7 @@
 
 #include "sphere/assignment.hpp"
 #include "sphere/frame_format.hpp"
+#include "sphere/internal/first_look_agreement.hpp"
 #include "sphere/internal/lazy_gray.hpp"
 #include "sphere/internal/ncc_matcher.hpp"
 #include "sphere/internal/scratch_mat.hpp"
@@ -309,8 +310,9 @@ constexpr int kFirstLookMaxSamples = 160;
 constexpr int kFirstLookCalibrationSamples = 21;
 constexpr double kFirstLookMaxOffsetSpreadRadii = 0.05;
 // A calibrated look (or Init's) is still matched on every well-supported fit, and refused while
-// it keeps disagreeing with them by more than this (CalibrateFirstLook): a start's offset grows
-// with the marker's scale in every match. On the approach preset from the truth such matches
+// it keeps disagreeing with them by more than this (CalibrateFirstLook; only from
+// FirstLookAgreement::kMinSamples such fits on, as one fit can itself be off): a start's offset
+// grows with the marker's scale in every match. On the approach preset from the truth such matches
 // were 0.3..1.3 px from the fits on average per 6 px of radius (at most 1.85 px, seeds 11, 42,
 // 99, 2019); from Init 1 px off the truth (seed 7), 1.6 px at r 6..12 and 2.7..3 px beyond.
 // Chosen among 2.0 and 1.5 px: from Init 1 px off, approach seeds 7, 11, 2019, 42, the median
@@ -675,14 +677,13 @@ struct Engine::Impl {
     // An acquired marker's look is used (FirstLookMeasurement) only once they agree, and is
     // then corrected by their medians (first_look_calibrated, set from the start for Init's
     // markers); from then on it is refused while it disagrees with such fits
-    // (first_look_disagreement_px, kMaxFirstLookDisagreementPx).
+    // (first_look_agreement, kMaxFirstLookDisagreementPx).
     std::array<cv::Point2d, kFirstLookCalibrationSamples> first_look_offset_samples{};
     std::array<double, kFirstLookCalibrationSamples> first_look_log_scale_samples{};
     int first_look_sample_count = 0;
     bool first_look_calibrated = false;
-    // px, the mean (halved each fit) distance of the look's matches from well-supported fits
-    // once calibrated; negative before the first.
-    double first_look_disagreement_px = -1.0;
+    // The distance of the look's matches from well-supported fits once calibrated.
+    internal::FirstLookAgreement first_look_agreement;
     RtsSmoother smoother;  // with record_for_smoothing
     std::vector<std::int64_t> recorded_frames;
     std::vector<MarkerStatus> recorded_status;
@@ -1127,7 +1128,7 @@ struct Engine::Impl {
       track->first_look_dim = IsDim(*track, circle);
       track->first_look_sample_count = 0;
       track->first_look_calibrated = false;
-      track->first_look_disagreement_px = -1.0;
+      track->first_look_agreement.Reset();
     }
     track->started = true;
     StoreLook(track);
@@ -2195,10 +2196,7 @@ struct Engine::Impl {
     if (t->first_look_calibrated) {
       // Where the look and a well-supported fit disagree by more than either errs, the look's
       // circle is not where the marker was (kMaxFirstLookDisagreementPx).
-      const double disagreement_px = std::hypot(matched.cx - fit.cx, matched.cy - fit.cy);
-      t->first_look_disagreement_px = t->first_look_disagreement_px < 0
-                                          ? disagreement_px
-                                          : 0.5 * (t->first_look_disagreement_px + disagreement_px);
+      t->first_look_agreement.Add(std::hypot(matched.cx - fit.cx, matched.cy - fit.cy));
       return;
     }
     const int k = t->first_look_sample_count++;
@@ -2273,7 +2271,7 @@ struct Engine::Impl {
   // measurement; false when it has none, it is not found whole (kWholeLookCorrelation) or the
   // match lies outside the filter's gate.
   bool FirstLookMeasurement(const Track& t, const Circle& start, CircleMeasurement* m) const {
-    if (!t.first_look_calibrated || t.first_look_disagreement_px > kMaxFirstLookDisagreementPx)
+    if (!t.first_look_calibrated || t.first_look_agreement.Refuses(kMaxFirstLookDisagreementPx))
       return false;
     double correlation = 0.0;
     if (!FirstLookMatch(t, start, &m->circle, &correlation) ||

@@ -14,6 +14,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "sphere/internal/first_look_agreement.hpp"
 #include "sphere/internal/lazy_gray.hpp"
 #include "sphere/metrics.hpp"
 #include "sphere/trajectory_io.hpp"
@@ -34,6 +35,37 @@ synth::SceneOptions TwoMarkerScene(int frames) {
   o.markers.push_back(synth::MarkerSpec::Linear(0, {100.3, 120.6, 11.0}, {240.0, 0.0}));
   o.markers.push_back(synth::MarkerSpec::Linear(1, {220.4, 110.2, 13.0}, {-200.0, 24.0}));
   return o;
+}
+
+// The engine refuses a marker's calibrated first look once its matches keep disagreeing with
+// the marker's well-supported fits by more than kMaxFirstLookDisagreementPx (engine.cpp, 1.5
+// px). One such fit can itself be off: on distractors seed 3 re-encoded, marker 4's only
+// well-supported fit in 240 frames was 2.1 px off the truth, its look's match 0.18 px off,
+// and that one sample (1.57 px) switched the look off for the rest of the clip. A single fit
+// 1.6 px off the look (just over the bound) must not refuse it, first or among agreeing fits;
+// a look that disagrees with every fit by 2 px (a start 1 px off, grown with the marker's
+// scale on the approach preset) must be refused within kMinSamples fits.
+constexpr double kEngineFirstLookBoundPx = 1.5;  // engine.cpp, kMaxFirstLookDisagreementPx
+constexpr double kOneOffFitDisagreementPx = 1.6;
+constexpr double kAgreeingFitDisagreementPx = 0.3;  // approach from the truth: 0.3..1.3 px
+constexpr double kKeptOffsetDisagreementPx = 2.0;
+
+TEST(FirstLookAgreementTest, OneFitOverTheBoundDoesNotRefuseTheLook) {
+  internal::FirstLookAgreement agreement;
+  agreement.Add(kOneOffFitDisagreementPx);
+  EXPECT_FALSE(agreement.Refuses(kEngineFirstLookBoundPx)) << "one sample alone";
+  for (int i = 0; i < 5; ++i) agreement.Add(kAgreeingFitDisagreementPx);
+  agreement.Add(kOneOffFitDisagreementPx);
+  EXPECT_FALSE(agreement.Refuses(kEngineFirstLookBoundPx)) << "one sample among agreeing ones";
+}
+
+TEST(FirstLookAgreementTest, ALookThatDisagreesWithEveryFitIsRefused) {
+  internal::FirstLookAgreement agreement;
+  for (int i = 0; i < internal::FirstLookAgreement::kMinSamples; ++i)
+    agreement.Add(kKeptOffsetDisagreementPx);
+  EXPECT_TRUE(agreement.Refuses(kEngineFirstLookBoundPx));
+  agreement.Reset();  // a new start: a new look
+  EXPECT_FALSE(agreement.Refuses(kEngineFirstLookBoundPx));
 }
 
 // The engine's lazily converted gray image (internal::LazyGray) must hold, wherever it was
