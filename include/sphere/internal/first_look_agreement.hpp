@@ -16,9 +16,10 @@ namespace sphere::internal {
 class FirstLookAgreement {
  public:
   // 3: the fewest samples in which one outlier is outvoted by the mean's halving (one at x
-  // among agreeing ones near 0 weighs x / 2 after the next); the look's refusal from a start 1
-  // px off (approach preset), which the bound is for, comes two fits later, out of the 100+
-  // well-supported fits such a marker has.
+  // among agreeing ones near 0 weighs x / 2 after the next). The refusal of a look started 1
+  // px off (approach preset), which the bound is for, comes two fits later: sphere_tracker
+  // from such a start, median error over the last 120 frames, seeds 42 / 11 / 7 / 2019: 0.317
+  // / 0.296 / 0.323 / 0.211 px (refused from the first sample: 0.317 / 0.295 / 0.323 / 0.201).
   static constexpr int kMinSamples = 3;
 
   void Reset() {
