@@ -307,6 +307,25 @@ constexpr int kFirstLookMaxSamples = 160;
 // P@1 / median 0.937 / 0.442, 0.943 / 0.417, 0.937 / 0.409, 0.942 / 0.404 (main 0.934 / 0.422):
 // the median of more fits is the steadier offset.
 constexpr int kFirstLookCalibrationSamples = 21;
+// The velocity a coast starts on (CoastVelocity): the least-squares slope of the centres of the
+// marker's last bright, whole, well-supported fits (where StoreAnchor runs), at least
+// kMinCoastVelocityFits and at most kCoastVelocityFits of them, all within kCoastVelocitySpanS
+// of the newest, which is itself at most kCoastVelocitySpanS old when the coast starts.
+// Why not the filter's velocity: the partial fits of a marker going behind an occluder slide
+// with its edge (2.2-5.6 px off, 0.5-1.6 px small) and leave the velocity 0.7-1.5 px/frame off;
+// coasted 16-32 frames at 240 fps, the prediction ended 13-54 px from the marker coming out,
+// which was then not taken back for 1-5 frames (occlusion, seed 303 and seed 11 re-encoded: 9
+// failure events). Nor the filter's velocity at the last whole fit: one frame's estimate, it
+// was 0.45 px/frame off on occlusion seed 42, marker 2 (slope: 0.03 px/frame off).
+// kCoastVelocitySpanS was chosen between 0.1 s and 0.05 s on 15 occlusion clips (seeds 2019, 7,
+// 11, 3, 42, 5, 13, 21, 99, 101, 202, 303 and 11, 3, 42 re-encoded at crf 23): at 0.1 s the
+// slope also set coasts begun 13-21 frames after the last whole fit (a marker turning: occlusion
+// seed 99, marker 5, slope 0.8 px/frame against 2.5 of the filter), and two hidden markers'
+// right predictions passed over a neighbour coming out (2 identity switches, seeds 202 and
+// 303); at 0.05 s failure events 20 -> 13 and 0 identity switches.
+constexpr int kCoastVelocityFits = 12;
+constexpr int kMinCoastVelocityFits = 4;
+constexpr double kCoastVelocitySpanS = 0.05;
 constexpr double kFirstLookMaxOffsetSpreadRadii = 0.05;
 // A calibrated look (or Init's) is still matched on every well-supported fit, and refused while
 // it keeps disagreeing with them by more than this (CalibrateFirstLook): a start's offset grows
@@ -704,6 +723,11 @@ struct Engine::Impl {
     double lost_speed_px_s = 0.0;  // px/s, its filtered speed when it was lost
     // Whether its last fit showed the whole disc of its size, inside the frame (FindCoastingLook).
     bool last_fit_whole = false;
+    // The time (s, x) and fitted centre (px, y and z) of the marker's last kCoastVelocityFits
+    // bright, whole, well-supported fits, in a ring whose newest entry is at
+    // (whole_fit_count - 1) % kCoastVelocityFits (CoastVelocity).
+    std::array<Eigen::Vector3d, kCoastVelocityFits> whole_fits{};
+    int whole_fit_count = 0;
     // This frame's candidate for this coasting marker is one that another coasting marker
     // explains about as well (LeaveAmbiguousTakeBacksOut): it coasts on, by fit and by look.
     bool take_back_ambiguous = false;
@@ -2905,6 +2929,9 @@ struct Engine::Impl {
         // A bright, whole, well-supported fit of a sharp disc is where the marker is.
         if (!fast && whole_disc && !dim && d.edge_support >= kWellSupportedEdgeShare) {
           StoreAnchor(&t, t.filter.circle());
+          t.whole_fits[t.whole_fit_count % kCoastVelocityFits] =
+              Eigen::Vector3d(time_s, d.circle.cx, d.circle.cy);
+          ++t.whole_fit_count;
           if (d.refined && rim_inside >= 1.0 && !near_other) CalibrateFirstLook(&t, d.circle);
         }
       } else if (!t.take_back_ambiguous && t.look_match && MeasureByLook(&t, time_s)) {
@@ -2917,6 +2944,11 @@ struct Engine::Impl {
         // A dim marker whose rim no fit holds but whose anchor's whole look is there.
       } else if (time_s - t.last_measured_time_s <= options.max_coast_s &&
                  InsideFraction(t.filter.circle()) > 0.0) {
+        // A coast starts on the velocity of the marker's last whole fits, if they are recent
+        // (kCoastVelocitySpanS), not on the one its partial fits left.
+        Eigen::Vector2d coast_velocity_px_s;
+        if (t.status == MarkerStatus::kMeasured && CoastVelocity(t, time_s, &coast_velocity_px_s))
+          t.filter.SetVelocity(coast_velocity_px_s);
         t.status = MarkerStatus::kPredicted;
       } else {
         MarkLost(&t, time_s);
@@ -2968,6 +3000,34 @@ struct Engine::Impl {
   // 4 coming out 29 px from its prediction and 24 px from marker 5's; both gates held it, the
   // costs differed by 0.11, and marker 5 took it (an identity switch, then 13 frames measured
   // on marker 4's disc while marker 5 was hidden: 11 % ghosts).
+  // The least-squares slope (px/s) of the centres of the marker's recent whole fits (see
+  // kCoastVelocityFits); false when they are too few or too old.
+  static bool CoastVelocity(const Track& t, double time_s, Eigen::Vector2d* velocity_px_s) {
+    const int stored = std::min(t.whole_fit_count, kCoastVelocityFits);
+    if (stored < kMinCoastVelocityFits) return false;
+    const Eigen::Vector3d& newest = t.whole_fits[(t.whole_fit_count - 1) % kCoastVelocityFits];
+    if (time_s - newest.x() > kCoastVelocitySpanS) return false;
+    // Sums over the fits of dt (from the newest, for conditioning), dt^2, and the centre and
+    // dt times the centre.
+    int n = 0;
+    double sum_t = 0.0, sum_tt = 0.0;
+    Eigen::Vector2d sum_c = Eigen::Vector2d::Zero(), sum_tc = Eigen::Vector2d::Zero();
+    for (int k = 0; k < stored; ++k) {
+      const Eigen::Vector3d& fit = t.whole_fits[k];
+      const double dt = fit.x() - newest.x();
+      if (-dt > kCoastVelocitySpanS) continue;
+      ++n;
+      sum_t += dt;
+      sum_tt += dt * dt;
+      sum_c += fit.tail<2>();
+      sum_tc += dt * fit.tail<2>();
+    }
+    const double denominator = n * sum_tt - sum_t * sum_t;
+    if (n < kMinCoastVelocityFits || !(denominator > 0)) return false;
+    *velocity_px_s = (n * sum_tc - sum_t * sum_c) / denominator;
+    return true;
+  }
+
   void LeaveAmbiguousTakeBacksOut(int rows, int cols) {
     for (Track& t : tracks) t.take_back_ambiguous = false;
     const auto cost_of = [&](int r, int c) {

@@ -299,6 +299,12 @@ void KalmanFilter::ResetRadius(double radius_px, double sigma_px) {
   if (recorder_ != nullptr) recorder_->UpdateLastFiltered(x_, p_);
 }
 
+void KalmanFilter::SetVelocity(const Eigen::Vector2d& velocity_px_s) {
+  assert(velocity_px_s.allFinite());
+  x_.segment<2>(kVx) = velocity_px_s;
+  if (recorder_ != nullptr) recorder_->UpdateLastFiltered(x_, p_);
+}
+
 Circle KalmanFilter::circle() const { return Circle{x_(kX), x_(kY), x_(kR)}; }
 
 double KalmanFilter::PositionSigmaPx() const {

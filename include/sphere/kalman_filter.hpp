@@ -114,6 +114,11 @@ class KalmanFilter {
   // behind something) left in the state, which would otherwise be extrapolated over the gap.
   void ResetRadius(double radius_px, double sigma_px);
 
+  // Replaces the centre's velocity (px/s) with one known better from elsewhere, keeping the
+  // covariance: when a coast starts, the velocity of the marker's last whole fit, before the
+  // partial discs of it going behind something slid with the occluder's edge.
+  void SetVelocity(const Eigen::Vector2d& velocity_px_s);
+
   // Innovation y = z - H x_pred and its covariance S = H P_pred H^T + R of the last Update:
   // the Gaussian log-likelihood of a track is the sum of -0.5 (y^T S^-1 y + log det 2 pi S).
   const Innovation& last_innovation() const { return last_innovation_; }
