@@ -589,5 +589,45 @@ TEST(EngineOcclusionSeed202Test, AnAmbiguousTakeBackOfTwoCoastingMarkersWaitsAFr
   }
 }
 
+// The occlusion preset, seed 2019: markers 2 and 4 go behind the occluder, and the partial fits
+// of their shrinking discs, which slide with its edge, set the velocity they coasted on. They
+// came out 14.7..15.5 px from their predictions (radius 12 px) and were not taken back on
+// frames 185-186 (marker 2) and 215 (marker 4): 2 failure events. Coasting on the slope of
+// their last whole fits (Engine::Impl::CoastVelocity) they are taken back as they come out.
+TEST(EngineOcclusionSeed2019Test, AMarkerComingOutFromBehindTheOccluderIsWhereItsWholeFitsSaid) {
+  struct Outcoming {
+    int id;
+    std::int64_t frame;  // a frame it is >= 50 % visible again, missed without the fix
+  };
+  constexpr Outcoming kOutcomings[] = {{2, 185}, {2, 186}, {4, 215}};
+  // Every marker coming out is measured on its disc, so no failure event (2 without the fix)
+  // and no identity switch (a right prediction must not take a neighbour's disc).
+  constexpr int kMaxFailureEvents = 0;
+  constexpr int kOcclusionSeed2019Frames = 240;
+  const testing::RenderedSequence seq =
+      testing::RenderPreset("occlusion", kOcclusionSeed2019Frames, 2019);
+  const EngineRun run = RunEngine(seq);
+  std::cout << "occlusion seed 2019: " << run.metrics.BriefReport() << "\n";
+  EXPECT_LE(run.metrics.failure_events, kMaxFailureEvents);
+  EXPECT_EQ(run.metrics.identity_switches, 0);
+  EXPECT_LE(run.metrics.ghost_rate, kMaxGhostRate);
+  for (const Outcoming& o : kOutcomings) {
+    const GroundTruthRow* truth = nullptr;
+    for (const GroundTruthRow& g : seq.truth) {
+      if (g.id == o.id && g.frame == o.frame) truth = &g;
+    }
+    ASSERT_NE(truth, nullptr);
+    const TrajectoryRow* out = nullptr;
+    for (const TrajectoryRow& r : run.rows) {
+      if (r.id == o.id && r.frame == o.frame) out = &r;
+    }
+    ASSERT_NE(out, nullptr) << "marker " << o.id << ", frame " << o.frame;
+    // Within its radius: what the evaluator counts as found (without the fix: 14.7..15.5 px).
+    EXPECT_LE(std::hypot(out->circle.cx - truth->circle.cx, out->circle.cy - truth->circle.cy),
+              truth->circle.r)
+        << "marker " << o.id << ", frame " << o.frame;
+  }
+}
+
 }  // namespace
 }  // namespace sphere
