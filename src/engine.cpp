@@ -326,6 +326,14 @@ constexpr int kFirstLookCalibrationSamples = 21;
 constexpr int kCoastVelocityFits = 12;
 constexpr int kMinCoastVelocityFits = 4;
 constexpr double kCoastVelocitySpanS = 0.05;
+// px: the largest rms distance of those fits from their line for which the slope is used: a
+// marker that turns or changes speed over the window is not on one, and its slope is its
+// velocity in the window's middle, not at its end. Without it, athlete seed 21 marker 5 (an arm
+// turning, 80 % visible) coasted on a slope 2 px/frame off and was not measured for 12 frames
+// (P@1 0.995 -> 0.984, 1 failure event), and the README's sample (automatic acquisition) got 1
+// failure event. Chosen between 0.3 and 0.6 px (athlete seed 21: 0.995 and 0.991; the
+// occlusion clips' 13 failure events either way): whole fits are 0.1..0.3 px off.
+constexpr double kMaxCoastVelocityResidualPx = 0.3;
 constexpr double kFirstLookMaxOffsetSpreadRadii = 0.05;
 // A calibrated look (or Init's) is still matched on every well-supported fit, and refused while
 // it keeps disagreeing with them by more than this (CalibrateFirstLook): a start's offset grows
@@ -3001,7 +3009,8 @@ struct Engine::Impl {
   // costs differed by 0.11, and marker 5 took it (an identity switch, then 13 frames measured
   // on marker 4's disc while marker 5 was hidden: 11 % ghosts).
   // The least-squares slope (px/s) of the centres of the marker's recent whole fits (see
-  // kCoastVelocityFits); false when they are too few or too old.
+  // kCoastVelocityFits); false when they are too few, too old or not on a line
+  // (kMaxCoastVelocityResidualPx).
   static bool CoastVelocity(const Track& t, double time_s, Eigen::Vector2d* velocity_px_s) {
     const int stored = std::min(t.whole_fit_count, kCoastVelocityFits);
     if (stored < kMinCoastVelocityFits) return false;
@@ -3024,7 +3033,18 @@ struct Engine::Impl {
     }
     const double denominator = n * sum_tt - sum_t * sum_t;
     if (n < kMinCoastVelocityFits || !(denominator > 0)) return false;
-    *velocity_px_s = (n * sum_tc - sum_t * sum_c) / denominator;
+    const Eigen::Vector2d velocity = (n * sum_tc - sum_t * sum_c) / denominator;
+    const Eigen::Vector2d mean_c = sum_c / n;
+    const double mean_t = sum_t / n;
+    double sum_residual_sq = 0.0;
+    for (int k = 0; k < stored; ++k) {
+      const Eigen::Vector3d& fit = t.whole_fits[k];
+      const double dt = fit.x() - newest.x();
+      if (-dt > kCoastVelocitySpanS) continue;
+      sum_residual_sq += (fit.tail<2>() - mean_c - (dt - mean_t) * velocity).squaredNorm();
+    }
+    if (std::sqrt(sum_residual_sq / n) > kMaxCoastVelocityResidualPx) return false;
+    *velocity_px_s = velocity;
     return true;
   }
 
