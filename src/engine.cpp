@@ -2998,16 +2998,6 @@ struct Engine::Impl {
     }
   }
 
-  // A coasting marker whose assigned candidate another coasting marker explains about as well
-  // (the assignment with the two swapped costs less than kAmbiguousTakeBackCost more) is not
-  // taken back on this frame: which of two hidden markers came out, their predictions cannot
-  // tell, and a wrong guess is an identity switch that no later frame undoes, with "measured"
-  // rows on nothing while the other marker is still hidden. Both coast on; the marker is taken
-  // back once its prediction tells it from the other's. Measured (occlusion, seed 202, frame
-  // 221): markers 4 and 5 hidden for 25 and 18 frames (position sigmas 43 and 27 px), marker
-  // 4 coming out 29 px from its prediction and 24 px from marker 5's; both gates held it, the
-  // costs differed by 0.11, and marker 5 took it (an identity switch, then 13 frames measured
-  // on marker 4's disc while marker 5 was hidden: 11 % ghosts).
   // The least-squares slope (px/s) of the centres of the marker's recent whole fits (see
   // kCoastVelocityFits); false when they are too few, too old or not on a line
   // (kMaxCoastVelocityResidualPx).
@@ -3048,6 +3038,16 @@ struct Engine::Impl {
     return true;
   }
 
+  // A coasting marker whose assigned candidate another coasting marker explains about as well
+  // (the assignment with the two swapped costs less than kAmbiguousTakeBackCost more) is not
+  // taken back on this frame: which of two hidden markers came out, their predictions cannot
+  // tell, and a wrong guess is an identity switch that no later frame undoes, with "measured"
+  // rows on nothing while the other marker is still hidden. Both coast on; the marker is taken
+  // back once its prediction tells it from the other's. Measured (occlusion, seed 202, frame
+  // 221): markers 4 and 5 hidden for 25 and 18 frames (position sigmas 43 and 27 px), marker
+  // 4 coming out 29 px from its prediction and 24 px from marker 5's; both gates held it, the
+  // costs differed by 0.11, and marker 5 took it (an identity switch, then 13 frames measured
+  // on marker 4's disc while marker 5 was hidden: 11 % ghosts).
   void LeaveAmbiguousTakeBacksOut(int rows, int cols) {
     for (Track& t : tracks) t.take_back_ambiguous = false;
     const auto cost_of = [&](int r, int c) {
