@@ -379,6 +379,22 @@ constexpr int kLookBlurFits = 8;
 
 double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.cx, a.cy - b.cy); }
 
+// px beyond a marker's radius that its pixels reach (Init's overlap test, DiscReachesSquare):
+// the rim's blur, 0.6..1.5 px sigma on the presets' fits (CircleRefiner's edge width), at about
+// two sigmas.
+constexpr double kDiscBlurReachPx = 2.0;
+
+// Whether the disc of `other` (with its blur, kDiscBlurReachPx) reaches into the look square of
+// circle `c` (CopyGraySquare's: side 2 r + 1 around the rounded centre).
+bool DiscReachesSquare(const Circle& other, const Circle& c) {
+  const double half = std::max(2.0, static_cast<double>(std::lround(c.r))) + 0.5;
+  const double x = static_cast<double>(std::lround(c.cx));
+  const double y = static_cast<double>(std::lround(c.cy));
+  const double dx = std::max(std::abs(other.cx - x) - half, 0.0);
+  const double dy = std::max(std::abs(other.cy - y) - half, 0.0);
+  return std::hypot(dx, dy) < other.r + kDiscBlurReachPx;
+}
+
 // Variance of the gray levels of 8-bit `image` over `rect` (inside it).
 double GrayVariance(const cv::Mat& image, const cv::Rect& rect) {
   double sum = 0.0, squares = 0.0;
@@ -654,6 +670,10 @@ struct Engine::Impl {
     cv::Mat anchor_look;          // gray square of side 2 r + 1 around anchor_centre
     cv::Mat anchor_look_storage;  // anchor_look's pixels
     Circle anchor_centre;
+    // Another marker's disc overlapped this one's where the anchor was taken (Init's circles
+    // overlapping): the anchor is not used until taken again clear of the others
+    // (RetakeSharedAnchor).
+    bool anchor_shared = false;
     // The marker's look on the first frame it was started on (Init's circle, or the circle it
     // was acquired on), kept for the marker's life: its disc's pixels as offsets from its
     // centre (px) and their gray levels, on a grid of at most kFirstLookMaxSamples
@@ -2011,7 +2031,32 @@ struct Engine::Impl {
 
   // Keeps the look around `c` as the marker's anchor (see Track::anchor_look).
   void StoreAnchor(Track* t, const Circle& c) {
-    if (CopyGraySquare(c, &t->anchor_look_storage, &t->anchor_look)) t->anchor_centre = c;
+    if (CopyGraySquare(c, &t->anchor_look_storage, &t->anchor_look)) {
+      t->anchor_centre = c;
+      t->anchor_shared = false;
+    }
+  }
+
+  // Takes marker `t`'s anchor again at `c`, this frame's fit, if it was shared
+  // (Track::anchor_shared) and no other followed marker's disc reaches into the square now.
+  // Why: the anchor is matched for the marker's life (renewed only from a sharp, bright, whole
+  // fit), and a neighbour's pixels in it are matched with it. On exits seed 17, markers 0 and 1
+  // overlapped on frame 0 (marker 1 over the up-left 7 % of marker 0); marker 0, smeared from
+  // frame 1 on (7..8 px a frame, so never renewed), was placed by that anchor's match 1.4 px
+  // left and 1.2 px up of its truth on every frame it was in view, moving right or left alike
+  // (the refiner from its truth: within 0.2 px). At the fit, not at the filter's circle: at the
+  // first clear frame (2) the filter was still 2.9 px off (frame 0's look, with marker 1 in it,
+  // and frame 1's fit beside marker 1), the fit 0.7 px; taken at the filter's circle marker 0's
+  // P@1 was 0.063, at the fit 0.953 (main 0.055). The cost: marker 1, which was in front and
+  // whose Init anchor was clean, now matches an anchor of its fit (median 0.27 -> 0.51 px, P@1
+  // 0.977 either way); the circles alone do not say which marker is in front.
+  void RetakeSharedAnchor(Track* t, const Circle& c) {
+    if (!t->anchor_shared) return;
+    for (const Track& other : tracks) {
+      if (&other == t || !IsFollowed(other)) continue;
+      if (DiscReachesSquare(other.filter.circle(), c)) return;
+    }
+    StoreAnchor(t, c);
   }
 
   // Keeps the disc of `c` as the marker's first look (Track::first_look_offsets), unless the
@@ -2399,7 +2444,7 @@ struct Engine::Impl {
   // receives its correlation.
   bool AnchorMeasurementAround(const Track& t, const Circle& around, CircleMeasurement* m,
                                double* match_correlation = nullptr) {
-    if (t.anchor_look.empty()) return false;
+    if (t.anchor_look.empty() || t.anchor_shared) return false;
     const Circle predicted = t.filter.circle();
     // Its scale is the marker's whole-disc size's, not the filter's radius: that follows a dim
     // marker's fits of the lit cap (brightness seed 11, marker 0 of r 12.3 px: 10.8 -> 8.6 px
@@ -2902,6 +2947,8 @@ struct Engine::Impl {
         t.last_measured_time_s = time_s;
         UpdateTurnRate(&t, time_s, !near_other);
         StoreLook(&t);
+        if (d.refined && whole_disc && rim_inside >= 1.0 && !dim && !near_other)
+          RetakeSharedAnchor(&t, d.circle);
         // A bright, whole, well-supported fit of a sharp disc is where the marker is.
         if (!fast && whole_disc && !dim && d.edge_support >= kWellSupportedEdgeShare) {
           StoreAnchor(&t, t.filter.circle());
@@ -3217,7 +3264,19 @@ void Engine::Init(const cv::Mat& frame, double time_s, const std::vector<Circle>
     // against a look taken at the true circle; correcting the look by them took P@1 0.996 ->
     // 0.292).
     m.tracks.back().first_look_calibrated = !m.tracks.back().first_look_values.empty();
-    m.Record(&m.tracks.back());
+  }
+  // Where two of Init's circles overlap (with their blur), the anchor each marker took holds
+  // the other's pixels inside its own disc; which one is in front, the circles do not say
+  // (Track::anchor_shared). Only the corners of its square do not count: there the other's
+  // pixels are as any clutter beside the marker.
+  for (std::size_t i = 0; i < circles.size(); ++i) {
+    Impl::Track& t = m.tracks[m.tracks.size() - circles.size() + i];
+    for (std::size_t j = 0; j < circles.size(); ++j) {
+      if (j != i && !t.anchor_look.empty() &&
+          Distance(circles[j], circles[i]) < circles[j].r + circles[i].r + kDiscBlurReachPx)
+        t.anchor_shared = true;
+    }
+    m.Record(&t);
   }
   m.FillResult(&m.initial_result, time_s);
   m.initial_result.markers_requested = static_cast<int>(circles.size());
