@@ -528,6 +528,44 @@ TEST(EngineExitsSeed17Test, AMarkerOutOfTheFrameIsNotTakenByACornerOfItsGray) {
   EXPECT_EQ(returns, 1) << "marker " << kExitsSeed17Marker << " should come back once";
 }
 
+// The exits preset, seed 17: markers 0 and 1 (r 12.9 and 11.6 px) overlap on frame 0, marker 1
+// over the up-left 7 % of marker 0, and part at 7..9 px a frame. Marker 0 is smeared from frame 1
+// on, so its anchor, taken by Init on frame 0 with marker 1's pixels in its disc, was never
+// renewed, and its match placed the marker 1.5..2.2 px up-left of its truth on every frame
+// while it was in view (P@1 0.06 for that marker over the 240 frames of the H.264 clip); the
+// refiner, seeded at the truth, is within 0.2 px there. Now such an anchor is not matched
+// until taken again on a fit clear of the other marker (Engine::Impl::RetakeSharedAnchor).
+TEST(EngineExitsSeed17Test, AMarkerOverlappedByAnotherAtInitIsNotPlacedByThatFramesAnchor) {
+  // px, mean centre error of marker 0 over frames 5..24 (frames 1..4 are the separation
+  // itself): issue 6's 1 px precision. With the shared anchor: 1.96 px; without it
+  // 0.79 px (0.59..1.13 px a frame: what is left is the smeared fits' own 0.6 px up, the
+  // light's side).
+  constexpr double kMaxMeanErrorPx = 1.0;
+  constexpr int kMarker = 0;
+  constexpr std::int64_t kFirstClearFrame = 5, kLastInViewFrame = 24;
+  const testing::RenderedSequence seq =
+      testing::RenderPreset("exits", static_cast<int>(kLastInViewFrame) + 1, 17);
+  const EngineRun run = RunEngine(seq);
+  std::map<std::int64_t, Circle> truth;
+  for (const GroundTruthRow& g : seq.truth) {
+    if (g.id == kMarker && g.frame >= kFirstClearFrame) truth[g.frame] = g.circle;
+  }
+  double error_sum_px = 0.0;
+  int measured = 0;
+  for (const TrajectoryRow& r : run.rows) {
+    const auto it = truth.find(r.frame);
+    if (r.id != kMarker || it == truth.end()) continue;
+    EXPECT_EQ(r.status, MarkerStatus::kMeasured) << "frame " << r.frame;
+    error_sum_px += std::hypot(r.circle.cx - it->second.cx, r.circle.cy - it->second.cy);
+    ++measured;
+  }
+  ASSERT_EQ(measured, static_cast<int>(kLastInViewFrame - kFirstClearFrame + 1));
+  const double mean_error_px = error_sum_px / measured;
+  std::cout << "exits seed 17, marker 0, frames " << kFirstClearFrame << ".." << kLastInViewFrame
+            << ": mean error " << mean_error_px << " px\n";
+  EXPECT_LE(mean_error_px, kMaxMeanErrorPx);
+}
+
 // The exits preset, seed 42: marker 1, a 9 px ball at about a radius a frame, crosses a bright
 // wheel rim on frames 214..232 where no fit of its smeared rim is taken, and is measured by its
 // look alone. That chain matches each frame's look to the last frame's, so it drifted 3 px onto
