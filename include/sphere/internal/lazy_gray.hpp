@@ -86,12 +86,27 @@ class LazyGray final : public GrayRegions {
         while (end <= tx1 && !Done(end, ty)) ++end;
         int bottom = ty + 1;
         while (bottom <= ty1 && RunUnconverted(tx, end, bottom)) ++bottom;
-        for (int y = ty; y < bottom; ++y) {
-          for (int x = tx; x < end; ++x) done_[Index(x, y)] = 1;
+        // An odd number of tiles is widened by an unconverted neighbour column when there is
+        // one. Why: cvtColor's widest SIMD loop (AVX2) takes 32 pixels a step and converts the
+        // rest of each row one pixel at a time, so a run of 16 px tiles of odd count paid its
+        // last 16 pixels of every row at ~14 instructions a pixel against ~2.7 (callgrind,
+        // athlete sample: 2.26 M of the tracking thread's 24 M converted pixels went that
+        // way). The neighbour's pixels are converted by the same formula, so every value is
+        // what it would have been; a column already converted is never converted again.
+        int first = tx;
+        if ((end - first) % 2 != 0) {
+          if (end < tiles_x_ && BlockUnconverted(end, ty, bottom)) {
+            ++end;
+          } else if (first > 0 && BlockUnconverted(first - 1, ty, bottom)) {
+            --first;
+          }
         }
-        Convert(
-            cv::Rect(tx * kTilePx, ty * kTilePx, (end - tx) * kTilePx, (bottom - ty) * kTilePx) &
-            whole);
+        for (int y = ty; y < bottom; ++y) {
+          for (int x = first; x < end; ++x) done_[Index(x, y)] = 1;
+        }
+        Convert(cv::Rect(first * kTilePx, ty * kTilePx, (end - first) * kTilePx,
+                         (bottom - ty) * kTilePx) &
+                whole);
         tx = end;
       }
     }
@@ -107,6 +122,13 @@ class LazyGray final : public GrayRegions {
            static_cast<std::size_t>(tx);
   }
   bool Done(int tx, int ty) const { return done_[Index(tx, ty)] != 0; }
+  // Tile column tx unconverted on the tile rows [ty, ty_end).
+  bool BlockUnconverted(int tx, int ty, int ty_end) const {
+    for (int y = ty; y < ty_end; ++y) {
+      if (Done(tx, y)) return false;
+    }
+    return true;
+  }
   bool RunUnconverted(int tx0, int tx_end, int ty) const {
     for (int x = tx0; x < tx_end; ++x) {
       if (Done(x, ty)) return false;
