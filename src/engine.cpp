@@ -15,6 +15,7 @@
 #include "sphere/assignment.hpp"
 #include "sphere/frame_format.hpp"
 #include "sphere/internal/lazy_gray.hpp"
+#include "sphere/internal/look_normal_sums.hpp"
 #include "sphere/internal/ncc_matcher.hpp"
 #include "sphere/internal/scratch_mat.hpp"
 #include "sphere/rts_smoother.hpp"
@@ -434,8 +435,10 @@ constexpr double kMinBallPolarity = 0.7;
 // (its highlight, its terminator), not another marker: markers do not overlap in view.
 constexpr double kMaxPartRadiusRatio = 2.5;
 
-// Bilinear sample of an 8-bit gray image, or -1 outside it.
-double SampleGray(const cv::Mat& gray, double x, double y) {
+// Bilinear sample of an 8-bit gray image, or -1 outside it. Always inlined, as
+// SampleGrayAndGradient below: its callers sum over hundreds of samples, and a call in those
+// loops stores and reloads their running sums around every sample.
+[[gnu::always_inline]] inline double SampleGray(const cv::Mat& gray, double x, double y) {
   // Negative (or NaN) coordinates are outside; from 0 up the cast truncates as floor would.
   if (!(x >= 0 && y >= 0)) return -1.0;
   const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
@@ -448,9 +451,11 @@ double SampleGray(const cv::Mat& gray, double x, double y) {
 }
 
 // The bilinear value of `gray` at (x, y) and its x and y derivatives (of the same bilinear
-// patch); false outside the image, as SampleGray.
-bool SampleGrayAndGradient(const cv::Mat& gray, double x, double y, double* value, double* gx,
-                           double* gy) {
+// patch); false outside the image, as SampleGray. Always inlined: out of line, the call in
+// FirstLookMatch's loop over a look's samples made it store and reload its running sums
+// around every sample (every vector register is the caller's to save).
+[[gnu::always_inline]] inline bool SampleGrayAndGradient(const cv::Mat& gray, double x, double y,
+                                                         double* value, double* gx, double* gy) {
   if (!(x >= 0 && y >= 0)) return false;
   const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
   if (x0 + 1 >= gray.cols || y0 + 1 >= gray.rows) return false;
@@ -2121,22 +2126,22 @@ struct Engine::Impl {
       // fixed, so its minimum is the correlation's peak (regressing the frame on the look
       // instead also rewards discs of less contrast: approach seed 2019 P@1 0.946, not 0.975).
       const double scale = std::exp(log_scale);
-      double lower[5][5] = {};  // the normal matrix's lower triangle
-      double rhs_sums[5] = {};
+      const double blur_sigma_px = LookBlurMatchSigmaPx(t, scale);  // the same for every sample
+      internal::LookNormalSums sums_of_samples;
       for (std::size_t i = 0; i < t.first_look_values.size(); ++i) {
         const cv::Point2d& o = t.first_look_offsets[i];
         double value = 0.0, gx = 0.0, gy = 0.0;
-        if (!SampleBlurredGrayAndGradient(gray, cx + scale * o.x, cy + scale * o.y,
-                                          LookBlurMatchSigmaPx(t, scale), &value, &gx, &gy))
+        if (!SampleBlurredGrayAndGradient(gray, cx + scale * o.x, cy + scale * o.y, blur_sigma_px,
+                                          &value, &gx, &gy))
           return false;
         const double j[5] = {-gain * gx, -gain * gy, -gain * scale * (o.x * gx + o.y * gy), -value,
                              -1.0};
         const double residual = t.first_look_values[i] - gain * value - offset;
-        for (int r = 0; r < 5; ++r) {
-          for (int c = 0; c <= r; ++c) lower[r][c] += j[r] * j[c];
-          rhs_sums[r] -= j[r] * residual;
-        }
+        sums_of_samples.Add(j, residual);
       }
+      double lower[5][5] = {};  // the normal matrix's lower triangle
+      double rhs_sums[5] = {};
+      sums_of_samples.Get(lower, rhs_sums);
       Eigen::Matrix<double, 5, 5> normal;
       Eigen::Matrix<double, 5, 1> rhs;
       for (int r = 0; r < 5; ++r) {

@@ -71,6 +71,7 @@ sphere_add_test(gradient_circle_finder SOURCES gradient_circle_finder_test.cpp
                 support/allocation_counter.cpp LIBS sphere_core)
 sphere_add_test(circle_refinement SOURCES circle_refinement_test.cpp LIBS sphere_synthetic)
 sphere_add_test(segment_sampler SOURCES segment_sampler_test.cpp LIBS sphere_core)
+sphere_add_test(look_normal_sums SOURCES look_normal_sums_test.cpp LIBS sphere_core)
 sphere_add_test(marker_detector SOURCES marker_detector_test.cpp LIBS sphere_synthetic
   LABELS unit)
 
