@@ -2804,10 +2804,26 @@ struct Engine::Impl {
         // 10..20 %, so that test refused the anchor exactly when the fit was most biased, and
         // the fits then drew the filter's radius down unopposed (lowlight preset, seed 7: a
         // 10.1 px marker at 8.0 px within 12 frames, its centre 2 px off).
-        if (!fast && d.refined && rim_inside >= 1.0 && dim && DimAnchorMeasurement(t, &anchored)) {
+        //
+        // A marker that started dim (first_look_dim) is measured by its anchor on its bright
+        // frames too, beside the fit (kept at its own sigma) and the first look below. Both
+        // looks are of the dim start, but the first look is matched by Gauss-Newton over
+        // centre and scale from the prediction, and on a bright frame that match can slide to
+        // another scale: brightness seed 3 re-encoded (crf 23), marker 2 (r 11.4 px), frames
+        // 116..138, its scale fell 13..18 % in two frames and its centre 1.0..1.6 px towards
+        // the light, fused at 0.4 px (P@1 of the marker 0.88 -> 1.000 with the anchor), while the
+        // anchor, the start's square matched over shifts, was 0.1..0.6 px off at correlation
+        // 0.985 (frames 116..132). On the bright frames where the first look was fused
+        // (brightness seeds 3, 303 and 3 re-encoded), the first look was > 1 px off on 46
+        // frames, the anchor on 13.
+        const bool bright_after_dim_start = !dim && t.first_look_dim && !near_other;
+        if (!fast && d.refined && rim_inside >= 1.0 && (dim || bright_after_dim_start) &&
+            DimAnchorMeasurement(t, &anchored)) {
           t.filter.Update(anchored, false);
-          m.position_sigma_px = std::max(m.position_sigma_px, kDimFitSigmaRadii * d.circle.r);
-          m.radius_sigma_px = std::max(m.radius_sigma_px, kDimFitSigmaRadii * d.circle.r);
+          if (dim) {
+            m.position_sigma_px = std::max(m.position_sigma_px, kDimFitSigmaRadii * d.circle.r);
+            m.radius_sigma_px = std::max(m.radius_sigma_px, kDimFitSigmaRadii * d.circle.r);
+          }
         }
         // A smeared whole disc: its anchor's look, matched around the fit (the prediction of a
         // fast marker is the noisier guess), measures the position (kMaxAnchorTravelRadii).

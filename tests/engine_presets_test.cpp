@@ -426,6 +426,40 @@ TEST(EngineBrightnessSeedThreeTest, AMarkerStartedDimIsMeasuredByItsStartsLookOn
   EXPECT_EQ(m.identity_switches, 0);
 }
 
+// The brightness preset, seed 3, again: every marker starts at gain 0.15, so its first look and
+// its anchor are both looks of its dim start. Once bright, a marker was measured by its first
+// look (first_look_dim), matched by Gauss-Newton over centre and scale from the prediction, and
+// that match can slide to another scale (on the robust guard's crf 23 re-encode of this clip,
+// marker 2's scale fell 13..18 % in two frames at frame 116, 1.0..1.6 px towards the light, and
+// fused at 0.4 px it held the marker there for 20 frames) or, beside the sleeve, fail and leave
+// the fits of the sleeve's outline alone (marker 4, frames 111..153). Its anchor, the start's
+// square matched over shifts, is fused on bright frames too: on sphere_synth's clip marker 4
+// held 17 frames > 1 px without it, none with it; the clip's P@1 0.965 -> 0.988, median
+// 0.387 -> 0.334 px (the re-encode: 0.911 -> 0.975, marker 2 0.88 -> 1.000).
+TEST(EngineBrightnessSeedThreeTest, AMarkerStartedDimIsAlsoMeasuredByItsAnchorOnceBright) {
+  constexpr int kMarker = 4;
+  // Marker 4's share of frames within 1 px: 0.929 without the anchor on bright frames (17 of
+  // 240 frames off), 1.000 with it; 0.97 allows 7 frames, halfway, so that a rendering's noise
+  // does not decide it.
+  constexpr double kMinMarkerPrecisionAt1Px = 0.97;
+  const testing::RenderedSequence seq = testing::RenderPreset("brightness", kFramesPerPreset, 3);
+  const SequenceMetrics m = RunEngine(seq).metrics;
+  std::cout << "brightness seed 3: " << m.BriefReport() << "\n";
+  bool found = false;
+  for (const MarkerMetrics& mm : m.markers) {
+    if (mm.gt_id != kMarker) continue;
+    found = true;
+    std::cout << "  marker " << kMarker << " P@1 " << mm.precision_at_1px << "\n";
+    EXPECT_EQ(mm.output_id, kMarker);
+    EXPECT_GE(mm.precision_at_1px, kMinMarkerPrecisionAt1Px);
+  }
+  EXPECT_TRUE(found) << "no marker " << kMarker << " in the brightness preset, seed 3";
+  EXPECT_GE(m.precision_at_1px, kMinPrecisionAt1Px);  // issue 6
+  EXPECT_LE(m.median_error_px, kMaxMedianErrorPx);    // issue 6
+  EXPECT_EQ(m.failure_events, 0);
+  EXPECT_EQ(m.identity_switches, 0);
+}
+
 // The lowlight preset, seed 3: a light shirt and a light from almost above leave the wrists'
 // balls about as bright as the sleeve (rim step ~8 gray levels, 16-17 on seeds 2019 and 7);
 // their fits held ~0.38 of their rims, fell below the refiner's support, and the markers were
