@@ -414,14 +414,20 @@ double Distance(const Circle& a, const Circle& b) { return std::hypot(a.cx - b.c
 // two sigmas.
 constexpr double kDiscBlurReachPx = 2.0;
 
-// Whether the disc of `other` (with its blur, kDiscBlurReachPx) reaches into the look square of
-// circle `c` (CopyGraySquare's: side 2 r + 1 around the rounded centre).
-bool DiscReachesSquare(const Circle& other, const Circle& c) {
-  const double half = std::max(2.0, static_cast<double>(std::lround(c.r))) + 0.5;
-  const double x = static_cast<double>(std::lround(c.cx));
-  const double y = static_cast<double>(std::lround(c.cy));
-  const double dx = std::max(std::abs(other.cx - x) - half, 0.0);
-  const double dy = std::max(std::abs(other.cy - y) - half, 0.0);
+// The gray look square of circle `c` (anchors and last looks): side 2 r + 1 px, at least 5,
+// around the rounded centre.
+cv::Rect GraySquareAround(const Circle& c) {
+  const int half = std::max(2, static_cast<int>(std::lround(c.r)));
+  return cv::Rect(static_cast<int>(std::lround(c.cx)) - half,
+                  static_cast<int>(std::lround(c.cy)) - half, 2 * half + 1, 2 * half + 1);
+}
+
+// Whether the disc of `other` (with its blur, kDiscBlurReachPx) reaches into `square`'s pixels.
+bool DiscReachesSquare(const Circle& other, const cv::Rect& square) {
+  const double half_width = 0.5 * square.width, half_height = 0.5 * square.height;
+  const double dx = std::max(std::abs(other.cx - (square.x + half_width - 0.5)) - half_width, 0.0);
+  const double dy =
+      std::max(std::abs(other.cy - (square.y + half_height - 0.5)) - half_height, 0.0);
   return std::hypot(dx, dy) < other.r + kDiscBlurReachPx;
 }
 
@@ -2090,9 +2096,10 @@ struct Engine::Impl {
   // 0.977 either way); the circles alone do not say which marker is in front.
   void RetakeSharedAnchor(Track* t, const Circle& c) {
     if (!t->anchor_shared) return;
+    const cv::Rect square = GraySquareAround(c);
     for (const Track& other : tracks) {
       if (&other == t || !IsFollowed(other)) continue;
-      if (DiscReachesSquare(other.filter.circle(), c)) return;
+      if (DiscReachesSquare(other.filter.circle(), square)) return;
     }
     StoreAnchor(t, c);
   }
@@ -2254,9 +2261,7 @@ struct Engine::Impl {
   // Copies the gray (2r+1)-square around `c` into `out`, backed by the grow-only `storage`;
   // false, with `out` untouched, when the square leaves the frame.
   bool CopyGraySquare(const Circle& c, cv::Mat* storage, cv::Mat* out) {
-    const int half = std::max(2, static_cast<int>(std::lround(c.r)));
-    const cv::Rect square(static_cast<int>(std::lround(c.cx)) - half,
-                          static_cast<int>(std::lround(c.cy)) - half, 2 * half + 1, 2 * half + 1);
+    const cv::Rect square = GraySquareAround(c);
     if ((square & cv::Rect(0, 0, frame_size.width, frame_size.height)) != square) return false;
     *out = internal::ScratchMat(storage, square.size(), CV_8U);
     gray_lazy.Ensure(square);

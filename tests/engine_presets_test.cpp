@@ -49,12 +49,19 @@ EngineRun RunEngine(const testing::RenderedSequence& seq, const Engine::Options&
 
 // Marker `id` of `run` is output on every frame `first`..`last` of `seq`, never lost there and
 // within `max_error_px` of its truth (a failure names the frame).
-void ExpectMarkerFollowedWithin(const testing::RenderedSequence& seq, const EngineRun& run, int id,
-                                std::int64_t first, std::int64_t last, double max_error_px) {
+// Marker `id`'s true circle by frame, over frames first..last.
+std::map<std::int64_t, Circle> MarkerTruth(const testing::RenderedSequence& seq, int id,
+                                           std::int64_t first, std::int64_t last) {
   std::map<std::int64_t, Circle> truth;
   for (const GroundTruthRow& g : seq.truth) {
     if (g.id == id && g.frame >= first && g.frame <= last) truth[g.frame] = g.circle;
   }
+  return truth;
+}
+
+void ExpectMarkerFollowedWithin(const testing::RenderedSequence& seq, const EngineRun& run, int id,
+                                std::int64_t first, std::int64_t last, double max_error_px) {
+  const std::map<std::int64_t, Circle> truth = MarkerTruth(seq, id, first, last);
   ASSERT_EQ(truth.size(), static_cast<std::size_t>(last - first + 1));
   std::size_t checked = 0;
   for (const TrajectoryRow& r : run.rows) {
@@ -580,10 +587,8 @@ TEST(EngineExitsSeed17Test, AMarkerOverlappedByAnotherAtInitIsNotPlacedByThatFra
   const testing::RenderedSequence seq =
       testing::RenderPreset("exits", static_cast<int>(kLastInViewFrame) + 1, 17);
   const EngineRun run = RunEngine(seq);
-  std::map<std::int64_t, Circle> truth;
-  for (const GroundTruthRow& g : seq.truth) {
-    if (g.id == kMarker && g.frame >= kFirstClearFrame) truth[g.frame] = g.circle;
-  }
+  const std::map<std::int64_t, Circle> truth =
+      MarkerTruth(seq, kMarker, kFirstClearFrame, kLastInViewFrame);
   double error_sum_px = 0.0;
   int measured = 0;
   for (const TrajectoryRow& r : run.rows) {
